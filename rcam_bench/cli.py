@@ -1,0 +1,240 @@
+"""The ``rcam-bench`` command line: a thin shell over the library API.
+
+Degrees at this edge (angles, turn rate), SI and radians inside and in
+every ``--json`` output.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from enum import Enum
+from typing import Annotated
+
+import typer
+
+from rcam_bench.errors import RcamBenchError
+from rcam_bench.model import parameters as P
+from rcam_bench.model.linearize import linearize as _linearize
+from rcam_bench.model.signals import ANGLE_OUTPUTS, CONTROLS, OUTPUTS, STATES
+from rcam_bench.model.trim import trim as _trim
+
+app = typer.Typer(
+    name="rcam-bench",
+    help="Benchmark flight controllers on the GARTEUR Research Civil Aircraft Model (RCAM).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+class Lateral(str, Enum):
+    zero_sideslip = "zero-sideslip"
+    zero_bank = "zero-bank"
+    zero_rudder = "zero-rudder"
+
+
+class Method(str, Enum):
+    central = "central"
+    report = "report"
+
+
+class Part(str, Enum):
+    full = "full"
+    longitudinal = "longitudinal"
+    lateral = "lateral"
+
+
+def _parse_wind(text: str) -> tuple[float, float, float]:
+    try:
+        parts = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        parts = ()
+    if len(parts) != 3 or not all(math.isfinite(v) for v in parts):
+        raise typer.BadParameter(f"expected three numbers WX,WY,WZ in m/s (north, east, down), received {text!r}")
+    return parts
+
+
+VA_OPT = Annotated[float, typer.Option("--va", help="Airspeed [m/s].")]
+GAMMA_OPT = Annotated[float, typer.Option("--gamma", help="Inertial flight-path angle, positive up [deg].")]
+MASS_OPT = Annotated[float, typer.Option("--mass", help="Mass [kg], table 2.1: 100000 to 150000.")]
+XCG_OPT = Annotated[float, typer.Option("--xcg", help="cg x in FM [fraction of chord], 0.15 to 0.31.")]
+YCG_OPT = Annotated[float, typer.Option("--ycg", help="cg y in FM [fraction of chord], -0.03 to 0.03.")]
+ZCG_OPT = Annotated[float, typer.Option("--zcg", help="cg z in FM [fraction of chord], 0 to 0.21.")]
+WIND_OPT = Annotated[str, typer.Option("--wind", help="Steady wind WX,WY,WZ in FE (north, east, down) [m/s].")]
+TRACK_OPT = Annotated[float, typer.Option("--track", help="Ground track from north [deg].")]
+TURN_OPT = Annotated[float, typer.Option("--turn-rate", help="Heading rate, positive right [deg/s].")]
+ALT_OPT = Annotated[float, typer.Option("--altitude", help="Altitude [m].")]
+FAIL_OPT = Annotated[int, typer.Option("--engine-failed", help="Failed engine: 0 none, 1 left, 2 right.")]
+LAT_OPT = Annotated[Lateral, typer.Option("--lateral", help="Lateral trim condition.")]
+JSON_OPT = Annotated[bool, typer.Option("--json", help="Print JSON (SI units, radians) instead of a table.")]
+METHOD_OPT = Annotated[
+    Method, typer.Option("--method", help="central: accurate; report: the report's one-sided 0.1 step (tables C.3, 4.1).")
+]
+
+
+def _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral):
+    return _trim(
+        VA=va,
+        gamma=math.radians(gamma),
+        mass=mass,
+        xcg=xcg,
+        ycg=ycg,
+        zcg=zcg,
+        wind_e=_parse_wind(wind),
+        track=math.radians(track),
+        turn_rate=math.radians(turn_rate),
+        altitude=altitude,
+        failed_engine=engine_failed,
+        lateral=lateral.value.replace("-", "_"),
+    )
+
+
+def _command(func):
+    """Register a command whose rcam-bench errors print one line and exit 2."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except RcamBenchError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+
+    return app.command()(wrapper)
+
+
+def _clean(v: float) -> float:
+    """Print round-off zeros as zeros."""
+    return 0.0 if abs(v) < 5e-12 else v
+
+
+def _echo_json(obj) -> None:
+    typer.echo(json.dumps(obj, indent=2))
+
+
+def _fmt_value(value: float, angle: bool) -> str:
+    value = _clean(value)
+    return f"{math.degrees(value):12.4f} deg" if angle else f"{value:12.4f}"
+
+
+@_command
+def trim(
+    va: VA_OPT = 70.0,
+    gamma: GAMMA_OPT = 0.0,
+    mass: MASS_OPT = P.NOMINAL_MASS,
+    xcg: XCG_OPT = P.NOMINAL_CG[0],
+    ycg: YCG_OPT = P.NOMINAL_CG[1],
+    zcg: ZCG_OPT = P.NOMINAL_CG[2],
+    wind: WIND_OPT = "0,0,0",
+    track: TRACK_OPT = 0.0,
+    turn_rate: TURN_OPT = 0.0,
+    altitude: ALT_OPT = 1000.0,
+    engine_failed: FAIL_OPT = 0,
+    lateral: LAT_OPT = Lateral.zero_sideslip,
+    as_json: JSON_OPT = False,
+):
+    """Trim the aircraft: controls, states and outputs at equilibrium."""
+    point = _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral)
+    d = point.to_dict()
+    if as_json:
+        _echo_json(d)
+        return
+    typer.echo(
+        f"Trim: VA {va:g} m/s, gamma {gamma:g} deg, track {track:g} deg, turn rate {turn_rate:g} deg/s, "
+        f"mass {mass:g} kg, cg [{xcg:g}, {ycg:g}, {zcg:g}] c, wind [{wind}] m/s"
+        + (f", engine {engine_failed} failed" if engine_failed else "")
+    )
+    typer.echo(f"  ground speed {d['ground_speed']:.3f} m/s, crab angle {math.degrees(d['crab_angle']):.3f} deg, "
+               f"residual {d['residual']:.1e}")
+    typer.echo("Controls:")
+    for k in CONTROLS:
+        typer.echo(f"  {k:<6}{_fmt_value(d['controls'][k], True)}")
+    typer.echo("States:")
+    angle_states = {"p", "q", "r", "phi", "theta", "psi"}
+    for k in STATES:
+        unit = "/s" if k in ("p", "q", "r") else ""
+        typer.echo(f"  {k:<6}{_fmt_value(d['state'][k], k in angle_states)}{unit}")
+    typer.echo("Outputs:")
+    for k in OUTPUTS:
+        v = d["outputs"][k]
+        typer.echo(f"  {k:<6}{_fmt_value(v, k in ANGLE_OUTPUTS)}")
+
+
+@_command
+def linearize(
+    va: VA_OPT = 70.0,
+    gamma: GAMMA_OPT = 0.0,
+    mass: MASS_OPT = P.NOMINAL_MASS,
+    xcg: XCG_OPT = P.NOMINAL_CG[0],
+    ycg: YCG_OPT = P.NOMINAL_CG[1],
+    zcg: ZCG_OPT = P.NOMINAL_CG[2],
+    wind: WIND_OPT = "0,0,0",
+    track: TRACK_OPT = 0.0,
+    turn_rate: TURN_OPT = 0.0,
+    altitude: ALT_OPT = 1000.0,
+    engine_failed: FAIL_OPT = 0,
+    lateral: LAT_OPT = Lateral.zero_sideslip,
+    method: METHOD_OPT = Method.central,
+    part: Annotated[Part, typer.Option("--part", help="Whole model or a sub-model.")] = Part.full,
+    as_json: JSON_OPT = False,
+):
+    """Linearise about a trim point: A, B, C, D with named signals (SI, radians)."""
+    point = _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral)
+    model = _linearize(point, method=method.value)
+    if part is Part.longitudinal:
+        model = model.longitudinal()
+    elif part is Part.lateral:
+        model = model.lateral()
+    if as_json:
+        _echo_json(model.to_dict())
+        return
+    typer.echo(f"Linear model ({part.value}, {method.value} differences) at VA {va:g} m/s, gamma {gamma:g} deg; "
+               "SI units and radians; --json for C and D")
+    for label, mat, rows, cols in (("A", model.A, model.states, model.states), ("B", model.B, model.states, model.inputs)):
+        typer.echo(f"{label}:")
+        typer.echo(" " * 8 + "".join(f"{c:>10}" for c in cols))
+        for name, row in zip(rows, mat):
+            typer.echo(f"{name:>8}" + "".join(f"{_clean(v):10.4f}" for v in row))
+
+
+@_command
+def modes(
+    va: VA_OPT = 70.0,
+    gamma: GAMMA_OPT = 0.0,
+    mass: MASS_OPT = P.NOMINAL_MASS,
+    xcg: XCG_OPT = P.NOMINAL_CG[0],
+    ycg: YCG_OPT = P.NOMINAL_CG[1],
+    zcg: ZCG_OPT = P.NOMINAL_CG[2],
+    wind: WIND_OPT = "0,0,0",
+    track: TRACK_OPT = 0.0,
+    turn_rate: TURN_OPT = 0.0,
+    altitude: ALT_OPT = 1000.0,
+    engine_failed: FAIL_OPT = 0,
+    lateral: LAT_OPT = Lateral.zero_sideslip,
+    method: METHOD_OPT = Method.central,
+    as_json: JSON_OPT = False,
+):
+    """Modes of the linearised aircraft: eigenvalue, damping, frequency, time constant."""
+    point = _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral)
+    found = _linearize(point, method=method.value).modes()
+    if as_json:
+        _echo_json([m.to_dict() for m in found])
+        return
+    typer.echo(f"Modes at VA {va:g} m/s, gamma {gamma:g} deg, mass {mass:g} kg ({method.value} linearisation)")
+    typer.echo(f"{'mode':<26}{'real':>10}{'imag':>10}{'damping':>9}{'omega0':>9}{'tau [s]':>9}")
+    for m in found:
+        damp = "-" if m.damping is None or m.imag == 0 else f"{m.damping:.4f}"
+        tau = "-" if m.time_constant is None or m.imag != 0 else f"{m.time_constant:.3f}"
+        omega = "-" if m.imag == 0 else f"{m.frequency:.4f}"
+        typer.echo(f"{m.name:<26}{m.real:10.4f}{m.imag:10.4f}{damp:>9}{omega:>9}{tau:>9}")
+
+
+def main() -> None:
+    """Entry point of the ``rcam-bench`` console script."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,32 @@
+"""The exceptions rcam-bench raises on bad input.
+
+Every message names what was expected, what arrived and, where one exists,
+the fix. The CLI catches :class:`RcamBenchError`, prints its message on one
+line and exits with code 2.
+"""
+
+from __future__ import annotations
+
+
+class RcamBenchError(Exception):
+    """Base class of every error rcam-bench raises on bad input."""
+
+
+class ParameterError(RcamBenchError, ValueError):
+    """An aircraft parameter is not physical or lies outside table 2.1."""
+
+
+class StateError(RcamBenchError, ValueError):
+    """A state, input or command array has the wrong shape or is not finite."""
+
+
+class TrimInfeasibleError(RcamBenchError):
+    """No equilibrium exists for the request within the aircraft's limits.
+
+    ``limits`` lists the names of the limits that stopped the trim
+    (for example ``"throttle max"`` or ``"CLmax"``).
+    """
+
+    def __init__(self, message: str, limits: tuple[str, ...] = ()):
+        super().__init__(message)
+        self.limits = tuple(limits)

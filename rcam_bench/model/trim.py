@@ -1,0 +1,395 @@
+"""Trim: equilibria of the RCAM for a batch of aircraft (section 2.4.2, B.2).
+
+The request is airspeed VA, inertial flight-path angle gamma, ground track
+chi, a steady wind W_E in FE, a turn rate (heading rate, steady in the air
+mass) and optionally a failed engine. The wind geometry of figure B.8 is
+solved exactly (no small-angle approximation): the ground speed V along
+the required inertial direction e is the positive root of
+``|V e - W_E| = VA``, and the air-relative direction ``V e - W_E`` fixes
+the air-mass flight-path angle gamma_a and track chi_a that the aircraft
+must fly; the crab angle is chi - psi.
+
+The equilibrium itself is found numerically on :func:`equations.evaluate`
+with :func:`scipy.optimize.least_squares`, all aircraft of the batch in one
+solve (the Jacobian is block diagonal, so finite differences cost 10
+batched evaluations). Unknowns per aircraft: alpha, beta, phi, theta, psi,
+dA, dT, dR and the throttle(s); equations: zero body and angular
+accelerations relative to the air mass, the air-relative direction, and
+one lateral condition (zero sideslip, zero bank or zero rudder).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+import scipy.sparse
+
+from rcam_bench.errors import ParameterError, TrimInfeasibleError
+from rcam_bench.model import parameters as P
+from rcam_bench.model.equations import evaluate
+from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
+
+LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
+_UNKNOWNS = ("alpha", "beta", "phi", "theta", "psi", "dA", "dT", "dR", "TH")
+_NZ = len(_UNKNOWNS)
+_ALPHA_CL_MAX = 18.0 * P.DEG
+_LIMITS = {a.name: a for a in P.ACTUATORS}
+
+
+@dataclass(frozen=True)
+class TrimResult:
+    """Equilibria of a batch of n aircraft.
+
+    Attributes
+    ----------
+    state: aircraft states, shape (12, n) (``signals.STATES``).
+    controls: trim controls [dA, dT, dR, TH1, TH2], shape (5, n). [rad]
+    wind: wind inputs [W_E, W_B] at trim, shape (6, n). [m/s]
+    outputs: outputs of table 2.6, shape (21, n).
+    aircraft: the batch's parameters.
+    ground_speed: inertial speed V, shape (n,). [m/s]
+    crab_angle: track minus heading, chi - psi, shape (n,). [rad]
+    gamma_air, track_air: flight-path angle and track relative to the air
+        mass, shape (n,). [rad]
+    turn_rate: heading rate, shape (n,). [rad/s]
+    failed_engine: 0 (none), 1 or 2, shape (n,).
+    residual: largest equation residual per aircraft, shape (n,).
+    """
+
+    state: np.ndarray
+    controls: np.ndarray
+    wind: np.ndarray
+    outputs: np.ndarray
+    aircraft: P.Aircraft
+    ground_speed: np.ndarray
+    crab_angle: np.ndarray
+    gamma_air: np.ndarray
+    track_air: np.ndarray
+    turn_rate: np.ndarray
+    failed_engine: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.state.shape[1]
+
+    def output(self, name: str) -> np.ndarray:
+        """One output of table 2.6 by name, shape (n,)."""
+        return self.outputs[OUTPUTS.index(name)]
+
+    def take(self, index) -> TrimResult:
+        """The trim points at ``index`` (int, slice or index array)."""
+        idx = np.atleast_1d(np.arange(self.n)[index])
+        return TrimResult(
+            state=self.state[:, idx],
+            controls=self.controls[:, idx],
+            wind=self.wind[:, idx],
+            outputs=self.outputs[:, idx],
+            aircraft=self.aircraft.take(idx),
+            ground_speed=self.ground_speed[idx],
+            crab_angle=self.crab_angle[idx],
+            gamma_air=self.gamma_air[idx],
+            track_air=self.track_air[idx],
+            turn_rate=self.turn_rate[idx],
+            failed_engine=self.failed_engine[idx],
+            residual=self.residual[idx],
+        )
+
+    def to_dict(self, i: int = 0) -> dict:
+        """Aircraft i as plain floats, SI units and radians."""
+        return {
+            "state": {k: float(v) for k, v in zip(STATES, self.state[:, i])},
+            "controls": {k: float(v) for k, v in zip(CONTROLS, self.controls[:, i])},
+            "outputs": {k: float(v) for k, v in zip(OUTPUTS, self.outputs[:, i])},
+            "wind": {k: float(v) for k, v in zip(WINDS, self.wind[:, i])},
+            "ground_speed": float(self.ground_speed[i]),
+            "crab_angle": float(self.crab_angle[i]),
+            "gamma_air": float(self.gamma_air[i]),
+            "track_air": float(self.track_air[i]),
+            "turn_rate": float(self.turn_rate[i]),
+            "failed_engine": int(self.failed_engine[i]),
+            "aircraft": {
+                "mass": float(self.aircraft.mass[i]),
+                "cg_chord": [float(v) for v in self.aircraft.cg_chord[:, i]],
+            },
+            "residual": float(self.residual[i]),
+        }
+
+
+def trim(
+    VA=70.0,
+    gamma=0.0,
+    *,
+    aircraft: P.Aircraft | None = None,
+    mass=P.NOMINAL_MASS,
+    xcg=P.NOMINAL_CG[0],
+    ycg=P.NOMINAL_CG[1],
+    zcg=P.NOMINAL_CG[2],
+    track=0.0,
+    wind_e=(0.0, 0.0, 0.0),
+    turn_rate=0.0,
+    altitude=1000.0,
+    x_e=0.0,
+    y_e=0.0,
+    failed_engine=0,
+    lateral: str = "zero_sideslip",
+) -> TrimResult:
+    """Trim a batch of aircraft.
+
+    Every numeric argument may be a scalar or an array of shape (n,);
+    the batch size is the largest.
+
+    Parameters
+    ----------
+    VA: airspeed. [m/s]
+    gamma: inertial flight-path angle, positive climbing. [rad]
+    aircraft: the batch's parameters; if None, built from mass and cg with
+        :meth:`Aircraft.from_chord` (mass [kg], cg [fraction of c]).
+    track: ground track chi, from north. [rad]
+    wind_e: steady wind in FE, shape (3,) or (3, n). [m/s]
+    turn_rate: heading rate, positive to the right; the turn is steady
+        relative to the air mass. [rad/s]
+    altitude, x_e, y_e: position. [m]
+    failed_engine: 0 (none), 1 (left) or 2 (right); a failed engine sits at
+        its decayed throttle, 0.5 deg.
+    lateral: the extra condition that fixes the lateral equilibrium:
+        "zero_sideslip" (beta = 0), "zero_bank" (phi = 0) or
+        "zero_rudder" (dR = 0).
+
+    Returns
+    -------
+    :class:`TrimResult`.
+
+    Raises
+    ------
+    TrimInfeasibleError: no equilibrium within the lift, thrust or control
+        limits; the message names the limit.
+    ParameterError: mass or cg outside table 2.1, or a non-physical request.
+    """
+    if lateral not in LATERAL_CONDITIONS:
+        raise ParameterError(f"lateral: expected one of {LATERAL_CONDITIONS}, received {lateral!r}")
+    if aircraft is None:
+        aircraft = P.Aircraft.from_chord(mass, xcg, ycg, zcg)
+    wind_e = np.asarray(wind_e, dtype=float)
+    if wind_e.shape[0] != 3:
+        raise ParameterError(f"wind_e: expected 3 components (north, east, down), received shape {wind_e.shape}")
+    scalars = {
+        "VA": VA, "gamma": gamma, "track": track, "turn_rate": turn_rate,
+        "altitude": altitude, "x_e": x_e, "y_e": y_e, "failed_engine": failed_engine,
+    }
+    arrays = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in scalars.items()}
+    sizes = {a.size for a in arrays.values()} | {aircraft.n, wind_e.reshape(3, -1).shape[1]}
+    n = max(sizes)
+    if not sizes <= {1, n}:
+        raise ParameterError(f"trim: batch arguments disagree on the number of aircraft: sizes {sorted(sizes)}")
+    c = {k: np.broadcast_to(v, (n,)).astype(float) for k, v in arrays.items()}
+    wind = np.broadcast_to(wind_e.reshape(3, -1), (3, n)).astype(float)
+    if aircraft.n == 1 and n > 1:
+        aircraft = aircraft.take(np.zeros(n, dtype=int))
+    for k, v in list(c.items()) + [("wind_e", wind)]:
+        if not np.all(np.isfinite(v)):
+            raise ParameterError(f"trim: {k} must be finite, received {v}")
+    if np.any(c["VA"] <= 0):
+        raise ParameterError(f"trim: VA must be a positive airspeed in m/s, received {c['VA']}")
+    if np.any(np.abs(c["gamma"]) >= np.pi / 2):
+        raise ParameterError("trim: |gamma| must be below 90 deg")
+    failed = c["failed_engine"].astype(int)
+    if not np.all(np.isin(failed, (0, 1, 2))):
+        raise ParameterError(f"trim: failed_engine must be 0 (none), 1 or 2, received {failed}")
+
+    V, gamma_a, chi_a = _wind_triangle(c["VA"], c["gamma"], c["track"], wind)
+    _check_lift(c["VA"], gamma_a, c["turn_rate"], aircraft)
+
+    args = (c["VA"], gamma_a, chi_a, c["turn_rate"], wind, failed, lateral, aircraft)
+    z = _initial_guess(*args)
+    if lateral != "zero_sideslip":
+        # Continuation: the zero-sideslip equilibrium is a good start for
+        # the others (a zero-rudder engine-out trim needs large sideslip).
+        z = _solve(z, args[:6] + ("zero_sideslip", aircraft))
+    z = _solve(z, args)
+    res = np.abs(_residual(z, *args)).max(axis=0)
+    state, controls = _state_and_controls(z, *args)
+    state[9], state[10], state[11] = c["x_e"], c["y_e"], -c["altitude"]
+    _check_limits(z, controls, res, c, failed, lateral)
+    wind6 = np.concatenate((wind, np.zeros((3, n))))
+    _, y = evaluate(state, np.concatenate((controls, wind6)), aircraft, outputs=True)
+    return TrimResult(
+        state=state,
+        controls=controls,
+        wind=wind6,
+        outputs=y,
+        aircraft=aircraft,
+        ground_speed=V,
+        crab_angle=_wrap(c["track"] - state[5]),
+        gamma_air=gamma_a,
+        track_air=chi_a,
+        turn_rate=c["turn_rate"],
+        failed_engine=failed,
+        residual=res,
+    )
+
+
+def _solve(z0, args):
+    """Least-squares solve of the batch, aircraft by aircraft blocks."""
+    n = z0.shape[1]
+    sparsity = scipy.sparse.block_diag([np.ones((_NZ, _NZ))] * n) if n > 1 else None
+    sol = scipy.optimize.least_squares(
+        # Unknowns and residuals ordered aircraft by aircraft, so that the
+        # Jacobian is block diagonal.
+        lambda z: _residual(z.reshape(n, _NZ).T, *args).T.ravel(),
+        z0.T.ravel(),
+        jac_sparsity=sparsity,
+        method="trf",
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+        max_nfev=200,
+        tr_options={"atol": 1e-14, "btol": 1e-14} if n > 1 else {},
+    )
+    return sol.x.reshape(n, _NZ).T
+
+
+def _wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _wind_triangle(VA, gamma, track, wind):
+    """Exact solution of figure B.8: ground speed and air-relative direction."""
+    e = np.stack((np.cos(gamma) * np.cos(track), np.cos(gamma) * np.sin(track), -np.sin(gamma)))
+    ew = np.sum(e * wind, axis=0)
+    disc = ew**2 - np.sum(wind * wind, axis=0) + VA**2
+    V = ew + np.sqrt(np.maximum(disc, 0.0))
+    bad = (disc < 0) | (V <= 0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise TrimInfeasibleError(
+            f"aircraft {i}: the wind {np.linalg.norm(wind[:, i]):.1f} m/s is too strong for VA {VA[i]:.1f} m/s "
+            "to hold the requested ground track: raise VA or reduce the wind",
+            ("wind",),
+        )
+    va_e = V * e - wind
+    return V, np.arcsin(np.clip(-va_e[2] / VA, -1, 1)), np.arctan2(va_e[1], va_e[0])
+
+
+def _check_lift(VA, gamma_a, turn_rate, aircraft):
+    """Reject requests whose lift exceeds CLmax before solving."""
+    load = np.cos(gamma_a) * np.sqrt(1.0 + (VA * turn_rate / P.G) ** 2)
+    cl_req = aircraft.mass * P.G * load / (0.5 * P.RHO * VA**2 * P.S_WING)
+    bad = cl_req > P.CL_MAX
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        v_stall = np.sqrt(aircraft.mass[i] * P.G * load[i] / (0.5 * P.RHO * P.S_WING * P.CL_MAX))
+        raise TrimInfeasibleError(
+            f"aircraft {i}: lift limit: VA {VA[i]:.1f} m/s needs CL {cl_req[i]:.2f} > CLmax {P.CL_MAX}; "
+            f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {v_stall:.1f} m/s",
+            ("CLmax",),
+        )
+
+
+def _initial_guess(VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft):
+    n = VA.size
+    phi = np.arctan(VA * turn_rate / P.G)
+    qbar_s = 0.5 * P.RHO * VA**2 * P.S_WING
+    cl = aircraft.mass * P.G * np.cos(gamma_a) / np.cos(phi) / qbar_s
+    alpha = np.minimum(P.ALPHA0 + (cl + 0.3) / P.CL_ALPHA_WB, 14.0 * P.DEG)
+    drag = qbar_s * 0.2 + aircraft.mass * P.G * np.sin(gamma_a)
+    th = np.clip(drag / (P.M_THRUST_SCALE * P.G) / np.where(failed > 0, 1.0, 2.0), 0.6 * P.DEG, 12 * P.DEG)
+    z = np.zeros((_NZ, n))
+    z[0], z[2], z[3], z[4] = alpha, phi, gamma_a + alpha, chi_a
+    z[6], z[8] = -8.0 * P.DEG, th
+    return z
+
+
+def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft):
+    alpha, beta, phi, theta, psi, dA, dT, dR, th = z
+    n = VA.size
+    cph, sph, cth, sth = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+    cps, sps = np.cos(psi), np.sin(psi)
+    va_b = VA * np.stack((np.cos(alpha) * np.cos(beta), np.sin(beta), np.sin(alpha) * np.cos(beta)))
+    R = _r_bv(cph, sph, cth, sth, cps, sps)
+    w_b = np.einsum("ijn,jn->in", R, wind)
+    state = np.zeros((len(STATES), n))
+    state[0:3] = turn_rate * np.stack((-sth, sph * cth, cph * cth))
+    state[3], state[4], state[5] = phi, theta, psi
+    state[6:9] = va_b + w_b
+    idle = np.full(n, P.ENGINE_FAILURE_THROTTLE)
+    controls = np.stack((dA, dT, dR, np.where(failed == 1, idle, th), np.where(failed == 2, idle, th)))
+    return state, controls
+
+
+def _r_bv(cph, sph, cth, sth, cps, sps):
+    """Rotation FV -> FB (eq. 2.14), shape (3, 3, n)."""
+    return np.array(
+        [
+            [cth * cps, cth * sps, -sth],
+            [sph * sth * cps - cph * sps, sph * sth * sps + cph * cps, sph * cth],
+            [cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth],
+        ]
+    )
+
+
+def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft):
+    state, controls = _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft)
+    n = VA.size
+    u = np.concatenate((controls, wind, np.zeros((3, n))))
+    xdot = evaluate(state, u, aircraft)
+    p, q, r = state[0:3]
+    phi, theta, psi = z[2], z[3], z[4]
+    R = _r_bv(np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi))
+    wb = np.einsum("ijn,jn->in", R, wind)
+    # Air-relative acceleration in FB: d(va_B)/dt = dV_B/dt + omega x (R_BV W_E).
+    acc = xdot[6:9] + np.stack((q * wb[2] - r * wb[1], r * wb[0] - p * wb[2], p * wb[1] - q * wb[0]))
+    va_e = np.einsum("jin,jn->in", R, state[6:9] - wb)
+    res = np.empty((_NZ, n))
+    res[0:3] = xdot[0:3] * 10.0
+    res[3:6] = acc
+    res[6] = -va_e[2] / VA - np.sin(gamma_a)
+    res[7] = (va_e[1] * np.cos(chi_a) - va_e[0] * np.sin(chi_a)) / VA
+    res[8] = {"zero_sideslip": z[1], "zero_bank": z[2], "zero_rudder": z[7]}[lateral]
+    return res
+
+
+def _check_limits(z, controls, res, c, failed, lateral):
+    problems = []
+    n = z.shape[1]
+    for i in range(n):
+        where = f"aircraft {i} (VA {c['VA'][i]:.1f} m/s, gamma {np.degrees(c['gamma'][i]):.2f} deg)"
+        if res[i] > 1e-8:
+            message = (
+                f"{where}: no equilibrium found: the best point the solver reached leaves a residual of "
+                f"{res[i]:.2e}; for a '{lateral}' trim there may be none (try another lateral condition)"
+            )
+            problems.append((message, "no equilibrium"))
+            continue
+        if z[0, i] > _ALPHA_CL_MAX:
+            problems.append((f"{where}: lift limit: alpha {np.degrees(z[0, i]):.1f} deg is past CLmax at 18 deg", "CLmax"))
+        for j, name in enumerate(CONTROLS):
+            if name in ("TH1", "TH2") and failed[i] == j - 2:
+                continue
+            lim = _LIMITS[name]
+            val = controls[j, i]
+            if val > lim.max + 1e-9:
+                what = "thrust limit" if name.startswith("TH") else f"{name} limit"
+                hint = "; the flight-path angle is beyond what full thrust can hold" if name.startswith("TH") else ""
+                problems.append(
+                    (f"{where}: {what}: needs {name} {np.degrees(val):.2f} deg > max {np.degrees(lim.max):.1f} deg{hint}",
+                     f"{name} max")
+                )
+            elif val < lim.min - 1e-9:
+                what = "idle thrust limit" if name.startswith("TH") else f"{name} limit"
+                hint = "; the descent is steeper than idle thrust allows" if name.startswith("TH") else ""
+                problems.append(
+                    (f"{where}: {what}: needs {name} {np.degrees(val):.2f} deg < min {np.degrees(lim.min):.1f} deg{hint}",
+                     f"{name} min")
+                )
+    if problems:
+        shown = "; ".join(p for p, _ in problems[:3])
+        more = f"; and {len(problems) - 3} more" if len(problems) > 3 else ""
+        raise TrimInfeasibleError(f"trim infeasible: {shown}{more}", tuple(k for _, k in problems))
+
+
+def stall_speed(mass, load_factor=1.0):
+    """Airspeed at which the lift needed equals CLmax (2.75). [m/s]"""
+    return np.sqrt(np.asarray(mass) * P.G * load_factor / (0.5 * P.RHO * P.S_WING * P.CL_MAX))

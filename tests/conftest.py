@@ -1,0 +1,54 @@
+"""Shared fixtures: the report's tables, loaded from ../shared/seed/tables
+(or RCAM_TABLES), and the nominal trim point."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from rcam_bench.model.trim import trim
+
+_HERE = Path(__file__).resolve().parent
+
+
+def _tables_dir() -> Path:
+    env = os.environ.get("RCAM_TABLES")
+    candidates = [Path(env)] if env else []
+    candidates += [_HERE / "data", _HERE.parent.parent / "shared" / "seed" / "tables"]
+    for c in candidates:
+        if (c / "C3_linear_model.csv").is_file():
+            return c
+    raise FileNotFoundError(f"tables C.1-C.3 and 4.1 not found in {candidates}")
+
+
+@pytest.fixture(scope="session")
+def tables_dir() -> Path:
+    return _tables_dir()
+
+
+@pytest.fixture(scope="session")
+def table_c1(tables_dir):
+    return json.loads((tables_dir / "C1_C2_trim.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def table_4_1(tables_dir):
+    return json.loads((tables_dir / "table_4_1_modes.json").read_text())["modes"]
+
+
+@pytest.fixture(scope="session")
+def table_c3(tables_dir):
+    """Table C.3 as {(row, column): value}."""
+    with open(tables_dir / "C3_linear_model.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {(r["row"], c): float(v) for r in rows for c, v in r.items() if c != "row"}
+
+
+@pytest.fixture(scope="session")
+def nominal():
+    """Nominal trim of table C.1: 120 t, cg [0.23 c, 0, 0], VA 70 m/s, level, 1000 m."""
+    return trim(VA=70.0, gamma=0.0, mass=120000.0, xcg=0.23, ycg=0.0, zcg=0.0, altitude=1000.0)

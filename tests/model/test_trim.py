@@ -1,0 +1,194 @@
+"""Trim against table C.1 and against the physics of the equilibrium."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rcam_bench.errors import ParameterError, TrimInfeasibleError
+from rcam_bench.model import parameters as P
+from rcam_bench.model.equations import evaluate
+from rcam_bench.model.trim import stall_speed, trim
+
+DEG = P.DEG
+
+
+def test_nominal_trim_matches_table_c1(nominal, table_c1):
+    ctrl = table_c1["controls_deg"]
+    got = dict(zip(("dA", "dT", "dR", "TH1", "TH2"), np.degrees(nominal.controls[:, 0])))
+    for name in ("dA", "dT", "dR", "TH1", "TH2"):
+        assert got[name] == pytest.approx(ctrl[name], abs=0.02), name
+    flight = table_c1["flight"]
+    assert np.degrees(nominal.output("alpha")[0]) == pytest.approx(flight["alpha_deg"], abs=0.02)
+    assert np.degrees(nominal.output("theta")[0]) == pytest.approx(flight["theta_deg"], abs=0.02)
+    assert nominal.output("VA")[0] == pytest.approx(flight["VA_m_s"], abs=1e-9)
+    assert nominal.output("V")[0] == pytest.approx(flight["V_m_s"], abs=1e-9)
+    assert -nominal.output("z")[0] == pytest.approx(flight["h_m"])
+
+
+def _accelerations(point):
+    u = np.concatenate((point.controls, point.wind))
+    return evaluate(point.state, u, point.aircraft)
+
+
+def test_trim_is_an_equilibrium(nominal):
+    xdot = _accelerations(nominal)
+    assert np.abs(xdot[:9]).max() < 1e-10
+    assert nominal.residual.max() < 1e-10
+
+
+def test_climb_trim_has_requested_gamma_and_more_thrust(nominal):
+    climb = trim(70.0, 3.0 * DEG)
+    assert np.degrees(climb.output("gamma")[0]) == pytest.approx(3.0, abs=1e-9)
+    # The extra thrust lifts the weight component: dT_total = W sin(gamma) / (m120 g)
+    # plus the small change of drag with alpha.
+    extra = (climb.controls[3:5].sum() - nominal.controls[3:5].sum()) * P.M_THRUST_SCALE * P.G
+    assert extra == pytest.approx(120000.0 * P.G * np.sin(3.0 * DEG), rel=0.05)
+
+
+def test_wind_trim_is_exact_wind_triangle():
+    """15 m/s from 045 deg on a northbound 6 deg descent: ground speed and
+    crab follow from |V e - W| = VA exactly, not from B.2's small angles."""
+    wind = np.array([-10.61, -10.61, 0.0])
+    point = trim(80.0, -6.0 * DEG, track=0.0, wind_e=wind)
+    V = point.ground_speed[0]
+    e = np.array([np.cos(-6 * DEG), 0.0, np.sin(6 * DEG)])
+    assert np.linalg.norm(V * e - wind) == pytest.approx(80.0, rel=1e-12)
+    assert point.output("VA")[0] == pytest.approx(80.0, rel=1e-12)
+    assert point.output("chi")[0] == pytest.approx(0.0, abs=1e-12)
+    assert point.output("gamma")[0] == pytest.approx(-6.0 * DEG, abs=1e-12)
+    # Wind from the right-front: the nose points into it (right of track).
+    assert point.crab_angle[0] < 0 and point.state[5, 0] > 0
+    assert np.abs(_accelerations(point)[:9]).max() < 1e-9
+
+
+def test_wind_trim_with_vertical_wind_flies_steeper_in_the_air():
+    up = trim(70.0, 0.0, wind_e=(0.0, 0.0, -2.0))  # 2 m/s updraft
+    assert up.output("gamma")[0] == pytest.approx(0.0, abs=1e-12)
+    assert np.sin(up.gamma_air[0]) == pytest.approx(-2.0 / 70.0, rel=1e-9)
+
+
+def test_coordinated_turn_trim():
+    rate = 3.0 * DEG
+    turn = trim(80.0, 0.0, turn_rate=rate)
+    phi = turn.state[3, 0]
+    # Zero sideslip, steady: bank close to the point-mass value atan(V omega / g).
+    assert turn.output("beta")[0] == pytest.approx(0.0, abs=1e-12)
+    assert np.degrees(phi) == pytest.approx(np.degrees(np.arctan(80.0 * rate / P.G)), abs=1.5)
+    # Euler rates: phi and theta steady, psi at the turn rate.
+    xdot = _accelerations(turn)
+    assert xdot[3, 0] == pytest.approx(0.0, abs=1e-10)
+    assert xdot[4, 0] == pytest.approx(0.0, abs=1e-10)
+    assert xdot[5, 0] == pytest.approx(rate, rel=1e-9)
+    assert np.abs(xdot[:3]).max() < 1e-10 and np.abs(xdot[6:9]).max() < 1e-9
+
+
+def test_turns_are_mirror_images():
+    right = trim(80.0, 0.0, turn_rate=3.0 * DEG)
+    left = trim(80.0, 0.0, turn_rate=-3.0 * DEG)
+    assert left.state[3, 0] == pytest.approx(-right.state[3, 0], abs=1e-10)
+    assert left.controls[0, 0] == pytest.approx(-right.controls[0, 0], abs=1e-10)
+    assert left.controls[2, 0] == pytest.approx(-right.controls[2, 0], abs=1e-10)
+    assert left.controls[1, 0] == pytest.approx(right.controls[1, 0], abs=1e-10)
+
+
+@pytest.mark.parametrize("lateral", ["zero_sideslip", "zero_bank"])
+def test_engine_out_trim(lateral):
+    point = trim(80.0, 0.0, failed_engine=1, lateral=lateral)
+    assert point.controls[3, 0] == pytest.approx(P.ENGINE_FAILURE_THROTTLE)
+    # The live right engine yaws the nose left: the rudder pushes it right (dR < 0).
+    assert point.controls[2, 0] < -5 * DEG
+    if lateral == "zero_sideslip":
+        assert point.output("beta")[0] == pytest.approx(0.0, abs=1e-12)
+        assert point.state[3, 0] > 0  # bank towards the live engine
+    else:
+        assert point.state[3, 0] == pytest.approx(0.0, abs=1e-12)
+    assert np.abs(_accelerations(point)[:9]).max() < 1e-9
+
+
+def test_engine_out_mirror():
+    one = trim(80.0, 0.0, failed_engine=1)
+    two = trim(80.0, 0.0, failed_engine=2)
+    assert two.controls[2, 0] == pytest.approx(-one.controls[2, 0], abs=1e-10)
+    assert two.controls[4, 0] == pytest.approx(one.controls[3, 0])
+    assert two.controls[3, 0] == pytest.approx(one.controls[4, 0], abs=1e-10)
+
+
+def test_batch_trim_equals_single_trims():
+    masses = np.array([100000.0, 120000.0, 150000.0])
+    xcg = np.array([0.15, 0.23, 0.31])
+    batch = trim(np.array([60.0, 75.0, 90.0]), np.array([0.0, 2.0, -3.0]) * DEG, mass=masses, xcg=xcg)
+    for i in range(3):
+        single = trim(batch.output("VA")[i], batch.output("gamma")[i], mass=masses[i], xcg=xcg[i])
+        np.testing.assert_allclose(batch.controls[:, i], single.controls[:, 0], atol=1e-10)
+        np.testing.assert_allclose(batch.state[:, i], single.state[:, 0], atol=1e-8)
+
+
+def test_forward_cg_needs_more_nose_up_tailplane():
+    fwd = trim(70.0, 0.0, xcg=0.15)
+    aft = trim(70.0, 0.0, xcg=0.31)
+    assert fwd.controls[1, 0] < aft.controls[1, 0]
+
+
+def test_stall_speed_is_where_clmax_is_needed():
+    vs = stall_speed(120000.0)
+    assert 0.5 * P.RHO * vs**2 * P.S_WING * P.CL_MAX == pytest.approx(120000.0 * P.G)
+
+
+# --- bad input -------------------------------------------------------------
+
+def test_below_stall_speed_names_the_lift_limit():
+    with pytest.raises(TrimInfeasibleError, match=r"lift limit: VA 40.0 m/s needs CL 4.62 > CLmax 2.75") as err:
+        trim(40.0, 0.0)
+    assert err.value.limits == ("CLmax",)
+
+
+def test_steep_climb_names_the_thrust_limit():
+    with pytest.raises(TrimInfeasibleError, match=r"thrust limit: needs TH1 .* > max 10.0 deg") as err:
+        trim(70.0, 20.0 * DEG)
+    assert "TH1 max" in err.value.limits
+
+
+def test_steep_descent_names_the_idle_limit():
+    with pytest.raises(TrimInfeasibleError, match=r"idle thrust limit: needs TH1 .* < min 0.5 deg"):
+        trim(80.0, -10.0 * DEG)
+
+
+def test_slow_engine_out_names_the_rudder_limit():
+    with pytest.raises(TrimInfeasibleError, match=r"dR limit: needs dR -4\d\.\d\d deg < min -30.0 deg"):
+        trim(55.0, 0.0, failed_engine=1)
+
+
+def test_wind_stronger_than_airspeed():
+    with pytest.raises(TrimInfeasibleError, match=r"wind 30.0 m/s is too strong for VA 20.0 m/s"):
+        trim(20.0, 0.0, wind_e=(-30.0, 0.0, 0.0))
+
+
+def test_negative_mass_is_rejected():
+    with pytest.raises(ParameterError, match=r"mass of aircraft 0 is -5 kg: it must be positive"):
+        trim(70.0, 0.0, mass=-5.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"xcg": 0.40}, r"xcg of aircraft 0 is 0.400 c, outside table 2.1's range 0.150 to 0.310 c"),
+        ({"ycg": -0.05}, r"ycg of aircraft 0 is -0.050 c, outside table 2.1's range -0.030 to 0.030 c"),
+        ({"zcg": 0.3}, r"zcg of aircraft 0 is 0.300 c, outside table 2.1's range 0.000 to 0.210 c"),
+        ({"mass": 90000.0}, r"mass of aircraft 0 is 90000 kg, outside table 2.1's range 100000 to 150000 kg"),
+    ],
+)
+def test_out_of_range_parameters_are_rejected(kwargs, message):
+    with pytest.raises(ParameterError, match=message):
+        trim(70.0, 0.0, **kwargs)
+
+
+def test_bad_request_values():
+    with pytest.raises(ParameterError, match="VA must be a positive airspeed"):
+        trim(-70.0, 0.0)
+    with pytest.raises(ParameterError, match="gamma must be finite"):
+        trim(70.0, np.nan)
+    with pytest.raises(ParameterError, match="failed_engine must be 0 \\(none\\), 1 or 2"):
+        trim(70.0, 0.0, failed_engine=3)
+    with pytest.raises(ParameterError, match="lateral: expected one of"):
+        trim(70.0, 0.0, lateral="zero_yaw")
