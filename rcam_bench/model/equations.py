@@ -97,27 +97,32 @@ def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None)
     the integrator calls every stage."""
     p, q, r, phi, theta, psi, u_b, v_b, w_b = x[:9]
     dA, dT, dR, TH1, TH2 = controls
-    wx_e, wy_e, wz_e, wx_b, wy_b, wz_b = wind
+    v_body = x[6:9]
     ac = aircraft
+    shape = v_body.shape[1:]
 
-    # Rotation FV -> FB (eq. 2.14), written out element by element.
+    # Rotation FV -> FB (eq. 2.14), element by element into one (3, 3, n)
+    # array so that the rotations below are single einsum calls.
     euler = x[3:6]
     cph, cth, cps = np.cos(euler)
     sph, sth, sps = np.sin(euler)
-    r11, r12, r13 = cth * cps, cth * sps, -sth
+    R = np.empty((3, 3) + shape)
     sph_sth, cph_sth = sph * sth, cph * sth
-    r21 = sph_sth * cps - cph * sps
-    r22 = sph_sth * sps + cph * cps
-    r23 = sph * cth
-    r31 = cph_sth * cps + sph * sps
-    r32 = cph_sth * sps - sph * cps
-    r33 = cph * cth
+    np.multiply(cth, cps, out=R[0, 0])
+    np.multiply(cth, sps, out=R[0, 1])
+    np.negative(sth, out=R[0, 2])
+    R[1, 0] = sph_sth * cps - cph * sps
+    R[1, 1] = sph_sth * sps + cph * cps
+    np.multiply(sph, cth, out=R[1, 2])
+    R[2, 0] = cph_sth * cps + sph * sps
+    R[2, 1] = cph_sth * sps - sph * cps
+    np.multiply(cph, cth, out=R[2, 2])
 
     # Airspeed in FB: inertial velocity minus wind (eq. 2.26, NOTES.md).
-    ua = u_b - (r11 * wx_e + r12 * wy_e + r13 * wz_e) - wx_b
-    va = v_b - (r21 * wx_e + r22 * wy_e + r23 * wz_e) - wy_b
-    wa = w_b - (r31 * wx_e + r32 * wy_e + r33 * wz_e) - wz_b
-    VA = np.sqrt(ua * ua + va * va + wa * wa)
+    v_air = v_body - np.einsum("ij...,j...->i...", R, wind[:3]) - wind[3:]
+    ua, va, wa = v_air
+    uw2 = ua * ua + wa * wa
+    VA = np.sqrt(uw2 + va * va)
     inv_va = 1.0 / VA
     alpha = np.arctan2(wa, ua)
     beta = np.arcsin(va * inv_va)
@@ -131,7 +136,7 @@ def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None)
     CY = P.CY_BETA * beta + P.CY_DR * dR
 
     # Forces: stability axes [-D, Y, -L] rotated to FB by alpha (eq. 2.13).
-    inv_uw = 1.0 / np.sqrt(ua * ua + wa * wa)
+    inv_uw = 1.0 / np.sqrt(uw2)
     ca = ua * inv_uw
     sa = wa * inv_uw
     fx_a = qbar_s * (CL * sa - CD * ca)
@@ -155,12 +160,14 @@ def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None)
     M = qbar_sc * Cm + z_cg * fx_a - ax * fz_a + (z_cg - P.Z_ENGINE) * thrust
     N = qbar_sc * Cn + ax * fy_a + y_cg * fx_total + _YAW_PER_RAD * (TH1 - TH2)
 
-    xdot = np.empty((N_STATES,) + VA.shape) if out is None else out
-    # Force equations (eq. 2.16-2.18).
+    xdot = np.empty((N_STATES,) + shape) if out is None else out
+    # Force equations (eqs. 2.16-2.18): forces over mass, gravity (the
+    # third column of R_BV times g), minus omega x V_B.
     inv_m = 1.0 / ac.mass
-    xdot[6] = fx_total * inv_m - P.G * sth - (q * w_b - r * v_b)
-    xdot[7] = fy_a * inv_m + P.G * r23 - (r * u_b - p * w_b)
-    xdot[8] = fz_a * inv_m + P.G * r33 - (p * v_b - q * u_b)
+    xdot[6] = fx_total * inv_m - (q * w_b - r * v_b)
+    xdot[7] = fy_a * inv_m - (r * u_b - p * w_b)
+    xdot[8] = fz_a * inv_m - (p * v_b - q * u_b)
+    xdot[6:9] += P.G * R[:, 2]
 
     # Moment equations (eq. 2.19), tensor [[Ix,0,-Ixz],[0,Iy,0],[-Ixz,0,Iz]].
     Ix, Iy, Iz, Ixz = ac.Ix, ac.Iy, ac.Iz, ac.Ixz
@@ -180,16 +187,15 @@ def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None)
     xdot[4] = cph * q - sph * r
     xdot[5] = sq_cr / cth
 
-    # Position in FE (eq. 2.22): R_VB = R_BV^T.
-    xdot[9] = uV = r11 * u_b + r21 * v_b + r31 * w_b
-    xdot[10] = vV = r12 * u_b + r22 * v_b + r32 * w_b
-    xdot[11] = wV = r13 * u_b + r23 * v_b + r33 * w_b
+    # Position in FE (eq. 2.22): R_VB V_B with R_VB = R_BV^T.
+    np.einsum("ji...,j...->i...", R, v_body, out=xdot[9:12])
     if not outputs:
         return xdot
 
+    uV, vV, wV = xdot[9:12]
     V = np.sqrt(u_b * u_b + v_b * v_b + w_b * w_b)
     mg = ac.mass * P.G
-    y = np.empty((N_OUTPUTS,) + VA.shape)
+    y = np.empty((N_OUTPUTS,) + shape)
     y[0], y[1], y[2], y[3], y[4] = q, fx_total / mg, -fz_a / mg, wV, x[11]
     y[5], y[6], y[7], y[8], y[9], y[10] = VA, V, beta, p, r, phi
     y[11], y[12], y[13], y[14] = uV, vV, x[10], np.arctan2(vV, uV)

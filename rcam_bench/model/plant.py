@@ -34,7 +34,15 @@ WindSource = Callable[[float, np.ndarray], np.ndarray]
 """``wind(t, X) -> array (6, n)`` of wind inputs for plant state X (17, n)."""
 
 
-def actuator_rates(pos, cmd, failed=None):
+def rate_bounds(pos):
+    """Rate bounds (lo, hi) of the limited integrator at positions ``pos`` (5, n):
+    the rate limits, closed to zero on the side of a position limit reached."""
+    lo = np.where(pos > _POS_MIN, -_RATE, 0.0)
+    hi = np.where(pos < _POS_MAX, _RATE, 0.0)
+    return lo, hi
+
+
+def actuator_rates(pos, cmd, failed=None, bounds=None):
     """Rates of the actuator and engine positions (figures B.4, B.5).
 
     Parameters
@@ -43,6 +51,8 @@ def actuator_rates(pos, cmd, failed=None):
     cmd: commanded positions (trim + increment), shape (5, n). [rad]
     failed: engine-failure flags, bool array of shape (2, n) for engines
         1 and 2, or None.
+    bounds: :func:`rate_bounds` to use instead of those at ``pos`` (the
+        integrator takes them once per step, at the step's start).
 
     Returns
     -------
@@ -54,8 +64,7 @@ def actuator_rates(pos, cmd, failed=None):
         decay = (P.ENGINE_FAILURE_THROTTLE - pos[_ENGINE_ROWS]) * (1.0 / P.ENGINE_FAILURE_TAU)
         rate[_ENGINE_ROWS] = np.where(failed, decay, rate[_ENGINE_ROWS])
     # Rate limiter, then the limited integrator: no rate out of a limit.
-    lo = np.where(pos > _POS_MIN, -_RATE, 0.0)
-    hi = np.where(pos < _POS_MAX, _RATE, 0.0)
+    lo, hi = rate_bounds(pos) if bounds is None else bounds
     return np.clip(rate, lo, hi, out=rate)
 
 
@@ -64,7 +73,7 @@ def clip_positions(pos):
     return np.clip(pos, _POS_MIN, _POS_MAX)
 
 
-def plant_derivatives(X, cmd, wind, aircraft, failed=None):
+def plant_derivatives(X, cmd, wind, aircraft, failed=None, bounds=None):
     """Derivative of the plant state.
 
     Parameters
@@ -74,6 +83,7 @@ def plant_derivatives(X, cmd, wind, aircraft, failed=None):
     wind: wind inputs, shape (6, n) (``signals.WINDS``). [m/s]
     aircraft: the batch's :class:`~rcam_bench.model.parameters.Aircraft`.
     failed: engine-failure flags, shape (2, n), or None.
+    bounds: actuator rate bounds, see :func:`actuator_rates`.
 
     Returns
     -------
@@ -82,7 +92,7 @@ def plant_derivatives(X, cmd, wind, aircraft, failed=None):
     pos = X[N_AC:]
     out = np.empty_like(X)
     evaluate_split(X[:N_AC], clip_positions(pos), wind, aircraft, out=out[:N_AC])
-    out[N_AC:] = actuator_rates(pos, cmd, failed)
+    out[N_AC:] = actuator_rates(pos, cmd, failed, bounds)
     return out
 
 
@@ -91,24 +101,32 @@ def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None):
 
     Commands and failure flags are held over the step (zero-order hold);
     ``wind`` is either an array (6, n), held, or a :data:`WindSource`
-    evaluated at each stage. Positions are clipped to their limits after
-    the step (the limited integrator of figure B.4).
+    evaluated at each stage. The limited integrator of figure B.4 works at
+    the step: a position that starts the step on a limit gets no rate out
+    of it in any stage, and positions are clipped to their limits after
+    the step.
     """
     w = wind if callable(wind) else (lambda t, X: wind)
     h2 = 0.5 * dt
-    k = plant_derivatives(X, cmd, w(t, X), aircraft, failed)
-    acc = k.copy()
-    Xs = X + h2 * k
-    k = plant_derivatives(Xs, cmd, w(t + h2, Xs), aircraft, failed)
-    acc += 2.0 * k
-    Xs = X + h2 * k
-    k = plant_derivatives(Xs, cmd, w(t + h2, Xs), aircraft, failed)
-    acc += 2.0 * k
-    Xs = X + dt * k
-    acc += plant_derivatives(Xs, cmd, w(t + dt, Xs), aircraft, failed)
-    Xn = X + (dt / 6.0) * acc
-    np.clip(Xn[N_AC:], _POS_MIN, _POS_MAX, out=Xn[N_AC:])
-    return Xn
+    bounds = rate_bounds(X[N_AC:])
+    k1 = plant_derivatives(X, cmd, w(t, X), aircraft, failed, bounds)
+    Xs = X + h2 * k1
+    k2 = plant_derivatives(Xs, cmd, w(t + h2, Xs), aircraft, failed, bounds)
+    np.multiply(k2, h2, out=Xs)
+    Xs += X
+    k3 = plant_derivatives(Xs, cmd, w(t + h2, Xs), aircraft, failed, bounds)
+    np.multiply(k3, dt, out=Xs)
+    Xs += X
+    k4 = plant_derivatives(Xs, cmd, w(t + dt, Xs), aircraft, failed, bounds)
+    # X + dt/6 (k1 + 2 k2 + 2 k3 + k4), in place on the stage arrays.
+    k2 += k3
+    k2 *= 2.0
+    k1 += k4
+    k1 += k2
+    k1 *= dt / 6.0
+    k1 += X
+    np.clip(k1[N_AC:], _POS_MIN, _POS_MAX, out=k1[N_AC:])
+    return k1
 
 
 @dataclass
@@ -226,8 +244,9 @@ def simulate(
     t_rec = np.empty(k)
     states = np.empty((k, X.shape[0], n))
     commands = np.empty((k, len(CONTROLS), n))
-    winds = np.empty((k, len(WINDS), n))
-    failed_rec = np.zeros((k, 2, n), dtype=bool)
+    # A held wind or no failure is recorded once, as a broadcast view.
+    winds = np.empty((k, len(WINDS), n)) if callable(wind) else np.broadcast_to(wind, (k, len(WINDS), n))
+    failed_rec = np.empty((k, 2, n), dtype=bool) if fail_t is not None else np.broadcast_to(False, (k, 2, n))
     j = 0
     for i in range(steps + 1):
         t = i * dt
@@ -237,7 +256,8 @@ def simulate(
             t_rec[j] = t
             states[j] = X
             commands[j] = cmd
-            winds[j] = wind(t, X) if callable(wind) else wind
+            if callable(wind):
+                winds[j] = wind(t, X)
             if failed is not None:
                 failed_rec[j] = failed
             j += 1

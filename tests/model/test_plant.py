@@ -90,8 +90,9 @@ def test_vectorised_contract_of_the_equations():
     xdot, y = evaluate(x, u, point.aircraft, outputs=True)
     for i in range(6):
         xi, yi = evaluate(x[:, [i]], u[:, [i]], point.aircraft.take(i), outputs=True)
-        np.testing.assert_array_equal(xdot[:, i], xi[:, 0])
-        np.testing.assert_array_equal(y[:, i], yi[:, 0])
+        # Equal to round-off (einsum may sum in another order for other sizes).
+        np.testing.assert_allclose(xdot[:, i], xi[:, 0], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(y[:, i], yi[:, 0], rtol=1e-13, atol=1e-15)
 
 
 def test_rk4_matches_solve_ivp(nominal):
