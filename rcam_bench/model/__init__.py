@@ -8,7 +8,22 @@ from rcam_bench.model.signals import CONTROLS, INPUTS, MEASURED_OUTPUTS, OUTPUTS
 from rcam_bench.model.trim import TrimResult, stall_speed, trim
 
 __all__ = [
-    "Aircraft", "CONTROLS", "INPUTS", "LinearModel", "MEASURED_OUTPUTS", "Mode", "OUTPUTS",
-    "OpenLoopResult", "STATES", "TrimResult", "WINDS", "derivatives", "evaluate", "linearize",
-    "outputs", "simulate", "stall_speed", "trim",
+    "CONTROLS",
+    "INPUTS",
+    "MEASURED_OUTPUTS",
+    "OUTPUTS",
+    "STATES",
+    "WINDS",
+    "Aircraft",
+    "LinearModel",
+    "Mode",
+    "OpenLoopResult",
+    "TrimResult",
+    "derivatives",
+    "evaluate",
+    "linearize",
+    "outputs",
+    "simulate",
+    "stall_speed",
+    "trim",
 ]

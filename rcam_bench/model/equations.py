@@ -70,6 +70,43 @@ def _lift_drag(alpha):
     return np.where(stalled, cubic, linear), CD
 
 
+def rotation_body_from_vertical(cph, sph, cth, sth, cps, sps):
+    """R_BV of eq. 2.14 from the cosines and sines of phi, theta, psi
+    (arrays of shape (n,)), as one array of shape (3, 3, n)."""
+    R = np.empty((3, 3) + np.shape(cph))
+    sph_sth, cph_sth = sph * sth, cph * sth
+    np.multiply(cth, cps, out=R[0, 0])
+    np.multiply(cth, sps, out=R[0, 1])
+    np.negative(sth, out=R[0, 2])
+    R[1, 0] = sph_sth * cps - cph * sps
+    R[1, 1] = sph_sth * sps + cph * cps
+    np.multiply(sph, cth, out=R[1, 2])
+    R[2, 0] = cph_sth * cps + sph * sps
+    R[2, 1] = cph_sth * sps - sph * cps
+    np.multiply(cph, cth, out=R[2, 2])
+    return R
+
+
+def air_velocity_body(v_body, R, wind):
+    """Airspeed vector in FB: inertial velocity minus wind (eq. 2.26, NOTES.md).
+
+    Parameters
+    ----------
+    v_body: inertial velocity in FB, shape (3, n). [m/s]
+    R: R_BV, shape (3, 3, n).
+    wind: [W_E, W_B], shape (6, n). [m/s]
+    """
+    return v_body - np.einsum("ij...,j...->i...", R, wind[:3]) - wind[3:]
+
+
+def airspeed(x, wind):
+    """Airspeed VA of aircraft states x (12, n) in wind (6, n), shape (n,). [m/s]"""
+    euler = x[3:6]
+    c, s = np.cos(euler), np.sin(euler)
+    v = air_velocity_body(x[6:9], rotation_body_from_vertical(c[0], s[0], c[1], s[1], c[2], s[2]), wind)
+    return np.sqrt(np.einsum("i...,i...->...", v, v))
+
+
 def evaluate(x, u, aircraft, outputs: bool = False):
     """State derivatives (and outputs) of the RCAM for a batch of aircraft.
 
@@ -101,25 +138,11 @@ def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None)
     ac = aircraft
     shape = v_body.shape[1:]
 
-    # Rotation FV -> FB (eq. 2.14), element by element into one (3, 3, n)
-    # array so that the rotations below are single einsum calls.
     euler = x[3:6]
     cph, cth, cps = np.cos(euler)
     sph, sth, sps = np.sin(euler)
-    R = np.empty((3, 3) + shape)
-    sph_sth, cph_sth = sph * sth, cph * sth
-    np.multiply(cth, cps, out=R[0, 0])
-    np.multiply(cth, sps, out=R[0, 1])
-    np.negative(sth, out=R[0, 2])
-    R[1, 0] = sph_sth * cps - cph * sps
-    R[1, 1] = sph_sth * sps + cph * cps
-    np.multiply(sph, cth, out=R[1, 2])
-    R[2, 0] = cph_sth * cps + sph * sps
-    R[2, 1] = cph_sth * sps - sph * cps
-    np.multiply(cph, cth, out=R[2, 2])
-
-    # Airspeed in FB: inertial velocity minus wind (eq. 2.26, NOTES.md).
-    v_air = v_body - np.einsum("ij...,j...->i...", R, wind[:3]) - wind[3:]
+    R = rotation_body_from_vertical(cph, sph, cth, sth, cps, sps)
+    v_air = air_velocity_body(v_body, R, wind)
     ua, va, wa = v_air
     uw2 = ua * ua + wa * wa
     VA = np.sqrt(uw2 + va * va)

@@ -213,8 +213,11 @@ def simulate(
     increments: None (hold trim), an array of shape (5, n) held throughout,
         an array of shape (steps, 5, n), one per step, or a callable
         ``increments(t) -> (5, n)``. [rad]
-    wind: None (calm), an array of shape (6, n) held throughout, or a
-        :data:`WindSource`. [m/s]
+    wind: None (calm), an array of shape (6, n) held throughout, a
+        :data:`WindSource` evaluated at every RK4 stage, or an environment
+        (an object with ``wind(t, X)`` and ``advance(t, dt, X)``, such as
+        :class:`rcam_bench.environment.Environment`) sampled once per step
+        and held over it. [m/s]
     engine_failure_time: None or array of shape (2, n): time at which
         engine 1 / 2 of each aircraft fails (``inf`` for never). [s]
     record_every: record every this many steps.
@@ -232,7 +235,8 @@ def simulate(
         raise StateError(f"dt must be a positive step in seconds, received {dt}")
     steps = round(t_final / dt)
     wind = np.zeros((len(WINDS), n)) if wind is None else wind
-    if not callable(wind):
+    environment = wind if hasattr(wind, "advance") else None
+    if environment is None and not callable(wind):
         wind = np.broadcast_to(np.asarray(wind, dtype=float), (len(WINDS), n))
         check_finite("wind", wind, WINDS)
     fail_t = None
@@ -245,25 +249,30 @@ def simulate(
     states = np.empty((k, X.shape[0], n))
     commands = np.empty((k, len(CONTROLS), n))
     # A held wind or no failure is recorded once, as a broadcast view.
-    winds = np.empty((k, len(WINDS), n)) if callable(wind) else np.broadcast_to(wind, (k, len(WINDS), n))
+    varying = environment is not None or callable(wind)
+    winds = np.empty((k, len(WINDS), n)) if varying else np.broadcast_to(wind, (k, len(WINDS), n))
     failed_rec = np.empty((k, 2, n), dtype=bool) if fail_t is not None else np.broadcast_to(False, (k, 2, n))
     j = 0
     for i in range(steps + 1):
         t = i * dt
         cmd = trim + get_increment(i, t)
         failed = None if fail_t is None else (t >= fail_t)
+        w = environment.wind(t, X) if environment is not None else wind
         if i % record_every == 0:
             t_rec[j] = t
             states[j] = X
             commands[j] = cmd
-            if callable(wind):
-                winds[j] = wind(t, X)
+            if varying:
+                winds[j] = w if environment is not None else wind(t, X)
             if failed is not None:
                 failed_rec[j] = failed
             j += 1
         if i == steps:
             break
-        X = rk4_step(X, t, dt, cmd, wind, aircraft, failed)
+        X_next = rk4_step(X, t, dt, cmd, w, aircraft, failed)
+        if environment is not None:
+            environment.advance(t, dt, X)
+        X = X_next
     return OpenLoopResult(
         t=t_rec[:j],
         states=states[:j],

@@ -28,7 +28,7 @@ import scipy.sparse
 
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import evaluate
+from rcam_bench.model.equations import evaluate, rotation_body_from_vertical
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
 LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
@@ -210,7 +210,7 @@ def trim(
         z = _solve(z, args[:6] + ("zero_sideslip", aircraft))
     z = _solve(z, args)
     res = np.abs(_residual(z, *args)).max(axis=0)
-    state, controls = _state_and_controls(z, *args)
+    state, controls = _state_and_controls(z, *args)[:2]
     state[9], state[10], state[11] = c["x_e"], c["y_e"], -c["altitude"]
     _check_limits(z, controls, res, c, failed, lateral)
     wind6 = np.concatenate((wind, np.zeros((3, n))))
@@ -308,7 +308,7 @@ def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral,
     cph, sph, cth, sth = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
     cps, sps = np.cos(psi), np.sin(psi)
     va_b = VA * np.stack((np.cos(alpha) * np.cos(beta), np.sin(beta), np.sin(alpha) * np.cos(beta)))
-    R = _r_bv(cph, sph, cth, sth, cps, sps)
+    R = rotation_body_from_vertical(cph, sph, cth, sth, cps, sps)
     w_b = np.einsum("ijn,jn->in", R, wind)
     state = np.zeros((len(STATES), n))
     state[0:3] = turn_rate * np.stack((-sth, sph * cth, cph * cth))
@@ -316,32 +316,18 @@ def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral,
     state[6:9] = va_b + w_b
     idle = np.full(n, P.ENGINE_FAILURE_THROTTLE)
     controls = np.stack((dA, dT, dR, np.where(failed == 1, idle, th), np.where(failed == 2, idle, th)))
-    return state, controls
-
-
-def _r_bv(cph, sph, cth, sth, cps, sps):
-    """Rotation FV -> FB (eq. 2.14), shape (3, 3, n)."""
-    return np.array(
-        [
-            [cth * cps, cth * sps, -sth],
-            [sph * sth * cps - cph * sps, sph * sth * sps + cph * cps, sph * cth],
-            [cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth],
-        ]
-    )
+    return state, controls, R, va_b, w_b
 
 
 def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft):
-    state, controls = _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft)
+    state, controls, R, va_b, wb = _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft)
     n = VA.size
     u = np.concatenate((controls, wind, np.zeros((3, n))))
     xdot = evaluate(state, u, aircraft)
     p, q, r = state[0:3]
-    phi, theta, psi = z[2], z[3], z[4]
-    R = _r_bv(np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi))
-    wb = np.einsum("ijn,jn->in", R, wind)
     # Air-relative acceleration in FB: d(va_B)/dt = dV_B/dt + omega x (R_BV W_E).
     acc = xdot[6:9] + np.stack((q * wb[2] - r * wb[1], r * wb[0] - p * wb[2], p * wb[1] - q * wb[0]))
-    va_e = np.einsum("jin,jn->in", R, state[6:9] - wb)
+    va_e = np.einsum("jin,jn->in", R, va_b)
     res = np.empty((_NZ, n))
     res[0:3] = xdot[0:3] * 10.0
     res[3:6] = acc
