@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from rcam_bench.model.parameters import DEG
-from rcam_bench.model.plant import simulate
+from rcam_bench.evaluation.simulator import simulate
 from rcam_bench.model.trim import trim
 
 

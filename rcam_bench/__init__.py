@@ -10,11 +10,12 @@ The library API the CLI wraps::
 
 from importlib.metadata import PackageNotFoundError, version
 
-from rcam_bench.model import Aircraft, LinearModel, TrimResult, linearize, simulate, trim
+from rcam_bench.evaluation.simulator import FlightRecord, fly, simulate
+from rcam_bench.model import Aircraft, LinearModel, TrimResult, linearize, trim
 
 try:
     __version__ = version("rcam-bench")
 except PackageNotFoundError:  # running from a source tree
     __version__ = "0+unknown"
 
-__all__ = ["Aircraft", "LinearModel", "TrimResult", "__version__", "linearize", "simulate", "trim"]
+__all__ = ["Aircraft", "FlightRecord", "LinearModel", "TrimResult", "__version__", "fly", "linearize", "simulate", "trim"]

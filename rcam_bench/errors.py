@@ -30,3 +30,32 @@ class TrimInfeasibleError(RcamBenchError):
     def __init__(self, message: str, limits: tuple[str, ...] = ()):
         super().__init__(message)
         self.limits = tuple(limits)
+
+
+class PluginLoadError(RcamBenchError):
+    """A controller plugin could not be found, imported or built."""
+
+
+class ControllerError(RcamBenchError):
+    """A controller failed during a flight: it raised, hung or broke the contract.
+
+    Attributes
+    ----------
+    phase: "construct", "reset" or "step".
+    t: simulation time of the failing call (None outside step). [s]
+    detail: the plugin's traceback or the violated rule, for the record.
+    """
+
+    def __init__(self, message: str, phase: str, t: float | None = None, detail: str = ""):
+        super().__init__(message)
+        self.phase = phase
+        self.t = t
+        self.detail = detail
+
+
+class InvalidControllerOutput(ControllerError):
+    """step returned something other than a finite float array of shape (5, n)."""
+
+
+class ControllerTimeout(ControllerError):
+    """A controller call exceeded its time limit."""

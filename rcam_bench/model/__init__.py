@@ -3,7 +3,6 @@
 from rcam_bench.model.equations import derivatives, evaluate, outputs
 from rcam_bench.model.linearize import LinearModel, Mode, linearize
 from rcam_bench.model.parameters import Aircraft
-from rcam_bench.model.plant import OpenLoopResult, simulate
 from rcam_bench.model.signals import CONTROLS, INPUTS, MEASURED_OUTPUTS, OUTPUTS, STATES, WINDS
 from rcam_bench.model.trim import TrimResult, stall_speed, trim
 
@@ -17,13 +16,11 @@ __all__ = [
     "Aircraft",
     "LinearModel",
     "Mode",
-    "OpenLoopResult",
     "TrimResult",
     "derivatives",
     "evaluate",
     "linearize",
     "outputs",
-    "simulate",
     "stall_speed",
     "trim",
 ]

@@ -11,8 +11,6 @@ its lag and decays as 1/(3.3 s + 1) towards 0.5 deg (eq. 2.54).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from rcam_bench.errors import StateError
@@ -96,7 +94,7 @@ def plant_derivatives(X, cmd, wind, aircraft, failed=None, bounds=None):
     return out
 
 
-def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None):
+def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None, k1_aircraft=None):
     """One classical fourth-order Runge-Kutta step of the plant.
 
     Commands and failure flags are held over the step (zero-order hold);
@@ -104,12 +102,18 @@ def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None):
     evaluated at each stage. The limited integrator of figure B.4 works at
     the step: a position that starts the step on a limit gets no rate out
     of it in any stage, and positions are clipped to their limits after
-    the step.
+    the step. ``k1_aircraft`` is the aircraft part of the first stage when
+    the caller has already evaluated it (with the same wind).
     """
     w = wind if callable(wind) else (lambda t, X: wind)
     h2 = 0.5 * dt
     bounds = rate_bounds(X[N_AC:])
-    k1 = plant_derivatives(X, cmd, w(t, X), aircraft, failed, bounds)
+    if k1_aircraft is None:
+        k1 = plant_derivatives(X, cmd, w(t, X), aircraft, failed, bounds)
+    else:
+        k1 = np.empty_like(X)
+        k1[:N_AC] = k1_aircraft
+        k1[N_AC:] = actuator_rates(X[N_AC:], cmd, failed, bounds)
     Xs = X + h2 * k1
     k2 = plant_derivatives(Xs, cmd, w(t + h2, Xs), aircraft, failed, bounds)
     np.multiply(k2, h2, out=Xs)
@@ -129,55 +133,6 @@ def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None):
     return k1
 
 
-@dataclass
-class OpenLoopResult:
-    """Time histories of an open-loop simulation.
-
-    Attributes
-    ----------
-    t: times, shape (k,). [s]
-    states: plant states, shape (k, 17, n) (``PLANT_STATES``).
-    commands: commanded positions (trim + increment), shape (k, 5, n). [rad]
-    winds: wind inputs, shape (k, 6, n). [m/s]
-    aircraft: the batch's parameters.
-    failed: engine-failure flags, shape (k, 2, n).
-    outputs: outputs of table 2.6, shape (k, 21, n) (computed on first use,
-        in one vectorised call over all recorded times).
-    """
-
-    t: np.ndarray
-    states: np.ndarray
-    commands: np.ndarray
-    winds: np.ndarray
-    aircraft: P.Aircraft
-    failed: np.ndarray
-    _outputs: np.ndarray | None = field(default=None, repr=False)
-
-    @property
-    def outputs(self) -> np.ndarray:
-        """Outputs of table 2.6, shape (k, 21, n), computed on first use."""
-        if self._outputs is None:
-            self._outputs = batch_outputs(self.states, self.winds, self.aircraft)
-        return self._outputs
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        """One channel by name, shape (k, n): a plant state, an output
-        (``signals.OUTPUTS``), a command (``"dA_cmd"``...) or a wind."""
-        if name in OUTPUTS:
-            return self.outputs[:, OUTPUTS.index(name)]
-        if name in PLANT_STATES:
-            return self.states[:, PLANT_STATES.index(name)]
-        if name.endswith("_cmd") and name[:-4] in CONTROLS:
-            return self.commands[:, CONTROLS.index(name[:-4])]
-        if name in WINDS:
-            return self.winds[:, WINDS.index(name)]
-        raise KeyError(f"unknown channel {name!r}; channels are {OUTPUTS + PLANT_STATES + WINDS}")
-
-    @property
-    def n(self) -> int:
-        return self.states.shape[2]
-
-
 def initial_plant_state(state, controls):
     """Plant state (17, n) from aircraft states (12, n) and actuator positions (5, n)."""
     state = np.asarray(state, dtype=float)
@@ -187,100 +142,6 @@ def initial_plant_state(state, controls):
     if state.shape[1] != controls.shape[1]:
         raise StateError(f"initial state has {state.shape[1]} aircraft but controls have {controls.shape[1]}")
     return np.concatenate((state, clip_positions(controls)))
-
-
-def simulate(
-    state,
-    controls,
-    aircraft: P.Aircraft,
-    t_final: float,
-    dt: float = 0.01,
-    increments=None,
-    wind=None,
-    engine_failure_time=None,
-    record_every: int = 1,
-) -> OpenLoopResult:
-    """Fly a batch open loop with given command histories.
-
-    Parameters
-    ----------
-    state: initial aircraft states, shape (12, n).
-    controls: trim controls, shape (5, n); the commands are these plus the
-        increments, and the actuators start here. [rad]
-    aircraft: parameters of the n aircraft.
-    t_final: duration. [s]
-    dt: RK4 step. [s]
-    increments: None (hold trim), an array of shape (5, n) held throughout,
-        an array of shape (steps, 5, n), one per step, or a callable
-        ``increments(t) -> (5, n)``. [rad]
-    wind: None (calm), an array of shape (6, n) held throughout, a
-        :data:`WindSource` evaluated at every RK4 stage, or an environment
-        (an object with ``wind(t, X)`` and ``advance(t, dt, X)``, such as
-        :class:`rcam_bench.environment.Environment`) sampled once per step
-        and held over it. [m/s]
-    engine_failure_time: None or array of shape (2, n): time at which
-        engine 1 / 2 of each aircraft fails (``inf`` for never). [s]
-    record_every: record every this many steps.
-
-    Returns
-    -------
-    :class:`OpenLoopResult`.
-    """
-    X = initial_plant_state(state, controls)
-    trim = X[N_AC:].copy()
-    n = X.shape[1]
-    if aircraft.n not in (1, n):
-        raise StateError(f"aircraft: expected parameters for {n} aircraft, received {aircraft.n}")
-    if not (dt > 0 and np.isfinite(dt)):
-        raise StateError(f"dt must be a positive step in seconds, received {dt}")
-    steps = round(t_final / dt)
-    wind = np.zeros((len(WINDS), n)) if wind is None else wind
-    environment = wind if hasattr(wind, "advance") else None
-    if environment is None and not callable(wind):
-        wind = np.broadcast_to(np.asarray(wind, dtype=float), (len(WINDS), n))
-        check_finite("wind", wind, WINDS)
-    fail_t = None
-    if engine_failure_time is not None:
-        fail_t = np.broadcast_to(np.asarray(engine_failure_time, dtype=float), (2, n))
-    get_increment = _increment_source(increments, steps, n)
-
-    k = steps // record_every + 1
-    t_rec = np.empty(k)
-    states = np.empty((k, X.shape[0], n))
-    commands = np.empty((k, len(CONTROLS), n))
-    # A held wind or no failure is recorded once, as a broadcast view.
-    varying = environment is not None or callable(wind)
-    winds = np.empty((k, len(WINDS), n)) if varying else np.broadcast_to(wind, (k, len(WINDS), n))
-    failed_rec = np.empty((k, 2, n), dtype=bool) if fail_t is not None else np.broadcast_to(False, (k, 2, n))
-    j = 0
-    for i in range(steps + 1):
-        t = i * dt
-        cmd = trim + get_increment(i, t)
-        failed = None if fail_t is None else (t >= fail_t)
-        w = environment.wind(t, X) if environment is not None else wind
-        if i % record_every == 0:
-            t_rec[j] = t
-            states[j] = X
-            commands[j] = cmd
-            if varying:
-                winds[j] = w if environment is not None else wind(t, X)
-            if failed is not None:
-                failed_rec[j] = failed
-            j += 1
-        if i == steps:
-            break
-        X_next = rk4_step(X, t, dt, cmd, w, aircraft, failed)
-        if environment is not None:
-            environment.advance(t, dt, X)
-        X = X_next
-    return OpenLoopResult(
-        t=t_rec[:j],
-        states=states[:j],
-        commands=commands[:j],
-        winds=winds[:j],
-        aircraft=aircraft,
-        failed=failed_rec[:j],
-    )
 
 
 def batch_outputs(states, winds, aircraft):
@@ -301,30 +162,3 @@ def batch_outputs(states, winds, aircraft):
     ac = aircraft if aircraft.n == 1 else aircraft.take(np.tile(np.arange(n), k))
     y = evaluate(x, np.concatenate((pos, w)), ac, outputs=True)[1]
     return y.reshape(len(OUTPUTS), k, n).transpose(1, 0, 2)
-
-
-def _increment_source(increments, steps, n):
-    if increments is None:
-        zero = np.zeros((len(CONTROLS), n))
-        return lambda i, t: zero
-    if callable(increments):
-
-        def from_callable(i, t):
-            inc = np.asarray(increments(t), dtype=float)
-            if inc.shape != (len(CONTROLS), n):
-                raise StateError(f"increments({t:g}): expected shape (5, {n}), received {inc.shape}")
-            return inc
-
-        return from_callable
-    inc = np.asarray(increments, dtype=float)
-    if inc.shape == (len(CONTROLS), n):
-        check_finite("increments", inc, CONTROLS)
-        return lambda i, t: inc
-    if inc.shape == (steps + 1, len(CONTROLS), n) or inc.shape == (steps, len(CONTROLS), n):
-        if not np.all(np.isfinite(inc)):
-            raise StateError("increments: every value must be finite")
-        last = inc.shape[0] - 1
-        return lambda i, t: inc[min(i, last)]
-    raise StateError(
-        f"increments: expected shape (5, {n}) or ({steps}, 5, {n}) (one per step) or a callable, received {inc.shape}"
-    )

@@ -7,7 +7,7 @@ import pytest
 
 from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
 from rcam_bench.errors import ParameterError
-from rcam_bench.model.plant import simulate
+from rcam_bench.evaluation.simulator import simulate
 from rcam_bench.model.trim import trim
 
 CROSSWIND = np.array([-10.61, -10.61, 0.0])  # 15 m/s from 045

@@ -188,7 +188,7 @@ def test_longitudinal_and_lateral_decouple_at_symmetric_trim(nominal):
 def test_linear_model_predicts_small_nonlinear_response(nominal):
     """A 0.1 deg tailplane step: the linear model's pitch-rate response over
     the first 5 s matches the nonlinear plant to a few percent."""
-    from rcam_bench.model.plant import simulate
+    from rcam_bench.evaluation.simulator import simulate
 
     step = np.radians(0.1)
     inc = np.zeros((5, 1))

@@ -1,0 +1,212 @@
+"""The controller contract: what a controller sees and what it commands.
+
+A controller is any object with two methods (subclassing
+:class:`BaseController` is optional)::
+
+    class MyController:
+        name = "my-controller"      # optional
+        version = "1.0"             # optional
+        sample_time = 0.02          # optional, seconds (default 0.02, 50 Hz)
+
+        def reset(self, n, info):
+            ...                     # n aircraft; info: ControllerInfo
+
+        def step(self, t, measurements, references):
+            return increments       # numpy array of shape (5, n)
+
+Contract (evaluation.md section 4):
+
+1. ``reset(n, info)`` is called once before the flight. ``info`` is a
+   :class:`ControllerInfo`: the batch size, the sample time, the trim
+   controls of every aircraft, the channel names and the evaluation version.
+2. ``step(t, measurements, references)`` is called every ``sample_time``
+   seconds from t = 0, for the whole batch at once. ``measurements`` and
+   ``references`` are :class:`Channels`: ``measurements["VA"]`` is an array
+   of shape (n,); ``measurements.array`` is the (channels, n) array in the
+   order of :data:`MEASUREMENTS` (and :data:`REFERENCES`). Both are
+   read-only and valid only during the call: copy what you keep.
+3. It returns the increments of [dA, dT, dR, TH1, TH2] over each
+   aircraft's trim controls, in radians, as a float array of shape (5, n).
+   They are held until the next call (zero-order hold), pass any input
+   delay of the scenario, and go through the actuator and engine models
+   (lags, rate and position limits).
+4. Aircraft are independent: what the controller does for aircraft i must
+   depend only on aircraft i's inputs. The batch is an implementation
+   convenience, never a channel between aircraft.
+5. A non-finite increment ends that aircraft's flight (a failure); any
+   other malformed return value ends the run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from rcam_bench.model.signals import CONTROLS, MEASURED_OUTPUTS
+
+EVALUATION_VERSION = "rcam-bench-v1"
+"""Version of the evaluation definition that every result records."""
+
+MEASUREMENTS = MEASURED_OUTPUTS
+"""Measured outputs a controller sees, in order (table 2.6): q, nx, nz, wV,
+z, VA, V, beta, p, r, phi, uV, vV, y, chi. SI units, radians."""
+
+REFERENCES = ("VA_ref", "h_ref", "e_lat", "e_vert", "chi_ref", "gamma_ref", "chi_dot_ref", "gamma_dot_ref", "segment")
+"""References from the path point nearest each aircraft, in order:
+airspeed [m/s], altitude [m], lateral error (positive right of the path) [m],
+vertical error (positive above) [m], path course [rad], path flight-path
+angle [rad], their rates as feed-forward of the path's curvature at the
+current ground speed [rad/s], and the segment index (0, 1, ...) as a float."""
+
+INCREMENTS = CONTROLS
+"""Rows of the returned increments: dA, dT, dR, TH1, TH2. [rad]"""
+
+DEFAULT_SAMPLE_TIME = 0.02
+
+
+@dataclass(frozen=True)
+class ControllerInfo:
+    """What a controller is told at reset.
+
+    Attributes
+    ----------
+    n: number of aircraft in the batch.
+    sample_time: the controller's sample time. [s]
+    trim_controls: trim [dA, dT, dR, TH1, TH2] per aircraft, shape (5, n). [rad]
+    measurements: measurement channel names, in order.
+    references: reference channel names, in order.
+    increments: the rows of the increments to return.
+    evaluation_version: e.g. "rcam-bench-v1".
+    """
+
+    n: int
+    sample_time: float
+    trim_controls: np.ndarray
+    measurements: tuple[str, ...] = MEASUREMENTS
+    references: tuple[str, ...] = REFERENCES
+    increments: tuple[str, ...] = INCREMENTS
+    evaluation_version: str = EVALUATION_VERSION
+
+
+class Channels(Mapping):
+    """Named rows of a (channels, n) array; ``c["VA"]`` is a row of shape (n,).
+
+    ``c.array`` is the whole array, ``c.names`` its row names. Read-only.
+    """
+
+    __slots__ = ("_array", "_index", "names")
+
+    def __init__(self, names: tuple[str, ...], array: np.ndarray):
+        if array.shape[0] != len(names):
+            raise ValueError(f"expected {len(names)} rows, received {array.shape[0]}")
+        view = array.view()
+        view.setflags(write=False)
+        self._array = view
+        self.names = tuple(names)
+        self._index = {k: i for i, k in enumerate(names)}
+
+    @property
+    def array(self) -> np.ndarray:
+        return self._array
+
+    @property
+    def n(self) -> int:
+        return self._array.shape[1]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self._array[self._index[name]]
+        except KeyError:
+            import difflib
+
+            close = difflib.get_close_matches(name, self.names, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise KeyError(f"no channel {name!r}{hint} Channels are {list(self.names)}") from None
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __repr__(self) -> str:
+        return f"Channels({list(self.names)}, n={self.n})"
+
+    def take(self, i: int) -> dict[str, float]:
+        """Aircraft i's values as a plain dict of floats."""
+        return {k: float(self._array[j, i]) for j, k in enumerate(self.names)}
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The protocol every controller satisfies (see the module docstring)."""
+
+    def reset(self, n: int, info: ControllerInfo) -> None: ...
+
+    def step(self, t: float, measurements: Channels, references: Channels) -> np.ndarray: ...
+
+
+class BaseController:
+    """A documented starting point; subclassing it is optional.
+
+    Subclasses override :meth:`step` and usually :meth:`reset` (call
+    ``super().reset(n, info)`` to keep ``self.n`` and ``self.info``).
+    """
+
+    name: str = "unnamed"
+    version: str = "0"
+    sample_time: float = DEFAULT_SAMPLE_TIME
+
+    def reset(self, n: int, info: ControllerInfo) -> None:
+        """Start a flight of n aircraft."""
+        self.n = n
+        self.info = info
+
+    def step(self, t: float, measurements: Channels, references: Channels) -> np.ndarray:
+        """Increments over trim, shape (5, n). The base class holds trim."""
+        return np.zeros((len(INCREMENTS), measurements.n))
+
+
+class PerAircraft(BaseController):
+    """Adapter: a batch controller made of one scalar controller per aircraft.
+
+    ``factory()`` builds a controller for one aircraft with
+    ``reset(info)`` (info as for the batch, with n = 1 and trim_controls of
+    shape (5,)) and ``step(t, measurements, references) -> 5 increments``,
+    where measurements and references are plain dicts of floats. ::
+
+        class OneAircraft:
+            def reset(self, info): self.integral = 0.0
+            def step(self, t, m, r): return [-0.5 * m["phi"], 0, 0, 0, 0]
+
+        controller = PerAircraft(OneAircraft, name="wings-level")
+    """
+
+    def __init__(self, factory: Callable[[], Any], name: str | None = None, version: str | None = None,
+                 sample_time: float = DEFAULT_SAMPLE_TIME):
+        self._factory = factory
+        self.name = name or getattr(factory, "name", getattr(factory, "__name__", "per-aircraft"))
+        self.version = version or str(getattr(factory, "version", "0"))
+        self.sample_time = sample_time
+        self._units: list = []
+
+    def reset(self, n: int, info: ControllerInfo) -> None:
+        super().reset(n, info)
+        self._units = []
+        for i in range(n):
+            unit = self._factory()
+            unit.reset(ControllerInfo(
+                n=1, sample_time=info.sample_time, trim_controls=np.array(info.trim_controls[:, i]),
+                measurements=info.measurements, references=info.references, increments=info.increments,
+                evaluation_version=info.evaluation_version,
+            ))
+            self._units.append(unit)
+
+    def step(self, t: float, measurements: Channels, references: Channels) -> np.ndarray:
+        out = np.empty((len(INCREMENTS), measurements.n))
+        for i, unit in enumerate(self._units):
+            out[:, i] = np.asarray(unit.step(t, measurements.take(i), references.take(i)), dtype=float)
+        return out

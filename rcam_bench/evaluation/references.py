@@ -1,0 +1,78 @@
+"""Reference sources: what the simulator asks for the references a controller sees.
+
+A reference source has
+
+- ``names``: the reference channels, :data:`rcam_bench.controller.REFERENCES`;
+- ``reset(trim)``: called once with the batch's trim point;
+- ``__call__(t, outputs) -> array (9, n)``: the references for outputs
+  (21, n) of table 2.6 at time t;
+- optionally ``status(t, outputs, refs) -> (finished, failures)``:
+  ``finished`` a bool array (n,), ``failures`` a dict reason -> bool
+  array (n,) of aircraft to end as failed;
+- optionally ``engine_failures(t, outputs, refs) -> bool array (2, n)``:
+  engines to fail now (events by path progress).
+
+:class:`StraightLine` is the simplest: a straight path through each
+aircraft's trim position along its trim track and flight-path angle, with
+optional steps of airspeed, altitude or lateral offset at a given time
+(the standard manoeuvres of evaluation.md section 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rcam_bench.controller import REFERENCES
+from rcam_bench.model.signals import Y
+from rcam_bench.model.trim import TrimResult
+
+_R = {k: i for i, k in enumerate(REFERENCES)}
+
+
+class StraightLine:
+    """Straight-path references from each aircraft's trim point.
+
+    Parameters
+    ----------
+    VA_ref: airspeed reference, scalar or (n,); None for the trim airspeed. [m/s]
+    step_time: time of the reference steps. [s]
+    dVA, dh, dlateral: step sizes of airspeed [m/s], altitude [m] and the
+        path's lateral position (positive to the right) [m], scalars or (n,).
+    """
+
+    names = REFERENCES
+
+    def __init__(self, VA_ref=None, step_time: float = np.inf, dVA=0.0, dh=0.0, dlateral=0.0):
+        self.VA_ref = VA_ref
+        self.step_time = float(step_time)
+        self.dVA, self.dh, self.dlateral = dVA, dh, dlateral
+
+    def reset(self, trim: TrimResult) -> None:
+        y = trim.outputs
+        n = trim.n
+        self.origin = np.stack((y[Y["x"]], y[Y["y"]], -y[Y["z"]]))  # x north, y east, h up
+        self.course = y[Y["chi"]].copy()
+        self.gamma = y[Y["gamma"]].copy()
+        va = y[Y["VA"]] if self.VA_ref is None else self.VA_ref
+        self.va = np.broadcast_to(np.asarray(va, dtype=float), (n,)).copy()
+        self.steps = [np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for v in (self.dVA, self.dh, self.dlateral)]
+
+    def __call__(self, t: float, outputs: np.ndarray) -> np.ndarray:
+        n = outputs.shape[1]
+        stepped = t >= self.step_time
+        dva, dh, dlat = (s if stepped else np.zeros(n) for s in self.steps)
+        dx = outputs[Y["x"]] - self.origin[0]
+        dy = outputs[Y["y"]] - self.origin[1]
+        h = -outputs[Y["z"]]
+        c, s = np.cos(self.course), np.sin(self.course)
+        along = dx * c + dy * s
+        right = -dx * s + dy * c
+        h_ref = self.origin[2] + along * np.tan(self.gamma) + dh
+        refs = np.zeros((len(REFERENCES), n))
+        refs[_R["VA_ref"]] = self.va + dva
+        refs[_R["h_ref"]] = h_ref
+        refs[_R["e_lat"]] = right - dlat
+        refs[_R["e_vert"]] = h - h_ref
+        refs[_R["chi_ref"]] = self.course
+        refs[_R["gamma_ref"]] = self.gamma
+        return refs

@@ -1,0 +1,511 @@
+"""The closed-loop simulator: a batch of aircraft, a controller, an environment.
+
+Per plant step (RK4, 100 Hz by default) the simulator
+
+1. samples the environment (held over the step);
+2. at the controller's sample times (a multiple of the plant step),
+   evaluates the outputs of table 2.6 (from the RK4 first stage, so they
+   cost nothing extra), asks the reference source for the references,
+   calls the controller and holds its increments (zero-order hold);
+3. passes the increments through each aircraft's input delay (a whole
+   number of plant steps, trim before t = 0) to the actuators;
+4. records everything, then integrates.
+
+Each aircraft ends on its own: when it diverges (non-finite state, |phi| >
+90 deg, h < 0, or a failure the reference source reports), when the
+reference source says it has finished, when its controller output is not
+finite, or at its time limit. An ended aircraft is frozen and its
+controller sees its last measurements; the others fly on. A controller
+that raises, hangs or returns a malformed value ends every aircraft still
+flying, and the simulator returns what was flown up to then together with
+the error.
+
+Open-loop flights (:func:`simulate`) are flights of a controller that
+replays given increments.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, REFERENCES, ControllerInfo
+from rcam_bench.errors import ControllerError, StateError
+from rcam_bench.model import parameters as P
+from rcam_bench.model.equations import check_finite, evaluate_split
+from rcam_bench.model.plant import N_AC, PLANT_STATES, batch_outputs, clip_positions, initial_plant_state, rk4_step
+from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS, Y
+from rcam_bench.model.trim import TrimResult
+
+_MEAS_ROWS = np.array([OUTPUTS.index(k) for k in MEASUREMENTS])
+_PHI_LIMIT = np.pi / 2
+
+
+@dataclass
+class Event:
+    """Something that happened to one aircraft during a flight."""
+
+    t: float
+    aircraft: int
+    kind: str
+    detail: str = ""
+
+    def to_dict(self) -> dict:
+        return {"t": self.t, "aircraft": self.aircraft, "kind": self.kind, "detail": self.detail}
+
+
+@dataclass
+class FlightRecord:
+    """Time histories of a batch flight, every channel named.
+
+    Attributes
+    ----------
+    t: record times, shape (k,). [s]
+    states: plant states, shape (k, 17, n) (``plant.PLANT_STATES``).
+    increments: controller increments as held (before the delay), (k, 5, n). [rad]
+    commands: commanded positions reaching the actuators (trim + delayed
+        increments), (k, 5, n). [rad]
+    references: (k, 9, n) (``controller.REFERENCES``).
+    winds: wind inputs, (k, 6, n). [m/s]
+    failed: engine-failure flags, (k, 2, n).
+    aircraft: the batch's parameters.
+    trim: the trim point the flight started from.
+    end_index: last valid record index per aircraft, shape (n,).
+    end_reason: why each aircraft ended ("finished", "time limit",
+        "diverged: ...", "controller: ..."), list of n strings.
+    events: engine failures, ends and other events, in time order.
+    error: the controller error that stopped the run, or None.
+    dt: plant step; record_every: recording interval in plant steps.
+    outputs: the 21 outputs of table 2.6, (k, 21, n), computed on first use.
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    increments: np.ndarray
+    commands: np.ndarray
+    references: np.ndarray
+    winds: np.ndarray
+    failed: np.ndarray
+    aircraft: P.Aircraft
+    trim: TrimResult | None
+    end_index: np.ndarray
+    end_reason: list
+    events: list = field(default_factory=list)
+    error: ControllerError | None = None
+    dt: float = 0.01
+    record_every: int = 1
+    _outputs: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def n(self) -> int:
+        return self.states.shape[2]
+
+    @property
+    def outputs(self) -> np.ndarray:
+        if self._outputs is None:
+            with np.errstate(all="ignore"):
+                self._outputs = batch_outputs(self.states, self.winds, self.aircraft)
+        return self._outputs
+
+    @property
+    def completed(self) -> np.ndarray:
+        """Aircraft that finished or reached their time limit, shape (n,)."""
+        return np.array([r in ("finished", "time limit") for r in self.end_reason])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """A channel by name, shape (k, n): an output, a plant state, a
+        reference, a wind, ``<control>_cmd`` (commanded position) or
+        ``<control>_inc`` (controller increment)."""
+        if name in OUTPUTS:
+            return self.outputs[:, OUTPUTS.index(name)]
+        if name in PLANT_STATES:
+            return self.states[:, PLANT_STATES.index(name)]
+        if name in REFERENCES:
+            return self.references[:, REFERENCES.index(name)]
+        if name in WINDS:
+            return self.winds[:, WINDS.index(name)]
+        base, _, suffix = name.rpartition("_")
+        if base in CONTROLS and suffix in ("cmd", "inc"):
+            arr = self.commands if suffix == "cmd" else self.increments
+            return arr[:, CONTROLS.index(base)]
+        raise KeyError(
+            f"unknown channel {name!r}; channels are the outputs {OUTPUTS}, the states {PLANT_STATES}, "
+            f"the references {REFERENCES}, the winds {WINDS} and <control>_cmd / <control>_inc"
+        )
+
+    def channel(self, name: str, i: int) -> np.ndarray:
+        """Aircraft i's channel up to its end, shape (k_i,)."""
+        return self[name][: self.end_index[i] + 1, i]
+
+    def time(self, i: int) -> np.ndarray:
+        """Aircraft i's record times up to its end, shape (k_i,)."""
+        return self.t[: self.end_index[i] + 1]
+
+
+class ScheduleController:
+    """Replays given increments: None (hold trim), an array (5, n), an array
+    (steps, 5, n) with one per plant step, or a callable ``f(t) -> (5, n)``."""
+
+    name = "open loop"
+    version = "0"
+    uses_measurements = False
+
+    def __init__(self, increments, dt: float, steps: int, n: int):
+        self.sample_time = dt
+        self._dt = dt
+        if increments is None:
+            increments = np.zeros((len(CONTROLS), n))
+        inc = increments if callable(increments) else np.asarray(increments, dtype=float)
+        if not callable(inc) and inc.shape not in ((5, n), (steps + 1, 5, n), (steps, 5, n)):
+            raise StateError(
+                f"increments: expected shape (5, {n}) or ({steps}, 5, {n}) (one per step) or a callable, "
+                f"received {inc.shape}"
+            )
+        if not callable(inc) and not np.all(np.isfinite(inc)):
+            raise StateError("increments: every value must be finite")
+        self._inc = inc
+
+    def reset(self, n, info):
+        pass
+
+    def step(self, t, measurements, references):
+        if callable(self._inc):
+            out = np.asarray(self._inc(t), dtype=float)
+            if out.shape != (5, measurements.n):
+                raise StateError(f"increments({t:g}): expected shape (5, {measurements.n}), received {out.shape}")
+            return out
+        if self._inc.ndim == 2:
+            return self._inc
+        i = min(int(round(t / self._dt)), self._inc.shape[0] - 1)
+        return self._inc[i]
+
+
+class _NoReferences:
+    names = REFERENCES
+
+    def reset(self, trim):
+        pass
+
+    def __call__(self, t, outputs):
+        return np.zeros((len(REFERENCES), outputs.shape[1]))
+
+
+def _as_runner(controller):
+    """A runner for a controller object (runners pass through)."""
+    if hasattr(controller, "identity") and hasattr(controller, "close"):
+        return controller
+    from rcam_bench.plugins.loader import ControllerIdentity
+    from rcam_bench.plugins.runner import InProcessRunner
+
+    ident = ControllerIdentity(
+        spec="<object>", name=str(getattr(controller, "name", type(controller).__name__)),
+        version=str(getattr(controller, "version", "0")), source=None, sha256=None,
+        qualname=f"{type(controller).__module__}:{type(controller).__qualname__}",
+        sample_time=float(getattr(controller, "sample_time", 0.02)),
+    )
+    return InProcessRunner(controller, ident, step_timeout=None, run_timeout=None)
+
+
+def fly(
+    trim: TrimResult,
+    controller,
+    t_final,
+    *,
+    state=None,
+    dt: float = 0.01,
+    references=None,
+    wind=None,
+    delays=None,
+    engine_failure_time=None,
+    record_every: int = 1,
+    progress: bool = False,
+    label: str = "flying",
+) -> FlightRecord:
+    """Fly a batch closed loop.
+
+    Parameters
+    ----------
+    trim: the batch's trim point (states, controls, aircraft); the trim
+        controls are what the increments are added to.
+    controller: a controller object, or a runner from
+        :mod:`rcam_bench.plugins.runner` (in process or isolated).
+    t_final: time limit, scalar or per aircraft (n,). [s]
+    state: initial aircraft states (12, n); default the trim states.
+    dt: plant step. [s]
+    references: a reference source (see :mod:`rcam_bench.evaluation.references`);
+        default all zeros.
+    wind: None (calm), an array (6, n) held throughout, or an environment.
+    delays: input delay per aircraft, 0 to 0.5 s, multiples of dt. [s]
+    engine_failure_time: (2, n) times at which engines 1 and 2 fail (inf never). [s]
+    record_every: record every this many plant steps.
+    progress: show a progress bar on a terminal for runs over 2 s.
+
+    Returns
+    -------
+    :class:`FlightRecord`; ``record.error`` holds a controller error that
+    stopped the run (everything flown until then is kept).
+    """
+    n = trim.n
+    runner = _as_runner(controller)
+    refsrc = references if references is not None else _NoReferences()
+    X = initial_plant_state(trim.state if state is None else state, trim.controls)
+    trim_controls = trim.controls.copy()
+    aircraft = trim.aircraft
+    t_limit = np.broadcast_to(np.asarray(t_final, dtype=float), (n,)).copy()
+    if not np.all(t_limit > 0):
+        raise StateError(f"t_final must be positive, received {t_final}")
+    ts = runner.sample_time
+    ratio = ts / dt
+    if not (isinstance(ts, (int, float)) and ts > 0 and abs(ratio - round(ratio)) < 1e-9):
+        raise StateError(
+            f"controller sample_time {ts!r} s is not a positive multiple of the plant step {dt:g} s "
+            "(0.02 s, 50 Hz, is the default)"
+        )
+    ratio = round(ratio)
+    delay_steps = np.zeros(n, dtype=int)
+    if delays is not None:
+        d = np.broadcast_to(np.asarray(delays, dtype=float), (n,))
+        k = np.round(d / dt)
+        if np.any(d < 0) or np.any(d > 0.5 + 1e-12) or np.any(np.abs(k * dt - d) > 1e-9):
+            raise StateError(f"delays must lie in 0 to 0.5 s and be multiples of the plant step {dt:g} s, received {d}")
+        delay_steps = k.astype(int)
+    environment = wind if hasattr(wind, "advance") else None
+    held_wind = None
+    if environment is None:
+        held_wind = np.zeros((len(WINDS), n)) if wind is None else np.broadcast_to(np.asarray(wind, float), (6, n))
+        check_finite("wind", held_wind, WINDS)
+    fail_t = np.full((2, n), np.inf) if engine_failure_time is None else \
+        np.broadcast_to(np.asarray(engine_failure_time, dtype=float), (2, n)).copy()
+
+    steps = int(np.ceil(t_limit.max() / dt - 1e-9))
+    k_max = steps // record_every + 1
+    rec_t = np.empty(k_max)
+    rec_X = np.empty((k_max, len(PLANT_STATES), n))
+    rec_inc = np.empty((k_max, len(INCREMENTS), n))
+    rec_cmd = np.empty((k_max, len(CONTROLS), n))
+    # What cannot change is recorded once, as a broadcast view.
+    const_refs = references is None
+    const_wind = environment is None
+    const_fail = engine_failure_time is None and not hasattr(refsrc, "engine_failures")
+    rec_ref = np.broadcast_to(np.zeros((len(REFERENCES), n)), (k_max, len(REFERENCES), n)) if const_refs else \
+        np.empty((k_max, len(REFERENCES), n))
+    rec_w = np.broadcast_to(held_wind, (k_max, len(WINDS), n)) if const_wind else np.empty((k_max, len(WINDS), n))
+    rec_fail = np.broadcast_to(False, (k_max, 2, n)) if const_fail else np.empty((k_max, 2, n), dtype=bool)
+
+    events: list[Event] = []
+    active = np.ones(n, dtype=bool)
+    end_index = np.zeros(n, dtype=int)
+    end_reason = [""] * n
+    error = None
+    buffer = np.zeros((delay_steps.max() + 1, len(INCREMENTS), n))
+    delayed_any = bool(delay_steps.max() > 0)
+    t_first_limit = t_limit.min() - 1e-9
+    cols = np.arange(n)
+    held = np.zeros((len(INCREMENTS), n))
+    refs = np.zeros((len(REFERENCES), n))
+    last_meas = np.zeros((len(MEASUREMENTS), n))
+    was_failed = np.zeros((2, n), dtype=bool)
+    j = 0
+
+    def end(mask, reason, t):
+        nonlocal active
+        for a in np.flatnonzero(mask & active):
+            end_reason[a] = reason
+            end_index[a] = max(j - 1, 0)
+            events.append(Event(t, int(a), "end", reason))
+        active = active & ~mask
+
+    info = ControllerInfo(n=n, sample_time=ts, trim_controls=trim_controls.copy(), evaluation_version=EVALUATION_VERSION)
+    bar = _Progress(progress, steps * dt, label)
+    try:
+        runner.reset(n, info)
+    except ControllerError as exc:
+        error = exc
+        active[:] = False
+    # An open-loop schedule with no reference source needs no outputs.
+    needs_outputs = references is not None or getattr(getattr(runner, "controller", None), "uses_measurements", True)
+    wall0 = time.perf_counter()
+    with np.errstate(all="ignore"):
+        for i in range(steps + 1):
+            if not active.any():
+                break
+            t = i * dt
+            w = environment.wind(t, X) if environment is not None else held_wind
+            pos = clip_positions(X[N_AC:])
+            sample = i % ratio == 0
+            if sample and needs_outputs:
+                xdot, y = evaluate_split(X[:N_AC], pos, w, aircraft, outputs=True)
+            else:
+                xdot = evaluate_split(X[:N_AC], pos, w, aircraft)
+            if sample:
+                if needs_outputs:
+                    refs = refsrc(t, y)
+                    meas = y[_MEAS_ROWS]
+                    fresh = active & np.isfinite(meas).all(axis=0)
+                    if fresh.all():
+                        last_meas[:] = meas
+                    else:
+                        np.copyto(last_meas, meas, where=fresh[None, :])
+                try:
+                    out = runner.step(t, last_meas, refs)
+                except ControllerError as exc:
+                    error = exc
+                    end(active.copy(), f"controller: {exc}", t)
+                    break
+                bad = ~np.isfinite(out).all(axis=0) & active
+                if bad.any():
+                    for a in np.flatnonzero(bad):
+                        rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(out[:, a]))]
+                        end(np.eye(1, n, a, dtype=bool)[0],
+                            f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
+                held = np.where(active, out, 0.0)
+            # Divergence ends an aircraft before its bad state is recorded.
+            nonfinite = ~np.isfinite(X).all(axis=0)
+            if (nonfinite | (np.abs(X[3]) > _PHI_LIMIT) | (X[11] > 0)).any():
+                end(nonfinite, f"diverged: non-finite state at t = {t:.2f} s", t)
+                end(np.abs(X[3]) > _PHI_LIMIT, f"diverged: |phi| > 90 deg at t = {t:.2f} s", t)
+                end(X[11] > 0, f"diverged: below the ground (h < 0) at t = {t:.2f} s", t)
+            finished = None
+            if hasattr(refsrc, "status") and i % ratio == 0:
+                finished, failures = refsrc.status(t, y, refs)
+                for reason, mask in failures.items():
+                    end(np.asarray(mask, bool), f"diverged: {reason} at t = {t:.2f} s", t)
+            if hasattr(refsrc, "engine_failures") and i % ratio == 0:
+                trigger = np.asarray(refsrc.engine_failures(t, y, refs), bool) & np.isinf(fail_t) & active
+                fail_t[trigger] = t
+            # Delay line: the increments of step i reach the actuators at step i + delay.
+            if delayed_any:
+                buffer[i % buffer.shape[0]] = held
+                delayed = buffer[(i - delay_steps) % buffer.shape[0], :, cols].T
+                delayed = np.where(i >= delay_steps, delayed, 0.0)
+            else:
+                delayed = held
+            cmd = trim_controls + delayed
+            failed = t >= fail_t
+            if (failed != was_failed).any():
+                for e_idx, a in zip(*np.nonzero(failed & ~was_failed & active)):
+                    events.append(Event(t, int(a), "engine failure", f"engine {e_idx + 1}"))
+            was_failed = failed
+            if i % record_every == 0:
+                rec_t[j] = t
+                rec_X[j] = X
+                rec_inc[j] = held
+                rec_cmd[j] = cmd
+                if not const_refs:
+                    rec_ref[j] = refs
+                if not const_wind:
+                    rec_w[j] = w
+                if not const_fail:
+                    rec_fail[j] = failed
+                j += 1
+                end_index[active] = j - 1
+            # Finishing and the time limit end an aircraft after recording.
+            if finished is not None:
+                end(np.asarray(finished, bool), "finished", t)
+            if t >= t_first_limit:
+                end(t >= t_limit - 1e-9, "time limit", t)
+            if i == steps or not active.any():
+                break
+            X_next = rk4_step(X, t, dt, cmd, w, aircraft, failed, k1_aircraft=xdot)
+            X_next[:, ~active] = X[:, ~active]
+            if environment is not None:
+                environment.advance(t, dt, X)
+            X = X_next
+            bar.update(t)
+    bar.close()
+    runner_elapsed = getattr(runner, "elapsed", None)
+    if controller is not runner:
+        runner.close()
+    end(active.copy(), "time limit", steps * dt)
+    k = max(j, 1)
+    record = FlightRecord(
+        t=rec_t[:k], states=rec_X[:k], increments=rec_inc[:k], commands=rec_cmd[:k], references=rec_ref[:k],
+        winds=rec_w[:k], failed=rec_fail[:k], aircraft=aircraft, trim=trim, end_index=np.minimum(end_index, k - 1),
+        end_reason=end_reason, events=sorted(events, key=lambda e: (e.t, e.aircraft)), error=error, dt=dt,
+        record_every=record_every,
+    )
+    record.wall_time = time.perf_counter() - wall0
+    record.controller_time = runner_elapsed
+    return record
+
+
+def simulate(state, controls, aircraft, t_final, dt=0.01, increments=None, wind=None,
+             engine_failure_time=None, record_every=1) -> FlightRecord:
+    """Fly a batch open loop with given command histories.
+
+    Parameters
+    ----------
+    state: initial aircraft states, shape (12, n).
+    controls: trim controls, shape (5, n); the actuators start here. [rad]
+    aircraft: parameters of the n aircraft.
+    t_final: duration. [s]
+    dt: RK4 step. [s]
+    increments: None (hold trim), an array (5, n) held throughout, an array
+        (steps, 5, n) with one per step, or a callable ``f(t) -> (5, n)``. [rad]
+    wind: None (calm), an array (6, n) held throughout, or an environment
+        (:class:`rcam_bench.environment.Environment`), sampled once per step.
+    engine_failure_time: None or (2, n): when engines 1 and 2 fail. [s]
+    record_every: record every this many steps.
+    """
+    if not (dt > 0 and np.isfinite(dt)):
+        raise StateError(f"dt must be a positive step in seconds, received {dt}")
+    X = initial_plant_state(state, controls)
+    n = X.shape[1]
+    if aircraft.n not in (1, n):
+        raise StateError(f"aircraft: expected parameters for {n} aircraft, received {aircraft.n}")
+    steps = round(t_final / dt)
+    point = _bare_trim(np.asarray(state, float), np.asarray(controls, float), aircraft)
+    schedule = ScheduleController(increments, dt, steps, n)
+    return fly(point, schedule, steps * dt, dt=dt, wind=wind, engine_failure_time=engine_failure_time,
+               record_every=record_every)
+
+
+def _bare_trim(state, controls, aircraft) -> TrimResult:
+    """A TrimResult holding only a start state and controls (for open-loop flights)."""
+    n = state.shape[1]
+    if aircraft.n == 1 and n > 1:
+        aircraft = aircraft.take(np.zeros(n, dtype=int))
+    zeros = np.zeros(n)
+    return TrimResult(state=state, controls=controls, wind=np.zeros((6, n)), outputs=np.full((len(OUTPUTS), n), np.nan),
+                      aircraft=aircraft, ground_speed=zeros, crab_angle=zeros, gamma_air=zeros, track_air=zeros,
+                      turn_rate=zeros, failed_engine=zeros.astype(int), residual=zeros)
+
+
+class _Progress:
+    """A rich progress bar on a terminal for runs longer than about 2 s."""
+
+    def __init__(self, enabled: bool, total: float, label: str):
+        self.bar = None
+        self.total = total
+        self.enabled = enabled and sys.stderr.isatty()
+        self.start = time.perf_counter()
+        self.label = label
+        self._next = 0.0
+
+    def update(self, t: float):
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.bar is None:
+            if now - self.start < 2.0:
+                return
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("{task.description}"), BarColumn(),
+                                TextColumn("{task.completed:.0f}/{task.total:.0f} s"), TimeRemainingColumn(),
+                                transient=True)
+            self.bar.start()
+            self.task = self.bar.add_task(self.label, total=self.total)
+        if now >= self._next:
+            self.bar.update(self.task, completed=t)
+            self._next = now + 0.1
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.stop()
+
+
+__all__ = ["Event", "FlightRecord", "ScheduleController", "fly", "simulate", "STATES"]

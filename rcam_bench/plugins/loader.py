@@ -1,0 +1,272 @@
+"""Finding, importing and building controller plugins.
+
+A controller spec is one of
+
+- ``path/to/file.py``: the one controller class defined in the file, or
+  its ``make_controller()`` factory;
+- ``path/to/file.py:ClassName`` (or a factory function's name);
+- ``package.module:ClassName``;
+- the name of an entry point in the group ``rcam_bench.controllers``.
+
+``params`` (from ``--param key=value``) are passed to the constructor.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import importlib
+import importlib.metadata
+import importlib.util
+import inspect
+import json
+import sys
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rcam_bench.controller import DEFAULT_SAMPLE_TIME
+from rcam_bench.errors import ControllerError, PluginLoadError
+
+ENTRY_POINT_GROUP = "rcam_bench.controllers"
+
+
+@dataclass(frozen=True)
+class ControllerIdentity:
+    """Who the controller is, for the record.
+
+    Attributes
+    ----------
+    spec: the spec it was loaded from.
+    name: its ``name`` attribute, else its class name.
+    version: its ``version`` attribute, else the distribution version of
+        its entry point, else None.
+    source: path of its source file (None if unknown).
+    sha256: SHA-256 of that file (None if unknown).
+    qualname: module and class, ``module:Class``.
+    params: constructor arguments.
+    sample_time: its sample time. [s]
+    doc: its docstring (first paragraph).
+    """
+
+    spec: str
+    name: str
+    version: str | None
+    source: str | None
+    sha256: str | None
+    qualname: str
+    params: dict = field(default_factory=dict)
+    sample_time: float = DEFAULT_SAMPLE_TIME
+    doc: str = ""
+
+    def to_dict(self) -> dict:
+        return {
+            "spec": self.spec, "name": self.name, "version": self.version, "source": self.source,
+            "sha256": self.sha256, "qualname": self.qualname, "params": self.params,
+            "sample_time": self.sample_time, "doc": self.doc,
+        }
+
+
+def parse_params(pairs) -> dict[str, Any]:
+    """``["k=v", ...]`` to a dict; values are read as JSON when they parse
+    (numbers, true/false, lists), else kept as strings."""
+    params = {}
+    for pair in pairs or ():
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise PluginLoadError(f"--param {pair!r}: expected key=value, e.g. --param gain=0.5")
+        try:
+            params[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            params[key.strip()] = value
+    return params
+
+
+def is_controller_class(obj) -> bool:
+    return inspect.isclass(obj) and callable(getattr(obj, "reset", None)) and callable(getattr(obj, "step", None))
+
+
+def _missing_methods(obj) -> list[str]:
+    return [m for m in ("reset", "step") if not callable(getattr(obj, m, None))]
+
+
+def _sha256(path) -> str | None:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def _import_file(path: Path):
+    if not path.is_file():
+        raise PluginLoadError(
+            f"controller file {str(path)!r} not found (looked at {path.resolve()}); "
+            "give the path of a .py file, package.module:Class or an entry point name"
+        )
+    name = f"rcam_bench_plugin_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except SyntaxError as exc:
+        sys.modules.pop(name, None)
+        raise PluginLoadError(
+            f"syntax error in controller file {str(path)!r}, line {exc.lineno}: {exc.msg}"
+            + (f"\n    {exc.text.rstrip()}" if exc.text else "")
+        ) from None
+    except Exception as exc:
+        sys.modules.pop(name, None)
+        raise PluginLoadError(
+            f"importing controller file {str(path)!r} failed: {type(exc).__name__}: {exc}\n"
+            + _plugin_traceback(exc)
+        ) from None
+    return module
+
+
+def _plugin_traceback(exc: BaseException) -> str:
+    """The traceback without rcam-bench's own frames."""
+    frames = [f for f in traceback.extract_tb(exc.__traceback__) if "rcam_bench" not in f.filename
+              or "rcam_bench_plugin_" in f.filename]
+    return "".join(traceback.format_list(frames)) + f"{type(exc).__name__}: {exc}"
+
+
+def _import_module(modname: str):
+    try:
+        return importlib.import_module(modname)
+    except ModuleNotFoundError as exc:
+        raise PluginLoadError(f"cannot import controller module {modname!r}: {exc}") from None
+    except Exception as exc:
+        raise PluginLoadError(
+            f"importing controller module {modname!r} failed: {type(exc).__name__}: {exc}\n" + _plugin_traceback(exc)
+        ) from None
+
+
+def _pick(module, where: str, attr: str | None):
+    if attr is not None:
+        if not hasattr(module, attr):
+            names = [k for k in vars(module) if not k.startswith("_")]
+            close = difflib.get_close_matches(attr, names, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise PluginLoadError(f"{where} has no attribute {attr!r}{hint}")
+        obj = getattr(module, attr)
+        if inspect.isclass(obj):
+            missing = _missing_methods(obj)
+            if missing:
+                raise PluginLoadError(
+                    f"{where}:{attr} is not a controller: it has no {' and no '.join(m + '()' for m in missing)} method; "
+                    "a controller needs reset(n, info) and step(t, measurements, references)"
+                )
+        elif not callable(obj):
+            raise PluginLoadError(f"{where}:{attr} is neither a controller class nor a factory function")
+        return obj
+    if callable(getattr(module, "make_controller", None)):
+        return module.make_controller
+    own = [obj for obj in vars(module).values() if is_controller_class(obj) and obj.__module__ == module.__name__]
+    if len(own) == 1:
+        return own[0]
+    if not own:
+        near = [k for k, obj in vars(module).items()
+                if inspect.isclass(obj) and obj.__module__ == module.__name__]
+        hint = ""
+        if near:
+            hint = "; " + ", ".join(
+                f"{k} lacks {' and '.join(m + '()' for m in _missing_methods(vars(module)[k]))}" for k in near
+            )
+        raise PluginLoadError(
+            f"no controller class in {where}: define a class with reset(n, info) and "
+            f"step(t, measurements, references), or a make_controller() factory{hint}"
+        )
+    names = ", ".join(sorted(c.__name__ for c in own))
+    raise PluginLoadError(
+        f"{where} defines {len(own)} controller classes ({names}): name the one to use, "
+        f"e.g. {where}:{sorted(c.__name__ for c in own)[0]}"
+    )
+
+
+def _resolve(spec: str):
+    """(factory, source path, distribution version) for a spec."""
+    text = spec.strip()
+    path_part, sep, attr = text.rpartition(":") if ":" in text else (text, "", "")
+    if not sep:
+        path_part, attr = text, None
+    if path_part.endswith(".py") or Path(path_part).suffix == ".py":
+        module = _import_file(Path(path_part))
+        return _pick(module, path_part, attr or None), module.__file__, None
+    if sep:
+        module = _import_module(path_part)
+        obj = _pick(module, path_part, attr)
+        return obj, getattr(module, "__file__", None), None
+    eps = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
+    by_name = {ep.name: ep for ep in eps}
+    if text in by_name:
+        ep = by_name[text]
+        try:
+            obj = ep.load()
+        except Exception as exc:
+            raise PluginLoadError(
+                f"loading entry point {text!r} ({ep.value}) failed: {type(exc).__name__}: {exc}"
+            ) from None
+        module = sys.modules.get(getattr(obj, "__module__", ""), None)
+        version = ep.dist.version if ep.dist is not None else None
+        return obj, getattr(module, "__file__", None), version
+    close = difflib.get_close_matches(text, list(by_name), n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    installed = f" (installed: {', '.join(sorted(by_name))})" if by_name else " (none installed)"
+    raise PluginLoadError(
+        f"controller {text!r} is not a .py file, a module:Class or an entry point of group "
+        f"{ENTRY_POINT_GROUP!r}{installed}{hint}"
+    )
+
+
+def load_controller(spec: str, params: dict | None = None):
+    """Import and build a controller.
+
+    Returns
+    -------
+    (controller, :class:`ControllerIdentity`).
+
+    Raises
+    ------
+    PluginLoadError: the spec names nothing usable (the message says why).
+    ControllerError: the constructor raised (phase "construct").
+    """
+    params = dict(params or {})
+    factory, source, dist_version = _resolve(spec)
+    try:
+        controller = factory(**params)
+    except Exception as exc:
+        raise ControllerError(
+            f"controller constructor {getattr(factory, '__qualname__', factory)!r} raised "
+            f"{type(exc).__name__}: {exc}",
+            phase="construct",
+            detail=_plugin_traceback(exc),
+        ) from None
+    missing = _missing_methods(controller)
+    if missing:
+        raise PluginLoadError(
+            f"{spec}: the object built is not a controller: it has no "
+            f"{' and no '.join(m + '()' for m in missing)} method"
+        )
+    cls = type(controller)
+    src = source
+    try:
+        src = inspect.getsourcefile(cls) or source
+    except TypeError:
+        pass
+    version = getattr(controller, "version", None)
+    doc = inspect.getdoc(cls) or ""
+    sample_time = getattr(controller, "sample_time", DEFAULT_SAMPLE_TIME)
+    identity = ControllerIdentity(
+        spec=spec,
+        name=str(getattr(controller, "name", cls.__name__)),
+        version=str(version) if version is not None else dist_version,
+        source=str(src) if src else None,
+        sha256=_sha256(src) if src else None,
+        qualname=f"{cls.__module__}:{cls.__qualname__}",
+        params=params,
+        sample_time=float(sample_time) if isinstance(sample_time, (int, float)) else sample_time,
+        doc=doc.split("\n\n")[0],
+    )
+    return controller, identity
