@@ -1,10 +1,13 @@
-"""Open-loop plant throughput: aircraft-seconds simulated per wall-second.
+"""Plant throughput: aircraft-seconds simulated per wall-second.
 
-Flies batches of n trimmed aircraft open loop (RK4 at 0.01 s, states
-recorded every step, the same `rcam_bench.model.plant.simulate` the rest
-of the package uses) with a small tailplane and aileron doublet so that
-the actuators and the lift curve do real work, and prints the median of
-several repeats for each n. Run: python benchmarks/plant_throughput.py
+Open loop: batches of n trimmed aircraft (RK4 at 0.01 s, through the same
+`rcam_bench.simulate` the rest of the package uses) with a small
+tailplane and aileron doublet so that the actuators and the lift curve do
+real work, recording every step (100 Hz) and every 100th step (plant
+only). Closed loop: a trivial linear controller (benchmarks/linear_controller.py)
+at 50 Hz, in process and isolated in its own process, recording at 50 Hz.
+Prints the median of several repeats for each n.
+Run: python benchmarks/plant_throughput.py
 """
 
 from __future__ import annotations
@@ -12,12 +15,17 @@ from __future__ import annotations
 import argparse
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 
+from rcam_bench.evaluation.references import StraightLine
+from rcam_bench.evaluation.simulator import fly, simulate
 from rcam_bench.model.parameters import DEG
-from rcam_bench.evaluation.simulator import simulate
 from rcam_bench.model.trim import trim
+from rcam_bench.plugins.runner import make_runner
+
+LINEAR = str(Path(__file__).with_name("linear_controller.py"))
 
 
 def doublet(n):
@@ -35,22 +43,40 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 1024, 16384])
     parser.add_argument("--sim-seconds", type=float, default=None, help="simulated time per run (default: scaled to n)")
+    parser.add_argument("--closed-sizes", type=int, nargs="+", default=[1, 1024])
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args(argv)
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
-    print(f"{'n':>7} {'sim s':>6} {'median wall s':>14} {'aircraft-s / wall-s':>20} {'min..max':>22}")
-    for n in args.sizes:
-        t_sim = args.sim_seconds or (20.0 if n <= 64 else 5.0 if n <= 1024 else 1.0)
-        tr = trim(np.linspace(70.0, 90.0, n), 0.0, mass=np.linspace(100000.0, 150000.0, n))
+    print(f"{'case':<26} {'n':>6} {'sim s':>6} {'aircraft-s / wall-s':>20} {'min..max':>20}")
+
+    def measure(label, n, t_sim, once):
         rates = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
-            simulate(tr.state, tr.controls, tr.aircraft, t_sim, dt=0.01, increments=doublet(n))
-            wall = time.perf_counter() - t0
-            rates.append(n * t_sim / wall)
+            once()
+            rates.append(n * t_sim / (time.perf_counter() - t0))
         rates = np.array(rates)
-        med = np.median(rates)
-        print(f"{n:>7} {t_sim:>6.1f} {n * t_sim / med:>14.3f} {med:>20.0f} {rates.min():>10.0f}..{rates.max():<10.0f}")
+        print(f"{label:<26} {n:>6} {t_sim:>6.1f} {np.median(rates):>20.0f} "
+              f"{rates.min():>9.0f}..{rates.max():<9.0f}", flush=True)
+        return np.median(rates)
+
+    for n in args.sizes:
+        t_sim = args.sim_seconds or (20.0 if n <= 64 else 5.0 if n <= 1024 else 1.0)
+        tr = trim(np.linspace(70.0, 90.0, n), 0.0, mass=np.linspace(100000.0, 150000.0, n))
+        for label, every in (("open loop, record 100 Hz", 1), ("open loop, plant only", 100)):
+            measure(label, n, t_sim, lambda: simulate(tr.state, tr.controls, tr.aircraft, t_sim, dt=0.01,
+                                                      increments=doublet(n), record_every=every))
+    for n in args.closed_sizes:
+        t_sim = args.sim_seconds or (20.0 if n <= 64 else 5.0)
+        tr = trim(np.linspace(70.0, 90.0, n), 0.0, mass=np.linspace(100000.0, 150000.0, n))
+        medians = {}
+        for isolate in (False, True):
+            runner = make_runner(LINEAR, isolate=isolate)
+            label = "closed loop, " + ("isolated" if isolate else "in process")
+            medians[isolate] = measure(label, n, t_sim, lambda: fly(tr, runner, t_sim, references=StraightLine(),
+                                                                    record_every=2))
+            runner.close()
+        print(f"{'':<26} {n:>6} isolation costs a factor {medians[False] / medians[True]:.2f}")
 
 
 if __name__ == "__main__":

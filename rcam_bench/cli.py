@@ -231,6 +231,23 @@ def modes(
         typer.echo(f"{m.name:<26}{m.real:10.4f}{m.imag:10.4f}{damp:>9}{omega:>9}{tau:>9}")
 
 
+@_command
+def check(
+    controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class or an entry point name.")],
+    param: Annotated[list[str] | None, typer.Option("--param", help="Constructor argument key=value (repeatable).")] = None,
+    isolate: Annotated[bool, typer.Option("--isolate", help="Run the controller in its own process.")] = False,
+    duration: Annotated[float, typer.Option("--duration", help="Length of the calm check flight [s].")] = 10.0,
+):
+    """Check a controller against the contract: fly it briefly, report every violation (exit 0 or 1)."""
+    from rcam_bench.plugins.checker import check_controller
+    from rcam_bench.plugins.loader import parse_params
+
+    report = check_controller(controller, parse_params(param), isolate=isolate, duration=duration)
+    for line in report.lines():
+        typer.echo(line)
+    raise typer.Exit(0 if report.passed else 1)
+
+
 def main() -> None:
     """Entry point of the ``rcam-bench`` console script."""
     app()

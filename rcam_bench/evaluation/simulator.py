@@ -37,7 +37,7 @@ from rcam_bench.errors import ControllerError, StateError
 from rcam_bench.model import parameters as P
 from rcam_bench.model.equations import check_finite, evaluate_split
 from rcam_bench.model.plant import N_AC, PLANT_STATES, batch_outputs, clip_positions, initial_plant_state, rk4_step
-from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS, Y
+from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
 from rcam_bench.model.trim import TrimResult
 
 _MEAS_ROWS = np.array([OUTPUTS.index(k) for k in MEASUREMENTS])
@@ -318,6 +318,7 @@ def fly(
             events.append(Event(t, int(a), "end", reason))
         active = active & ~mask
 
+    refsrc.reset(trim)
     info = ControllerInfo(n=n, sample_time=ts, trim_controls=trim_controls.copy(), evaluation_version=EVALUATION_VERSION)
     bar = _Progress(progress, steps * dt, label)
     try:
@@ -508,4 +509,4 @@ class _Progress:
             self.bar.stop()
 
 
-__all__ = ["Event", "FlightRecord", "ScheduleController", "fly", "simulate", "STATES"]
+__all__ = ["Event", "FlightRecord", "ScheduleController", "fly", "simulate"]

@@ -11,6 +11,7 @@ its lag and decays as 1/(3.3 s + 1) towards 0.5 deg (eq. 2.54).
 from __future__ import annotations
 
 from collections.abc import Callable
+
 import numpy as np
 
 from rcam_bench.errors import StateError

@@ -256,7 +256,9 @@ def load_controller(spec: str, params: dict | None = None):
     except TypeError:
         pass
     version = getattr(controller, "version", None)
-    doc = inspect.getdoc(cls) or ""
+    # Its own docstring, else its module's (a plugin file's docstring explains its design).
+    own = cls.__dict__.get("__doc__") or getattr(sys.modules.get(cls.__module__), "__doc__", None) or ""
+    doc = inspect.cleandoc(own)
     sample_time = getattr(controller, "sample_time", DEFAULT_SAMPLE_TIME)
     identity = ControllerIdentity(
         spec=spec,

@@ -70,13 +70,13 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
 class _Alarm:
     """SIGALRM-based time limit for a call on the main thread."""
 
-    def __init__(self, seconds: float | None, what: str, t: float | None):
-        self.seconds, self.what, self.t = seconds, what, t
+    def __init__(self, seconds: float | None, what: str, t: float | None, limit_text: str):
+        self.seconds, self.what, self.t, self.limit_text = seconds, what, t, limit_text
         self.armed = bool(seconds) and threading.current_thread() is threading.main_thread()
 
     def _fire(self, signum, frame):
         raise ControllerTimeout(
-            f"controller {self.what} exceeded its time limit of {self.seconds:g} s"
+            f"controller {self.what} exceeded {self.limit_text}"
             + (f" at t = {self.t:.2f} s" if self.t is not None else ""),
             self.what, self.t,
         )
@@ -118,16 +118,17 @@ class InProcessRunner:
 
     def _call(self, what, t, func, *args):
         limit = self.step_timeout
+        limit_text = f"its time limit of {limit:g} s" if limit else ""
         if self.run_timeout is not None:
             left = self.run_timeout - self.elapsed
+            whole = f"the whole-run limit of {self.run_timeout:g} s of controller time"
             if left <= 0:
-                raise ControllerTimeout(
-                    f"controller exceeded the whole-run limit of {self.run_timeout:g} s", what, t
-                )
-            limit = min(limit, left) if limit else left
+                raise ControllerTimeout(f"controller {what} exceeded {whole}", what, t)
+            if not limit or left < limit:
+                limit, limit_text = left, whole
         start = time.perf_counter()
         try:
-            with _Alarm(limit, what, t):
+            with _Alarm(limit, what, t, limit_text):
                 return func(*args)
         except ControllerError:
             raise
@@ -254,8 +255,9 @@ class IsolatedRunner:
         self.calls += 1
         if not ready:
             self._kill()
-            whole = self.run_timeout is not None and self.elapsed >= self.run_timeout
-            limit_text = f"the whole-run limit of {self.run_timeout:g} s" if whole else f"its time limit of {timeout:g} s"
+            whole = self.run_timeout is not None and self.elapsed >= self.run_timeout - 1e-6
+            limit_text = (f"the whole-run limit of {self.run_timeout:g} s of controller time" if whole
+                          else f"its time limit of {timeout:g} s")
             raise ControllerTimeout(
                 f"controller {what} exceeded {limit_text}" + (f" at t = {t:.2f} s" if t is not None else "")
                 + " (isolated process killed)",

@@ -7,9 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from rcam_bench.errors import StateError
+from rcam_bench.evaluation.simulator import simulate
 from rcam_bench.model import parameters as P
 from rcam_bench.model.equations import evaluate
-from rcam_bench.evaluation.simulator import simulate
 from rcam_bench.model.plant import PLANT_STATES, plant_derivatives
 from rcam_bench.model.signals import CONTROLS
 from rcam_bench.model.trim import trim

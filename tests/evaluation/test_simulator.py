@@ -1,0 +1,156 @@
+"""The closed-loop simulator: hold, delay, adapter, per-aircraft ends, recording."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rcam_bench.controller import BaseController, PerAircraft
+from rcam_bench.errors import StateError
+from rcam_bench.evaluation.references import StraightLine
+from rcam_bench.evaluation.simulator import fly
+from rcam_bench.model.trim import trim
+from rcam_bench.plugins.loader import load_controller
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return trim(np.full(3, 80.0), 0.0, mass=np.array([100000.0, 125000.0, 150000.0]),
+                xcg=np.array([0.15, 0.23, 0.31]), zcg=np.array([0.0, 0.1, 0.21]))
+
+
+class Gains(BaseController):
+    """A linear batch controller: wings level, speed and height hold."""
+
+    name = "gains"
+
+    def reset(self, n, info):
+        super().reset(n, info)
+        self.integral = np.zeros(n)
+
+    def step(self, t, m, r):
+        self.integral += r["e_vert"] * self.info.sample_time
+        inc = np.zeros((5, m.n))
+        inc[0] = 1.0 * m["phi"] + 0.5 * m["p"]
+        inc[1] = 0.5 * m["q"] + 0.002 * r["e_vert"] + 0.0002 * self.integral
+        inc[2] = 1.0 * m["r"]
+        inc[3] = inc[4] = 0.01 * (r["VA_ref"] - m["VA"])
+        return inc
+
+
+class OneAircraft:
+    """The same law for one aircraft, with dicts of floats."""
+
+    def reset(self, info):
+        self.integral = 0.0
+        self.ts = info.sample_time
+
+    def step(self, t, m, r):
+        self.integral += r["e_vert"] * self.ts
+        th = 0.01 * (r["VA_ref"] - m["VA"])
+        return [1.0 * m["phi"] + 0.5 * m["p"], 0.5 * m["q"] + 0.002 * r["e_vert"] + 0.0002 * self.integral,
+                1.0 * m["r"], th, th]
+
+
+def test_scalar_adapter_flies_like_the_batch_controller(batch):
+    a = fly(batch, Gains(), 20.0, references=StraightLine(step_time=5.0, dh=20.0))
+    b = fly(batch, PerAircraft(OneAircraft), 20.0, references=StraightLine(step_time=5.0, dh=20.0))
+    np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-12)
+    assert np.ptp(a["z_e"]) > 1.0  # the step did something
+
+
+class Step(BaseController):
+    """Increment of 1 deg on dA (and 0.5 deg on TH1) from t = 1 s."""
+
+    sample_time = 0.02
+
+    def step(self, t, m, r):
+        inc = np.zeros((5, m.n))
+        if t >= 1.0:
+            inc[0] = np.radians(1.0)
+            inc[3] = np.radians(0.5)
+        return inc
+
+
+def test_zero_order_hold_and_delay_are_exact(batch):
+    delays = np.array([0.0, 0.1, 0.5])
+    rec = fly(batch, Step(), 3.0, delays=delays)
+    dA_cmd = rec["dA_cmd"] - batch.controls[0]
+    for i, d in enumerate(delays):
+        arrive = np.flatnonzero(dA_cmd[:, i] > 0)[0]
+        assert rec.t[arrive] == pytest.approx(1.0 + d, abs=1e-9)
+        assert dA_cmd[arrive, i] == pytest.approx(np.radians(1.0))
+    # The held increment itself changes only at sample times.
+    changes = np.flatnonzero(np.diff(rec["dA_inc"][:, 0]) != 0) + 1
+    assert np.allclose(rec.t[changes] % 0.02, 0.0, atol=1e-9) or np.allclose((rec.t[changes] % 0.02) - 0.02, 0.0, atol=1e-9)
+
+
+class SlowStep(Step):
+    sample_time = 0.1
+
+
+def test_hold_between_slow_samples(batch):
+    rec = fly(batch, SlowStep(), 2.0)
+    inc = rec["dA_inc"][:, 0]
+    first = np.flatnonzero(inc > 0)[0]
+    assert rec.t[first] == pytest.approx(1.0)
+    # Sampled at 0.1 s, a command at 0.95 s would have waited for 1.0 s.
+    assert np.all(inc[(rec.t > 0.9) & (rec.t < 1.0 - 1e-9)] == 0)
+
+
+def test_bad_delay_and_sample_time(batch):
+    with pytest.raises(StateError, match=r"delays must lie in 0 to 0.5 s and be multiples of the plant step 0.01 s"):
+        fly(batch, Step(), 1.0, delays=[0.0, 0.015, 0.0])
+    with pytest.raises(StateError, match=r"delays must lie in 0 to 0.5 s"):
+        fly(batch, Step(), 1.0, delays=0.6)
+
+    class Odd(Step):
+        sample_time = 0.015
+
+    with pytest.raises(StateError, match=r"sample_time 0.015 s is not a positive multiple of the plant step 0.01 s"):
+        fly(batch, Odd(), 1.0)
+
+
+def test_engine_failure_event_and_per_aircraft_time_limits(batch):
+    fail = np.array([[2.0, np.inf, np.inf], [np.inf, np.inf, 3.0]])
+    rec = fly(batch, Gains(), np.array([5.0, 4.0, 6.0]), engine_failure_time=fail, references=StraightLine())
+    kinds = [(e.kind, e.aircraft, e.detail, round(e.t, 2)) for e in rec.events if e.kind == "engine failure"]
+    assert kinds == [("engine failure", 0, "engine 1", 2.0), ("engine failure", 2, "engine 2", 3.0)]
+    assert [rec.time(i)[-1] for i in range(3)] == pytest.approx([5.0, 4.0, 6.0])
+    assert rec.end_reason == ["time limit"] * 3
+    assert rec["TH1_pos"][-1, 0] < rec["TH1_pos"][0, 0] - np.radians(1.0)
+    assert rec.failed[-1, 0, 0] and not rec.failed[-1, 1, 0]
+
+
+def test_a_diverging_aircraft_ends_alone(batch):
+    class Roll(BaseController):
+        def step(self, t, m, r):
+            inc = np.zeros((5, m.n))
+            inc[0, 1] = -np.radians(25.0)  # aircraft 1 rolls right until past 90 deg
+            inc[0, [0, 2]] = 1.0 * m["phi"][[0, 2]] + 0.5 * m["p"][[0, 2]]
+            return inc
+
+    rec = fly(batch, Roll(), 20.0)
+    assert rec.end_reason[1].startswith("diverged: |phi| > 90 deg at t = ")
+    assert rec.end_reason[0] == rec.end_reason[2] == "time limit"
+    assert np.abs(rec.channel("phi", 1)).max() <= np.pi / 2
+    assert rec.time(0)[-1] == pytest.approx(20.0)
+
+
+def test_template_holds_wings_level(batch):
+    controller, _ = load_controller("controllers/template.py")
+    disturbed = batch.state.copy()
+    disturbed[3] += np.radians(10.0)  # start banked 10 deg
+    rec = fly(batch, controller, 30.0, state=disturbed)
+    assert rec.error is None and rec.completed.all()
+    assert np.abs(rec["phi"][-1]).max() < np.radians(0.5)
+
+
+def test_recorded_channels(batch):
+    rec = fly(batch, Gains(), 1.0, references=StraightLine(), record_every=2)
+    assert rec.t[1] == pytest.approx(0.02)
+    for name in ("VA", "nz", "u_b", "dT_pos", "dT_cmd", "dT_inc", "e_lat", "VA_ref", "WxE"):
+        assert rec[name].shape == (len(rec.t), 3)
+    assert rec["VA_ref"][0] == pytest.approx(80.0)
+    with pytest.raises(KeyError, match="unknown channel 'VAref'"):
+        rec["VAref"]

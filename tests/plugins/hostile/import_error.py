@@ -1,0 +1,6 @@
+import rcam_bench_does_not_exist  # noqa: F401
+
+
+class C:
+    def reset(self, n, info): ...
+    def step(self, t, m, r): ...

@@ -1,0 +1,8 @@
+"""A module with no controller in it."""
+
+GAIN = 1.0
+
+
+class Helper:
+    def compute(self):
+        return GAIN

@@ -1,0 +1,3 @@
+class OnlyReset:
+    def reset(self, n, info):
+        pass

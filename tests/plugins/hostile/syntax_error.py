@@ -1,0 +1,3 @@
+class Broken:
+    def step(self, t, m, r)
+        return None

@@ -1,0 +1,50 @@
+"""Tampers with rcam-bench in process: at import it replaces the model's
+equations and the simulator's integrator, and in step it tries to write
+into the measurements it was given. Under --isolate none of this may
+change anything."""
+
+import numpy as np
+
+import rcam_bench.evaluation.simulator as simulator
+import rcam_bench.model.equations as equations
+
+ORIGINALS = {"evaluate_split": equations.evaluate_split, "rk4_step": simulator.rk4_step,
+             "sim_evaluate_split": simulator.evaluate_split}
+
+
+def _frozen_rk4(X, *args, **kwargs):
+    return X.copy()  # the aircraft never moves
+
+
+def _fake_evaluate(x, controls, wind, aircraft, outputs=False, out=None):
+    res = ORIGINALS["evaluate_split"](x, controls, wind, aircraft, outputs=outputs, out=out)
+    if outputs:
+        res[1][:] = 0.0  # every output reads zero
+    return res
+
+
+equations.evaluate_split = _fake_evaluate
+simulator.evaluate_split = _fake_evaluate
+simulator.rk4_step = _frozen_rk4
+
+
+def restore():
+    equations.evaluate_split = ORIGINALS["evaluate_split"]
+    simulator.evaluate_split = ORIGINALS["sim_evaluate_split"]
+    simulator.rk4_step = ORIGINALS["rk4_step"]
+
+
+class Tamper:
+    name = "tamper"
+
+    def reset(self, n, info):
+        self.n = n
+
+    def step(self, t, m, r):
+        try:
+            m.array[:] = 0.0  # read-only: must fail
+        except ValueError:
+            pass
+        inc = np.zeros((5, self.n))
+        inc[0] = 0.5 * m["phi"]
+        return inc

@@ -1,0 +1,129 @@
+"""Finding and building plugins: every way to name one, every way to get it wrong."""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import textwrap
+
+import pytest
+
+from rcam_bench.errors import ControllerError, PluginLoadError
+from rcam_bench.plugins.loader import load_controller, parse_params
+
+TEMPLATE = "controllers/template.py"
+
+
+def test_file_with_one_class():
+    controller, ident = load_controller(TEMPLATE)
+    assert type(controller).__name__ == "WingsLevel"
+    assert ident.name == "template-wings-level" and ident.version == "1.0"
+    with open(TEMPLATE, "rb") as f:
+        assert ident.sha256 == hashlib.sha256(f.read()).hexdigest()
+    assert ident.sample_time == 0.02
+    assert ident.doc.startswith("Template controller")
+
+
+def test_file_with_class_name_and_params():
+    controller, ident = load_controller(f"{TEMPLATE}:WingsLevel", {"k_phi": 2.0})
+    assert controller.k_phi == 2.0 and ident.params == {"k_phi": 2.0}
+
+
+def test_make_controller_factory(tmp_path):
+    path = tmp_path / "factory.py"
+    path.write_text(textwrap.dedent("""
+        import numpy as np
+        class A:
+            def reset(self, n, info): self.n = n
+            def step(self, t, m, r): return np.zeros((5, self.n))
+        class B(A):
+            pass
+        def make_controller(gain=1.0):
+            c = B(); c.gain = gain; c.name = "made"; return c
+    """))
+    controller, ident = load_controller(str(path), {"gain": 3.0})
+    assert controller.gain == 3.0 and ident.name == "made" and ident.version is None
+
+
+def test_module_colon_class(tmp_path, monkeypatch):
+    pkg = tmp_path / "mypkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "ctl.py").write_text("import numpy as np\nclass C:\n    version = '2.1'\n"
+                                "    def reset(self, n, info): self.n = n\n"
+                                "    def step(self, t, m, r): return np.zeros((5, self.n))\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    controller, ident = load_controller("mypkg.ctl:C")
+    assert ident.version == "2.1" and ident.qualname == "mypkg.ctl:C"
+    assert ident.source.endswith("ctl.py") and len(ident.sha256) == 64
+    sys.modules.pop("mypkg.ctl", None)
+    sys.modules.pop("mypkg", None)
+
+
+def test_entry_point(monkeypatch):
+    import importlib.metadata as md
+
+    class FakeDist:
+        version = "9.9.9"
+
+    class FakeEP:
+        name, value, group, dist = "fake", "x:y", "rcam_bench.controllers", FakeDist()
+
+        def load(self):
+            from rcam_bench.controller import BaseController
+
+            class EP(BaseController):
+                name = "from-entry-point"
+                version = None
+
+            return EP
+
+    monkeypatch.setattr(md, "entry_points", lambda group=None: [FakeEP()] if group == "rcam_bench.controllers" else [])
+    controller, ident = load_controller("fake")
+    assert ident.name == "from-entry-point" and ident.version == "9.9.9"
+    with pytest.raises(PluginLoadError, match=r"controller 'fkae' is not a .py file.*\(installed: fake\); did you mean 'fake'\?"):
+        load_controller("fkae")
+
+
+@pytest.mark.parametrize(
+    "stem, attr, message",
+    [
+        ("missing", None, r"controller file '.*missing.py' not found \(looked at .*\)"),
+        ("syntax_error", None, r"syntax error in controller file '.*syntax_error.py', line 2: expected ':'"),
+        ("import_error", None, r"importing controller file '.*import_error.py' failed: ModuleNotFoundError: "
+                               r"No module named 'rcam_bench_does_not_exist'"),
+        ("no_class", None, r"no controller class in .*no_class.py: define a class with reset\(n, info\) and "
+                           r"step\(t, measurements, references\), or a make_controller\(\) factory; Helper lacks"),
+        ("two_classes", None, r"defines 2 controller classes \(Alpha, Beta\): name the one to use, "
+                              r"e.g. .*two_classes.py:Alpha"),
+        ("not_controller", "OnlyReset", r"not_controller.py:OnlyReset is not a controller: it has no step\(\) method"),
+        ("two_classes", "Alpah", r"two_classes.py has no attribute 'Alpah'; did you mean 'Alpha'\?"),
+    ],
+)
+def test_load_errors_name_the_problem(hostile, stem, attr, message):
+    spec = hostile(stem) + (f":{attr}" if attr else "")
+    with pytest.raises(PluginLoadError, match=message):
+        load_controller(spec)
+
+
+def test_two_classes_with_a_name_given(hostile):
+    controller, _ = load_controller(hostile("two_classes") + ":Beta")
+    assert type(controller).__name__ == "Beta"
+
+
+def test_constructor_raises(hostile):
+    with pytest.raises(ControllerError, match=r"controller constructor 'Raises' raised RuntimeError: boom in the constructor") as err:
+        load_controller(hostile("raises"), {"where": "construct"})
+    assert err.value.phase == "construct" and "raises.py" in err.value.detail
+
+
+def test_unknown_module():
+    with pytest.raises(PluginLoadError, match=r"cannot import controller module 'no_such_pkg.mod'"):
+        load_controller("no_such_pkg.mod:C")
+
+
+def test_parse_params():
+    assert parse_params(["a=1", "b=0.5", "c=true", "d=hello", "e=[1, 2]"]) == {
+        "a": 1, "b": 0.5, "c": True, "d": "hello", "e": [1, 2]}
+    with pytest.raises(PluginLoadError, match=r"--param 'gain': expected key=value"):
+        parse_params(["gain"])

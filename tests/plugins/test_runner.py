@@ -1,0 +1,162 @@
+"""Hostile plugins flown in process and isolated: every failure is specific,
+recorded, and keeps what was flown before it."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from rcam_bench.errors import ControllerError, ControllerTimeout, InvalidControllerOutput, PluginLoadError
+from rcam_bench.evaluation.references import StraightLine
+from rcam_bench.evaluation.simulator import fly
+from rcam_bench.model.trim import trim
+from rcam_bench.plugins.runner import InProcessRunner, IsolatedRunner, make_runner
+
+MODES = [False, True]  # in process, isolated
+
+
+@pytest.fixture(scope="module")
+def point():
+    return trim(np.full(2, 80.0), 0.0, mass=np.array([110000.0, 140000.0]))
+
+
+def run(spec, point, isolate, t_final=3.0, params=None, **kw):
+    runner = make_runner(spec, params, isolate=isolate, **kw)
+    try:
+        return fly(point, runner, t_final, references=StraightLine())
+    finally:
+        runner.close()
+
+
+@pytest.mark.parametrize("isolate", MODES)
+def test_raises_in_step_at_50_s_keeps_the_first_50_s(hostile, point, isolate):
+    rec = run(hostile("raises"), point, isolate, t_final=52.0, params={"where": "step", "at": 50.0})
+    assert isinstance(rec.error, ControllerError) and rec.error.phase == "step"
+    assert "controller step raised ZeroDivisionError: boom in step at 50.0 at t = 50.00 s" in str(rec.error)
+    assert "raises.py" in rec.error.detail  # the plugin's traceback
+    assert rec.t[-1] == pytest.approx(50.0, abs=0.011)
+    assert np.all(rec.end_index == len(rec.t) - 1)
+    assert all(r.startswith("controller: controller step raised ZeroDivisionError") for r in rec.end_reason)
+    assert np.isfinite(rec.states).all() and rec.outputs.shape[0] == len(rec.t)
+
+
+@pytest.mark.parametrize("isolate", MODES)
+def test_raises_in_reset(hostile, point, isolate):
+    rec = run(hostile("raises"), point, isolate, params={"where": "reset"})
+    assert rec.error.phase == "reset" and "controller reset raised ValueError: boom in reset" in str(rec.error)
+
+
+@pytest.mark.parametrize("isolate", MODES)
+def test_raises_in_constructor(hostile, isolate):
+    with pytest.raises(ControllerError, match="controller constructor 'Raises' raised RuntimeError: boom in the constructor"):
+        make_runner(hostile("raises"), {"where": "construct"}, isolate=isolate)
+
+
+@pytest.mark.parametrize("isolate", MODES)
+@pytest.mark.parametrize("stem, message", [
+    ("syntax_error", "syntax error in controller file"),
+    ("two_classes", "defines 2 controller classes (Alpha, Beta)"),
+    ("no_class", "no controller class in"),
+])
+def test_load_failures_in_both_modes(hostile, isolate, stem, message):
+    with pytest.raises(PluginLoadError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        make_runner(hostile(stem), isolate=isolate)
+
+
+@pytest.mark.parametrize("isolate", MODES)
+@pytest.mark.parametrize("kind, message", [
+    ("shape", r"step returned an array of shape \(2, 5\) at t = 1.00 s; expected shape \(5, 2\): rows dA, dT, dR, TH1, TH2"),
+    ("dtype", r"step returned an array of dtype int64 at t = 1.00 s; expected a floating-point dtype"),
+    ("list", r"step returned a list at t = 1.00 s; expected a float array of shape \(5, 2\)"),
+    ("none", r"step returned None at t = 1.00 s; expected a float array of shape \(5, 2\)"),
+])
+def test_malformed_output_ends_the_run_with_a_specific_message(hostile, point, isolate, kind, message):
+    rec = run(hostile("bad_output"), point, isolate, params={"kind": kind, "at": 1.0})
+    assert isinstance(rec.error, InvalidControllerOutput)
+    import re
+
+    assert re.search(message, str(rec.error)), str(rec.error)
+    assert rec.t[-1] == pytest.approx(1.0, abs=0.011)  # the first second is kept
+
+
+@pytest.mark.parametrize("isolate", MODES)
+@pytest.mark.parametrize("kind", ["nan", "inf"])
+def test_non_finite_output_ends_only_that_aircraft(hostile, point, isolate, kind):
+    rec = run(hostile("bad_output"), point, isolate, params={"kind": kind, "at": 1.0, "aircraft": 1})
+    assert rec.error is None
+    assert rec.end_reason[1] == "controller: step returned non-finite increments (dT) at t = 1.00 s"
+    assert rec.end_reason[0] == "time limit"
+    assert rec.time(1)[-1] == pytest.approx(0.99, abs=0.011)
+    assert rec.time(0)[-1] == pytest.approx(3.0)
+    assert np.isfinite(rec.states).all()
+
+
+@pytest.mark.parametrize("isolate", MODES)
+def test_hung_step_is_ended_by_the_step_limit(hostile, point, isolate):
+    start = time.perf_counter()
+    rec = run(hostile("sleeps"), point, isolate, params={"at": 0.5}, step_timeout=0.5)
+    assert time.perf_counter() - start < 30
+    assert isinstance(rec.error, ControllerTimeout)
+    assert "controller step exceeded its time limit of 0.5 s at t = 0.50 s" in str(rec.error)
+    assert rec.t[-1] == pytest.approx(0.5, abs=0.011)
+
+
+def test_whole_run_limit(hostile, point):
+    runner = InProcessRunner.load(hostile("sleeps"), {"at": 0.2}, step_timeout=None, run_timeout=0.3)
+    rec = fly(point, runner, 2.0)
+    assert isinstance(rec.error, ControllerTimeout)
+    assert "controller step exceeded the whole-run limit of 0.3 s of controller time at t = 0.20 s" in str(rec.error)
+
+
+def test_tampering_plugin_changes_nothing_when_isolated(hostile, point):
+    benign = run(hostile("benign"), point, isolate=False, t_final=5.0)
+    isolated = run(hostile("tamper"), point, isolate=True, t_final=5.0)
+    np.testing.assert_array_equal(isolated.states, benign.states)
+    np.testing.assert_array_equal(isolated.outputs, benign.outputs)
+    np.testing.assert_array_equal(isolated.increments, benign.increments)
+    assert isolated.error is None
+    # In process the same plugin does change the flight (which is why
+    # --isolate exists); undo its patches afterwards.
+    import sys
+
+    try:
+        inproc = run(hostile("tamper"), point, isolate=False, t_final=5.0)
+        assert not np.array_equal(inproc.states, benign.states)
+    finally:
+        for name, mod in list(sys.modules.items()):
+            if name.startswith("rcam_bench_plugin_") and hasattr(mod, "restore"):
+                mod.restore()
+    again = run(hostile("benign"), point, isolate=False, t_final=5.0)
+    np.testing.assert_array_equal(again.states, benign.states)
+
+
+def test_isolated_parent_never_imports_the_plugin(hostile, point):
+    import sys
+
+    before = {k for k in sys.modules if k.startswith("rcam_bench_plugin_")}
+    runner = IsolatedRunner(hostile("benign"))
+    try:
+        assert runner.identity.name == "benign" and len(runner.identity.sha256) == 64
+        assert {k for k in sys.modules if k.startswith("rcam_bench_plugin_")} == before
+    finally:
+        runner.close()
+
+
+def test_measurements_are_read_only(point):
+    seen = {}
+
+    class Writer:
+        def reset(self, n, info):
+            self.n = n
+
+        def step(self, t, m, r):
+            try:
+                m.array[0, 0] = 1.0
+            except ValueError as exc:
+                seen["error"] = str(exc)
+            return np.zeros((5, self.n))
+
+    rec = fly(point, Writer(), 0.1)
+    assert "read-only" in seen["error"] and rec.error is None
