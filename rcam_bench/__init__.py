@@ -10,6 +10,7 @@ The library API the CLI wraps::
 
 from importlib.metadata import PackageNotFoundError, version
 
+from rcam_bench.evaluation.evaluate import Results, evaluate
 from rcam_bench.evaluation.simulator import FlightRecord, fly, simulate
 from rcam_bench.model import Aircraft, LinearModel, TrimResult, linearize, trim
 
@@ -18,4 +19,7 @@ try:
 except PackageNotFoundError:  # running from a source tree
     __version__ = "0+unknown"
 
-__all__ = ["Aircraft", "FlightRecord", "LinearModel", "TrimResult", "__version__", "fly", "linearize", "simulate", "trim"]
+__all__ = [
+    "Aircraft", "FlightRecord", "LinearModel", "Results", "TrimResult", "__version__", "evaluate", "fly",
+    "linearize", "simulate", "trim",
+]

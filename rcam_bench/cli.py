@@ -248,6 +248,57 @@ def check(
     raise typer.Exit(0 if report.passed else 1)
 
 
+@app.command()
+def evaluate(
+    controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class or an entry point name.")],
+    scenario: Annotated[list[str] | None, typer.Option("--scenario", help="Fly only this scenario (repeatable).")] = None,
+    monte_carlo: Annotated[int, typer.Option("--monte-carlo", help="Number of Monte-Carlo aircraft.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Monte-Carlo seed.")] = 0,
+    criteria: Annotated[str | None, typer.Option("--criteria", help="Criteria file (TOML); default set if omitted.")] = None,
+    out: Annotated[str | None, typer.Option("--out", help="Output folder (default reports/<controller>-<UTC time>).")] = None,
+    param: Annotated[list[str] | None, typer.Option("--param", help="Constructor argument key=value (repeatable).")] = None,
+    isolate: Annotated[bool, typer.Option("--isolate", help="Run the controller in its own process.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar, no table.")] = False,
+):
+    """Fly the evaluation, score it, write results.json and junit.xml. Exit 0 pass, 1 fail, 2 incomplete."""
+    import shlex
+    from pathlib import Path
+
+    from rcam_bench.evaluation.evaluate import evaluate as run_evaluation
+    from rcam_bench.evaluation.output import default_out_dir, summary_lines, write_failed_start, write_results
+    from rcam_bench.plugins.loader import parse_params
+
+    # The command line as parsed (the same whether run from a shell or a test).
+    words = ["rcam-bench", "evaluate", controller]
+    for name in scenario or ():
+        words += ["--scenario", name]
+    for flag, value, default in (("--monte-carlo", monte_carlo, 0), ("--seed", seed, 0), ("--criteria", criteria, None),
+                                 ("--out", out, None)):
+        if value != default:
+            words += [flag, str(value)]
+    for p in param or ():
+        words += ["--param", p]
+    words += ["--isolate"] * isolate + ["--quiet"] * quiet
+    command_line = " ".join(shlex.quote(w) for w in words)
+    stem = Path(controller.split(":")[0]).stem or controller
+    out_dir = Path(out) if out else default_out_dir(stem)
+    try:
+        results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=monte_carlo, seed=seed,
+                                 criteria=criteria, params=parse_params(param), isolate=isolate,
+                                 progress=not quiet, command_line=command_line)
+    except RcamBenchError as exc:
+        write_failed_start(out_dir, str(exc), command_line, controller)
+        typer.echo(f"error: {exc}", err=True)
+        typer.echo(f"results (no records): {out_dir / 'results.json'}", err=True)
+        raise typer.Exit(2) from None
+    data = write_results(results, out_dir)
+    if not quiet:
+        for line in summary_lines(data):
+            typer.echo(line)
+    typer.echo(f"results: {out_dir / 'results.json'}  junit: {out_dir / 'junit.xml'}")
+    raise typer.Exit(results.exit_code)
+
+
 def main() -> None:
     """Entry point of the ``rcam-bench`` console script."""
     app()

@@ -220,6 +220,7 @@ def fly(
     wind=None,
     delays=None,
     engine_failure_time=None,
+    gains=None,
     record_every: int = 1,
     progress: bool = False,
     label: str = "flying",
@@ -240,6 +241,7 @@ def fly(
     wind: None (calm), an array (6, n) held throughout, or an environment.
     delays: input delay per aircraft, 0 to 0.5 s, multiples of dt. [s]
     engine_failure_time: (2, n) times at which engines 1 and 2 fail (inf never). [s]
+    gains: factors on the controller's increments, (5, n) (robustness margins).
     record_every: record every this many plant steps.
     progress: show a progress bar on a terminal for runs over 2 s.
 
@@ -277,6 +279,7 @@ def fly(
     if environment is None:
         held_wind = np.zeros((len(WINDS), n)) if wind is None else np.broadcast_to(np.asarray(wind, float), (6, n))
         check_finite("wind", held_wind, WINDS)
+    gain = None if gains is None else np.broadcast_to(np.asarray(gains, dtype=float), (len(INCREMENTS), n))
     fail_t = np.full((2, n), np.inf) if engine_failure_time is None else \
         np.broadcast_to(np.asarray(engine_failure_time, dtype=float), (2, n)).copy()
 
@@ -362,7 +365,7 @@ def fly(
                         rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(out[:, a]))]
                         end(np.eye(1, n, a, dtype=bool)[0],
                             f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
-                held = np.where(active, out, 0.0)
+                held = np.where(active, out if gain is None else out * gain, 0.0)
             # Divergence ends an aircraft before its bad state is recorded.
             nonfinite = ~np.isfinite(X).all(axis=0)
             if (nonfinite | (np.abs(X[3]) > _PHI_LIMIT) | (X[11] > 0)).any():

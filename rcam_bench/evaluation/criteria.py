@@ -1,0 +1,266 @@
+"""Criteria as data: loading and checking a criteria file (TOML).
+
+A file holds a header and one ``[[criterion]]`` table per criterion::
+
+    schema = "rcam-bench-criteria/1"
+    evaluation = "rcam-bench-v1"
+
+    [[criterion]]
+    id = "track.e_lat.straight"
+    description = "max |e_lat| on the straight segments"
+    metric = "max_abs"          # see rcam_bench.evaluation.metrics.METRICS
+    signal = "e_lat"            # see SIGNALS
+    scenarios = ["deterministic"]   # scenario names or groups (SCENARIO_GROUPS)
+    segments = ["L1", "L2", "D1", "G1"]   # optional, default all
+    window = "before-failure"   # optional: all | before-failure | after-failure
+    bound = "upper"             # upper (value <= limit) or lower (value >= limit)
+    limit = 10.0
+    unit = "m"                  # m, m/s, deg, g, s, %, -
+    provenance = "evaluation.md section 5 (rcam-bench's own number)"
+
+Limits are in the criterion's unit; values are reported in it too (degrees
+for angles, percent for fractions), SI inside. Every rejection names the
+file, the line and the reason.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import re
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from rcam_bench.errors import RcamBenchError
+from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
+from rcam_bench.evaluation.path import SEGMENTS
+
+SCHEMA = "rcam-bench-criteria/1"
+
+PATH_SCENARIOS = ("nominal", "crosswind", "turbulence", "engine-failure", "windshear", "windshear-severe",
+                  "corners", "monte-carlo")
+MANOEUVRES = ("altitude-step", "airspeed-step", "lateral-step")
+SCENARIOS = PATH_SCENARIOS + MANOEUVRES + ("margins",)
+SCENARIO_GROUPS = {
+    "deterministic": ("nominal", "crosswind", "engine-failure", "windshear", "corners"),
+    "turbulence-scenarios": ("turbulence", "monte-carlo"),
+    "every-scenario": PATH_SCENARIOS,
+    "manoeuvres": MANOEUVRES,
+}
+
+SIGNALS = (
+    "e_lat", "e_vert", "dVA", "dnz", "ny", "phi", "beta", "alpha", "airspeed_over_stall",
+    "rate_limited", "position_limited", "rate_ratio_dA", "rate_ratio_dT", "rate_ratio_dR",
+    "rate_ratio_TH1", "rate_ratio_TH2", "altitude_response", "airspeed_response", "lateral_response",
+    "run", "delay_margin", "gain_low_elevator", "gain_high_elevator", "gain_low_throttles", "gain_high_throttles",
+    "gain_low_aileron", "gain_high_aileron", "gain_low_rudder", "gain_high_rudder",
+)
+UNITS = {"m": 1.0, "m/s": 1.0, "deg": 180.0 / np.pi, "g": 1.0, "s": 1.0, "%": 100.0, "-": 1.0}
+"""Unit -> factor from the SI value to the value in that unit."""
+WINDOWS = ("all", "before-failure", "after-failure")
+BOUNDS = ("upper", "lower")
+_REQUIRED = ("id", "description", "metric", "signal", "scenarios", "limit", "unit", "provenance")
+_OPTIONAL = ("segments", "window", "bound")
+
+
+class CriteriaError(RcamBenchError):
+    """A criteria file is malformed; the message names the line and the reason."""
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One criterion, parsed and checked.
+
+    ``limit`` is in ``unit``; ``scenarios`` has the groups expanded.
+    """
+
+    id: str
+    description: str
+    metric: str
+    signal: str
+    scenarios: tuple[str, ...]
+    segments: tuple[str, ...]
+    window: str
+    bound: str
+    limit: float
+    unit: str
+    provenance: str
+    line: int = 0
+
+    def to_unit(self, value_si):
+        return None if value_si is None else float(value_si) * UNITS[self.unit]
+
+    def margin(self, value) -> float | None:
+        """(limit - value)/limit for an upper bound, (value - limit)/limit for a lower one."""
+        if value is None or not np.isfinite(value):
+            return None
+        if self.limit == 0:
+            return float(-value if self.bound == "upper" else value)
+        m = (self.limit - value) / abs(self.limit) if self.bound == "upper" else (value - self.limit) / abs(self.limit)
+        return float(m)
+
+    def passed(self, value) -> bool:
+        m = self.margin(value)
+        return m is not None and m >= 0.0
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("id", "description", "metric", "signal", "scenarios", "segments",
+                                              "window", "bound", "limit", "unit", "provenance")}
+
+
+@dataclass(frozen=True)
+class CriteriaSet:
+    """A loaded criteria file: its criteria, its source and its SHA-256."""
+
+    criteria: tuple[Criterion, ...]
+    source: str
+    sha256: str
+    evaluation: str
+
+    def for_scenario(self, scenario: str) -> list[Criterion]:
+        return [c for c in self.criteria if scenario in c.scenarios]
+
+    @property
+    def scenarios(self) -> tuple[str, ...]:
+        used = {s for c in self.criteria for s in c.scenarios}
+        return tuple(s for s in SCENARIOS if s in used)
+
+
+def default_criteria_text() -> tuple[str, str]:
+    """(text, where) of the default criteria shipped in the package."""
+    try:  # an installed package: criteria/ ships as rcam_bench.criteria_data
+        res = resources.files("rcam_bench.criteria_data").joinpath("default.toml")
+        return res.read_text(encoding="utf-8"), "default criteria (rcam_bench.criteria_data/default.toml)"
+    except (ModuleNotFoundError, FileNotFoundError):
+        pass
+    # A source tree or an editable install: the repository's criteria/.
+    here = Path(__file__).resolve().parents[2] / "criteria" / "default.toml"
+    if here.is_file():
+        return here.read_text(encoding="utf-8"), f"default criteria ({here})"
+    raise CriteriaError("the default criteria are missing from this installation (rcam_bench.criteria_data)")
+
+
+def load_criteria(path: str | Path | None = None) -> CriteriaSet:
+    """Load and check a criteria file (the default set when ``path`` is None)."""
+    if path is None:
+        text, where = default_criteria_text()
+    else:
+        p = Path(path)
+        if not p.is_file():
+            raise CriteriaError(f"criteria file {str(p)!r} not found")
+        text, where = p.read_text(encoding="utf-8"), f"criteria file {str(p)!r}"
+    return parse_criteria(text, where)
+
+
+def _key_lines(text: str, index: int) -> tuple[int, dict[str, int]]:
+    """Line of the index-th [[criterion]] header and of each key in it (1-based)."""
+    lines = text.splitlines()
+    headers = [i for i, ln in enumerate(lines) if re.match(r"^[ \t]*\[\[criterion\]\]", ln)]
+    if index >= len(headers):
+        return 0, {}
+    start = headers[index]
+    stop = headers[index + 1] if index + 1 < len(headers) else len(lines)
+    keys = {}
+    for i in range(start + 1, stop):
+        m = re.match(r"^[ \t]*([A-Za-z0-9_-]+)[ \t]*=", lines[i])
+        if m:
+            keys.setdefault(m.group(1), i + 1)
+    return start + 1, keys
+
+
+def parse_criteria(text: str, where: str = "criteria") -> CriteriaSet:
+    """Parse and check criteria TOML text."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CriteriaError(f"{where}: not valid TOML: {exc}") from None
+    if doc.get("schema") != SCHEMA:
+        raise CriteriaError(f"{where}, line 1: schema must be {SCHEMA!r}, received {doc.get('schema')!r}")
+    unknown_top = set(doc) - {"schema", "evaluation", "criterion", "description"}
+    if unknown_top:
+        raise CriteriaError(f"{where}: unknown top-level key(s) {sorted(unknown_top)}; "
+                            "expected schema, evaluation, description and [[criterion]] tables")
+    entries = doc.get("criterion")
+    if not isinstance(entries, list) or not entries:
+        raise CriteriaError(f"{where}: no [[criterion]] tables")
+    seen = {}
+    out = []
+    for i, entry in enumerate(entries):
+        line, keys = _key_lines(text, i)
+        here = f"{where}, line {line}"
+        out.append(_criterion(entry, where, line, keys))
+        if out[-1].id in seen:
+            raise CriteriaError(f"{here} (criterion {out[-1].id!r}): duplicate criterion id {out[-1].id!r} "
+                                f"(first at line {seen[out[-1].id]})")
+        seen[out[-1].id] = line
+    return CriteriaSet(tuple(out), where, hashlib.sha256(text.encode("utf-8")).hexdigest(),
+                       str(doc.get("evaluation", "")))
+
+
+def _suggest(value, choices):
+    close = difflib.get_close_matches(str(value), list(choices), n=1)
+    return f"; did you mean {close[0]!r}?" if close else f"; known: {', '.join(choices)}"
+
+
+def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
+    ident = entry.get("id", "?")
+
+    class _Here(str):
+        """'file, line N (criterion id)', N the line of the key at fault when given."""
+
+        def __call__(self, key=None):
+            return f"{where}, line {keys.get(key, line)} (criterion {ident!r})"
+
+    here = _Here(f"{where}, line {line} (criterion {ident!r})")
+    unknown = set(entry) - set(_REQUIRED) - set(_OPTIONAL)
+    if unknown:
+        raise CriteriaError(f"{here(sorted(unknown)[0])}: unknown key(s) {sorted(unknown)}{_suggest(sorted(unknown)[0], _REQUIRED + _OPTIONAL)}")
+    missing = [k for k in _REQUIRED if k not in entry]
+    if missing:
+        raise CriteriaError(f"{here}: missing key(s) {missing}")
+    for key in ("id", "description", "metric", "signal", "unit", "provenance"):
+        if not isinstance(entry[key], str) or not entry[key].strip():
+            raise CriteriaError(f"{here(key)}: {key} must be a non-empty string, received {entry[key]!r}")
+    if entry["metric"] not in METRICS:
+        raise CriteriaError(f"{here('metric')}: unknown metric {entry['metric']!r}{_suggest(entry['metric'], METRICS)}")
+    if entry["signal"] not in SIGNALS:
+        raise CriteriaError(f"{here('signal')}: unknown signal {entry['signal']!r}{_suggest(entry['signal'], SIGNALS)}")
+    if entry["unit"] not in UNITS:
+        raise CriteriaError(f"{here('unit')}: unknown unit {entry['unit']!r}{_suggest(entry['unit'], UNITS)}")
+    limit = entry["limit"]
+    if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not np.isfinite(limit):
+        raise CriteriaError(f"{here('limit')}: limit must be a finite number, received {limit!r}")
+    scen = entry["scenarios"]
+    if not isinstance(scen, list) or not scen or not all(isinstance(s, str) for s in scen):
+        raise CriteriaError(f"{here('scenarios')}: scenarios must be a non-empty list of names, received {scen!r}")
+    expanded = []
+    for s in scen:
+        if s in SCENARIO_GROUPS:
+            expanded += SCENARIO_GROUPS[s]
+        elif s in SCENARIOS:
+            expanded.append(s)
+        else:
+            raise CriteriaError(f"{here('scenarios')}: unknown scenario {s!r}{_suggest(s, SCENARIOS + tuple(SCENARIO_GROUPS))}")
+    segs = entry.get("segments", list(SEGMENTS))
+    if not isinstance(segs, list) or not segs or not all(isinstance(s, str) for s in segs):
+        raise CriteriaError(f"{here('segments')}: segments must be a non-empty list of names, received {segs!r}")
+    for s in segs:
+        if s not in SEGMENTS:
+            raise CriteriaError(f"{here('segments')}: unknown segment {s!r}{_suggest(s, SEGMENTS)}")
+    window = entry.get("window", "all")
+    if window not in WINDOWS:
+        raise CriteriaError(f"{here('window')}: unknown window {window!r}{_suggest(window, WINDOWS)}")
+    bound = entry.get("bound", "upper")
+    if bound not in BOUNDS:
+        raise CriteriaError(f"{here('bound')}: bound must be 'upper' or 'lower', received {bound!r}")
+    if entry["metric"] in STEP_METRICS and not set(expanded) <= set(MANOEUVRES):
+        raise CriteriaError(f"{here('metric')}: metric {entry['metric']!r} applies to the manoeuvres only")
+    return Criterion(
+        id=entry["id"], description=entry["description"], metric=entry["metric"], signal=entry["signal"],
+        scenarios=tuple(dict.fromkeys(expanded)), segments=tuple(segs), window=window, bound=bound,
+        limit=float(limit), unit=entry["unit"], provenance=entry["provenance"], line=line,
+    )

@@ -1,0 +1,448 @@
+"""``rcam_bench.evaluate``: fly the evaluation, score it, keep everything.
+
+A whole evaluation is three batched flights (the path scenarios, the
+manoeuvres, the margins). Each flight's time histories become named
+signals per aircraft (:func:`aircraft_signals`), every criterion is
+computed from them with its metric, and the worst aircraft of a scenario
+gives the scenario's value. A controller failure in one flight is recorded
+and the other flights still run; nothing computed is dropped.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REFERENCES
+from rcam_bench.errors import ControllerError, PluginLoadError
+from rcam_bench.evaluation import scenarios as S
+from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, CriteriaSet, Criterion, load_criteria
+from rcam_bench.evaluation.metrics import METRICS, Samples
+from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
+from rcam_bench.evaluation.references import StraightLine
+from rcam_bench.evaluation.simulator import FlightRecord, fly
+from rcam_bench.model import parameters as P
+from rcam_bench.model.trim import stall_speed, trim
+
+RESULTS_SCHEMA = "rcam-bench-results/1"
+_R = {k: i for i, k in enumerate(REFERENCES)}
+RECORD_EVERY = 2  # record at 50 Hz, the controllers' rate
+
+
+@dataclass
+class Flight:
+    """One batched flight of the evaluation and what it flew."""
+
+    name: str
+    specs: list
+    record: FlightRecord | None = None
+    error: dict | None = None
+    wall_time: float = 0.0
+
+
+@dataclass
+class Results:
+    """Everything an evaluation produced (``to_dict()`` is results.json)."""
+
+    controller: dict
+    criteria: CriteriaSet
+    scenarios: list[str]
+    records: list[dict]
+    flights: list[Flight]
+    errors: list[dict]
+    seeds: dict
+    command_line: str = ""
+    wall_time: float = 0.0
+    path: ApproachPath = field(default_factory=ApproachPath)
+
+    @property
+    def complete(self) -> bool:
+        return not self.errors
+
+    @property
+    def passed(self) -> bool:
+        return self.complete and bool(self.records) and all(r["passed"] for r in self.records)
+
+    @property
+    def exit_code(self) -> int:
+        return 2 if not self.complete else 0 if self.passed else 1
+
+    def summary(self) -> dict:
+        by_crit: dict[str, dict] = {}
+        for r in self.records:
+            cur = by_crit.get(r["criterion"])
+            key = -np.inf if r["margin"] is None else r["margin"]
+            if cur is None or key < (-np.inf if cur["margin"] is None else cur["margin"]):
+                by_crit[r["criterion"]] = {k: r[k] for k in ("scenario", "value", "limit", "margin", "passed", "unit")}
+        for cid, worst in by_crit.items():
+            worst["passed"] = all(r["passed"] for r in self.records if r["criterion"] == cid)
+        margins = [r for r in self.records if r["margin"] is not None]
+        smallest = min(margins, key=lambda r: r["margin"]) if margins else None
+        return {
+            "passed": self.passed,
+            "complete": self.complete,
+            "criteria_passed": sum(1 for w in by_crit.values() if w["passed"]),
+            "criteria_total": len(by_crit),
+            "records_passed": sum(1 for r in self.records if r["passed"]),
+            "records_total": len(self.records),
+            "smallest_margin": None if smallest is None else
+            {"criterion": smallest["criterion"], "scenario": smallest["scenario"], "margin": smallest["margin"]},
+            "worst_by_criterion": by_crit,
+        }
+
+    def to_dict(self) -> dict:
+        from rcam_bench import __version__
+
+        return {
+            "schema": RESULTS_SCHEMA,
+            "evaluation_version": EVALUATION_VERSION,
+            "package_version": __version__,
+            "created_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "command_line": self.command_line,
+            "controller": self.controller,
+            "criteria": {"source": self.criteria.source, "sha256": self.criteria.sha256,
+                         "count": len(self.criteria.criteria),
+                         "definitions": [c.to_dict() for c in self.criteria.criteria]},
+            "scenarios": self.scenarios,
+            "seeds": self.seeds,
+            "flights": [{
+                "name": f.name, "wall_time_s": round(f.wall_time, 3), "error": f.error,
+                "aircraft": [dict(s.to_dict(), end_reason=(f.record.end_reason[i] if f.record else "not flown"),
+                                  end_time=(float(f.record.time(i)[-1]) if f.record else None))
+                             for i, s in enumerate(f.specs)],
+            } for f in self.flights],
+            "records": self.records,
+            "errors": self.errors,
+            "summary": self.summary(),
+            "timing": {"wall_time_s": round(self.wall_time, 3)},
+        }
+
+
+# --- signals ------------------------------------------------------------------
+
+def aircraft_signals(rec: FlightRecord, i: int, path_flight: bool) -> tuple[np.ndarray, dict]:
+    """Named signals (SI) of aircraft i up to its end: (t, signals)."""
+    k = rec.end_index[i] + 1
+    y = rec.outputs[:k, :, i]
+    from rcam_bench.model.signals import Y
+
+    refs = rec.references[:k, :, i]
+    t = rec.t[:k]
+    VA = y[:, Y["VA"]]
+    sig = {
+        "e_lat": refs[:, _R["e_lat"]],
+        "e_vert": refs[:, _R["e_vert"]],
+        "dVA": VA - refs[:, _R["VA_ref"]],
+        "ny": y[:, Y["ny"]],
+        "phi": y[:, Y["phi"]],
+        "beta": y[:, Y["beta"]],
+        "alpha": y[:, Y["alpha"]],
+        "airspeed_over_stall": VA / stall_speed(rec.aircraft.mass[i]),
+    }
+    v_ground = np.hypot(y[:, Y["uV"]], y[:, Y["vV"]])
+    phi_ref = coordinated_bank(refs[:, _R["chi_dot_ref"]], v_ground)
+    sig["dnz"] = y[:, Y["nz"]] - 1.0 / np.cos(phi_ref)
+    # Actuators: rates between records, limits, the failed engine excluded.
+    pos = rec.states[:k, -len(INCREMENTS):, i]
+    failed = np.asarray(rec.failed[:k, :, i])
+    rates = np.vstack((np.zeros((1, pos.shape[1])), np.diff(pos, axis=0) / np.diff(t)[:, None])) if k > 1 \
+        else np.zeros_like(pos)
+    lim_rate = np.array([a.rate for a in P.ACTUATORS])
+    lo, hi = np.array([a.min for a in P.ACTUATORS]), np.array([a.max for a in P.ACTUATORS])
+    ratio = np.abs(rates) / lim_rate
+    dead = np.zeros_like(pos, dtype=bool)
+    dead[:, 3:5] = failed
+    ratio[dead] = np.nan
+    for j, name in enumerate(INCREMENTS):
+        sig[f"rate_ratio_{name}"] = ratio[:, j]
+    sig["rate_limited"] = np.nan_to_num(ratio, nan=0.0).max(axis=1) >= 0.98
+    at_limit = ((pos <= lo + 1e-9) | (pos >= hi - 1e-9)) & ~dead
+    sig["position_limited"] = at_limit.any(axis=1)
+    sig["segment"] = np.rint(refs[:, _R["segment"]]).astype(int)
+    sig["failed"] = failed.any(axis=1)
+    return t, sig
+
+
+def _samples(t, sig, criterion: Criterion, completed: bool, at_gate, extra) -> Samples:
+    mask = np.ones(t.size, dtype=bool)
+    if criterion.segments != SEGMENTS:
+        mask &= np.isin(sig["segment"], [SEGMENTS.index(s) for s in criterion.segments])
+    if criterion.window == "before-failure":
+        mask &= ~sig["failed"]
+    elif criterion.window == "after-failure":
+        mask &= sig["failed"]
+    return Samples(t=t[mask], signals={k: v[mask] for k, v in sig.items() if np.ndim(v) == 1},
+                   completed=completed, at_gate=at_gate, extra=extra)
+
+
+# --- the evaluation -------------------------------------------------------------
+
+def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0, criteria=None,
+             params: dict | None = None, isolate: bool = False, progress: bool = False,
+             command_line: str = "", step_timeout: float | None = None) -> Results:
+    """Fly and score a controller.
+
+    Parameters
+    ----------
+    controller: a spec (``file.py``, ``file.py:Class``, ``module:Class``,
+        an entry point name), or a controller object (in process only).
+    scenarios: names to fly (default: every scenario of the criteria, the
+        monte-carlo one only when ``monte_carlo`` > 0).
+    monte_carlo: number of Monte-Carlo aircraft.
+    seed: Monte-Carlo seed.
+    criteria: a :class:`CriteriaSet`, a path to a criteria file, or None for
+        the default set.
+    params: constructor arguments for a spec.
+    isolate: run the controller in its own process (specs only).
+
+    Returns
+    -------
+    :class:`Results`. Plugin faults are recorded in it, never raised; a
+    plugin that cannot be loaded at all raises
+    :class:`~rcam_bench.errors.PluginLoadError`.
+    """
+    from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
+
+    start = time.perf_counter()
+    crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
+    if scenarios:
+        wanted = S.check_scenarios(scenarios)
+    else:
+        wanted = [s for s in crit.scenarios if s != "monte-carlo" or monte_carlo > 0]
+    if "monte-carlo" in wanted and monte_carlo <= 0:
+        raise S.ScenarioError("the monte-carlo scenario needs --monte-carlo N with N > 0")
+    limit = STEP_TIMEOUT if step_timeout is None else step_timeout
+
+    def new_runner():
+        if isinstance(controller, str):
+            return make_runner(controller, params, isolate=isolate, step_timeout=limit)
+        from rcam_bench.plugins.loader import ControllerIdentity
+
+        ident = ControllerIdentity(spec="<object>", name=str(getattr(controller, "name", type(controller).__name__)),
+                                   version=str(getattr(controller, "version", None)), source=None, sha256=None,
+                                   qualname=f"{type(controller).__module__}:{type(controller).__qualname__}",
+                                   sample_time=float(getattr(controller, "sample_time", 0.02)))
+        return InProcessRunner(controller, ident, step_timeout=limit)
+
+    path = ApproachPath()
+    plans = []
+    path_names = [s for s in wanted if s in PATH_SCENARIOS]
+    if path_names:
+        plans.append(("path", S.path_batch(path_names, path, monte_carlo, seed)))
+    man = [s for s in wanted if s in MANOEUVRES]
+    if man:
+        plans.append(("manoeuvres", S.manoeuvre_specs(man)))
+    if "margins" in wanted:
+        plans.append(("margins", S.margin_specs()))
+
+    identity = None
+    flights, errors = [], []
+    for name, specs in plans:
+        flight = Flight(name, specs)
+        flights.append(flight)
+        t0 = time.perf_counter()
+        try:
+            runner = new_runner()
+        except ControllerError as exc:
+            flight.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
+            errors.append(dict(flight.error, flight=name))
+            continue
+        except PluginLoadError:
+            if identity is None:
+                raise
+            raise
+        identity = identity or runner.identity.to_dict()
+        try:
+            flight.record = _fly(name, specs, runner, path, progress)
+        finally:
+            runner.close()
+        flight.wall_time = time.perf_counter() - t0
+        err = flight.record.error
+        if err is not None:
+            flight.error = {"phase": err.phase, "t": err.t, "message": str(err), "detail": err.detail}
+            errors.append(dict(flight.error, flight=name))
+
+    records = score(flights, crit, wanted, path)
+    seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if monte_carlo else None,
+             "monte_carlo_turbulence": [s.turbulence_seed for f in flights for s in f.specs
+                                        if s.scenario == "monte-carlo"]}
+    return Results(controller=identity or {}, criteria=crit, scenarios=wanted, records=records, flights=flights,
+                   errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
+                   wall_time=time.perf_counter() - start, path=path)
+
+
+def _fly(name, specs, runner, path, progress) -> FlightRecord:
+    n = len(specs)
+    if name == "path":
+        env = S.path_environment(specs, path)
+        point = trim(S.VA_REF, 0.0, mass=[s.mass for s in specs], xcg=[s.xcg for s in specs],
+                     zcg=[s.zcg for s in specs], track=np.pi / 2, wind_e=env.steady_wind, altitude=path.h0)
+        fail = np.full((2, n), np.inf)
+        fail[0] = [s.fail_engine1_progress for s in specs]
+        refs = PathReferences(path, S.VA_REF, start_progress=0.0, failure_progress=fail)
+        t_final = S.TIME_FACTOR * S.nominal_duration(path)
+        return fly(point, runner, t_final, references=refs, wind=env, delays=[s.delay for s in specs],
+                   record_every=RECORD_EVERY, progress=progress, label="path scenarios")
+    if name == "manoeuvres":
+        point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
+        steps = [s.extra["step"] for s in specs]
+        refs = StraightLine(VA_ref=S.VA_REF, step_time=S.MANOEUVRE_STEP_TIME,
+                            dVA=[st.get("dVA", 0.0) for st in steps], dh=[st.get("dh", 0.0) for st in steps],
+                            dlateral=[st.get("dlateral", 0.0) for st in steps])
+        return fly(point, runner, S.MANOEUVRE_DURATION, references=refs, record_every=RECORD_EVERY,
+                   progress=progress, label="manoeuvres")
+    # margins: level, calm, starting 5 m right of and 5 m above the path.
+    point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
+    state = point.state.copy()
+    state[10] += S.MARGIN_OFFSET      # east = right of a northbound path
+    state[11] -= S.MARGIN_OFFSET      # z down: 5 m up
+    return fly(point, runner, S.MARGIN_DURATION, state=state, references=StraightLine(VA_ref=S.VA_REF),
+               delays=[s.delay for s in specs], gains=S.gain_matrix(specs), record_every=RECORD_EVERY,
+               progress=progress, label="margins")
+
+
+# --- scoring ------------------------------------------------------------------
+
+def _stable(rec: FlightRecord, i: int) -> bool:
+    """Completed, and no oscillation growing over the last minute."""
+    if rec.end_reason[i] != "time limit":
+        return False
+    t, sig = aircraft_signals(rec, i, False)
+    x = np.stack((sig["e_lat"] / 5.0, sig["e_vert"] / 5.0, sig["phi"] / (2 * P.DEG), sig["dVA"] / 1.0))
+    amp = np.abs(x).max(axis=0)
+    w1 = (t >= 60.0) & (t < 90.0)
+    w2 = t >= 90.0
+    if not w1.any() or not w2.any():
+        return False
+    p1, p2 = amp[w1].max(), amp[w2].max()
+    return not (p2 > 1.1 * p1 and p2 > 0.2)
+
+
+def margins(rec: FlightRecord, specs) -> dict:
+    """Delay margin and per-group gain ranges from the margins flight."""
+    stable = {(s.extra["grid"], s.extra["value"]): _stable(rec, i) for i, s in enumerate(specs)}
+    out = {}
+    delays = sorted(v for g, v in stable if g == "delay")
+    dm = None
+    for d in delays:
+        if not stable[("delay", d)]:
+            break
+        dm = d
+    out["delay_margin"] = dm
+    for group in S.LOOP_GROUPS:
+        ks = sorted(v for g, v in stable if g == group)
+        if not stable.get((group, 1.0), False):
+            out[f"gain_low_{group}"] = out[f"gain_high_{group}"] = None
+            continue
+        lo = hi = 1.0
+        for k in sorted((k for k in ks if k < 1.0), reverse=True):
+            if not stable[(group, k)]:
+                break
+            lo = k
+        for k in (k for k in ks if k > 1.0):
+            if not stable[(group, k)]:
+                break
+            hi = k
+        out[f"gain_low_{group}"], out[f"gain_high_{group}"] = lo, hi
+    out["stable"] = {f"{g} {v:g}": bool(b) for (g, v), b in stable.items()}
+    return out
+
+
+def score(flights, crit: CriteriaSet, wanted, path) -> list[dict]:
+    """One record per criterion and scenario flown."""
+    records = []
+    per_aircraft: dict[str, list] = {}
+    margin_values = None
+    for f in flights:
+        if f.record is None:
+            for s in f.specs:
+                per_aircraft.setdefault(s.scenario, []).append(None)
+            continue
+        if f.name == "margins":
+            margin_values = margins(f.record, f.specs)
+            f.margins = margin_values
+        for i, s in enumerate(f.specs):
+            per_aircraft.setdefault(s.scenario, []).append((f, i, s))
+    for c in crit.criteria:
+        for scen in c.scenarios:
+            if scen not in wanted:
+                continue
+            values, worst_label, note = [], None, ""
+            if scen == "margins":
+                v = None if margin_values is None else margin_values.get(c.signal)
+                values = [(v, "margins flight")]
+            else:
+                for entry in per_aircraft.get(scen, []):
+                    if entry is None:
+                        values.append((None, "not flown"))
+                        continue
+                    f, i, spec = entry
+                    values.append((_value(c, f, i, spec, path), spec.label))
+            value, worst_label = _worst(c, values)
+            if value is None:
+                note = (f"no value for {worst_label}: the flight ended (or the event never came) before this "
+                        "criterion could be computed")
+            v_unit = c.to_unit(value)
+            records.append({
+                "criterion": c.id, "scenario": scen, "value": v_unit, "limit": c.limit,
+                "margin": c.margin(v_unit), "passed": c.passed(v_unit), "unit": c.unit, "bound": c.bound,
+                "worst_aircraft": worst_label, "aircraft": len(values), "note": note,
+                "per_aircraft": [c.to_unit(v) for v, _ in values] if len(values) > 1 else None,
+            })
+    return records
+
+
+def _worst(c: Criterion, values):
+    if not values or any(v is None for v, _ in values):
+        bad = next((lbl for v, lbl in values if v is None), None)
+        return None, bad
+    pick = max if c.bound == "upper" else min
+    v, lbl = pick(values, key=lambda p: p[0])
+    return v, lbl
+
+
+def _value(c: Criterion, f: Flight, i: int, spec, path):
+    rec = f.record
+    t, sig = aircraft_signals(rec, i, f.name == "path")
+    reason = rec.end_reason[i]
+    if f.name == "path":
+        done = reason == "finished"
+    else:
+        done = reason == "time limit"
+    at_gate = None
+    if f.name == "path" and reason == "finished":
+        at_gate = {k: v[-1] for k, v in sig.items() if np.ndim(v) == 1}
+    extra = {}
+    if f.name == "manoeuvres":
+        step = spec.extra["step"]
+        extra = {"step_time": S.MANOEUVRE_STEP_TIME}
+        h0 = -rec.trim.state[11, i]
+        from rcam_bench.model.signals import Y
+
+        y = rec.outputs[: rec.end_index[i] + 1, :, i]
+        if "dh" in step:
+            sig["altitude_response"], extra["target"] = -y[:, Y["z"]] - h0, step["dh"]
+        elif "dVA" in step:
+            sig["airspeed_response"], extra["target"] = y[:, Y["VA"]] - S.VA_REF, step["dVA"]
+        else:
+            after = t >= S.MANOEUVRE_STEP_TIME
+            sig["lateral_response"], extra["target"] = sig["e_lat"] + np.where(after, step["dlateral"], 0.0), \
+                step["dlateral"]
+        for key in ("altitude_response", "airspeed_response", "lateral_response"):
+            sig.setdefault(key, np.full(t.size, np.nan))
+    samples = _samples(t, sig, c, done, at_gate, extra)
+    if c.signal not in samples.signals and c.metric not in ("completed", "gate_abs", "margin"):
+        return None
+    if not done and c.metric != "completed":
+        if c.metric in ("gate_abs", "rise_time", "settling_time", "overshoot"):
+            return None
+        # A path flight that ended early cannot be scored on segments it never reached.
+        if f.name == "path":
+            reached = int(sig["segment"].max()) if sig["segment"].size else -1
+            if max(SEGMENTS.index(s) for s in c.segments) > reached:
+                return None
+    return METRICS[c.metric](samples, c.signal)

@@ -1,0 +1,84 @@
+"""The criteria loader: the default set, and every way a file can be wrong."""
+
+from __future__ import annotations
+
+import pytest
+
+from rcam_bench.evaluation.criteria import CriteriaError, load_criteria, parse_criteria
+
+GOOD = '''schema = "rcam-bench-criteria/1"
+evaluation = "rcam-bench-v1"
+
+[[criterion]]
+id = "a"
+description = "max |e_lat|"
+metric = "max_abs"
+signal = "e_lat"
+scenarios = ["deterministic"]
+limit = 10.0
+unit = "m"
+provenance = "test"
+'''
+
+
+def test_default_set_loads():
+    crit = load_criteria()
+    assert len(crit.criteria) == 61
+    assert len(crit.sha256) == 64
+    ids = [c.id for c in crit.criteria]
+    assert len(ids) == len(set(ids))
+    lat = next(c for c in crit.criteria if c.id == "track.e_lat.straight")
+    assert lat.scenarios == ("nominal", "crosswind", "engine-failure", "windshear", "corners")
+    assert lat.segments == ("L1", "L2", "D1", "G1") and lat.window == "before-failure" and lat.line > 0
+    assert all(c.provenance for c in crit.criteria)
+
+
+def test_margins_and_units():
+    c = parse_criteria(GOOD).criteria[0]
+    assert c.margin(7.5) == pytest.approx(0.25) and c.passed(10.0) and not c.passed(10.01)
+    low = parse_criteria(GOOD.replace('limit = 10.0', 'limit = 1.23\nbound = "lower"')).criteria[0]
+    assert low.margin(1.5) == pytest.approx((1.5 - 1.23) / 1.23) and not low.passed(1.2)
+    deg = parse_criteria(GOOD.replace('unit = "m"', 'unit = "deg"')).criteria[0]
+    assert deg.to_unit(0.5235987755982988) == pytest.approx(30.0)
+
+
+def test_user_file_from_disk(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text(GOOD)
+    crit = load_criteria(path)
+    assert crit.criteria[0].id == "a" and "mine.toml" in crit.source
+
+
+@pytest.mark.parametrize("change, message", [
+    (("metric = \"max_abs\"", "metric = \"maxabs\""), r"x.toml', line 7 \(criterion 'a'\): unknown metric 'maxabs'; did you mean 'max_abs'\?"),
+    (("signal = \"e_lat\"", "signal = \"elat\""), r"unknown signal 'elat'; did you mean 'e_lat'\?"),
+    (("[\"deterministic\"]", "[\"nominall\"]"), r"unknown scenario 'nominall'; did you mean 'nominal'\?"),
+    (("limit = 10.0", "limit = 10.0\nsegments = [\"G2\"]"), r"unknown segment 'G2'"),
+    (("limit = 10.0", "limit = \"ten\""), r"limit must be a finite number, received 'ten'"),
+    (("limit = 10.0", "limit = 10.0\nwindow = \"later\""), r"unknown window 'later'"),
+    (("limit = 10.0", "limit = 10.0\nbound = \"above\""), r"bound must be 'upper' or 'lower'"),
+    (("limit = 10.0", "limit = 10.0\ncolour = \"red\""), r"unknown key\(s\) \['colour'\]"),
+    (("unit = \"m\"\n", ""), r"missing key\(s\) \['unit'\]"),
+    (("unit = \"m\"", "unit = \"furlong\""), r"unknown unit 'furlong'"),
+    (("schema = \"rcam-bench-criteria/1\"", "schema = \"other/9\""), r"line 1: schema must be 'rcam-bench-criteria/1'"),
+    (("metric = \"max_abs\"", "metric = \"rise_time\""), r"metric 'rise_time' applies to the manoeuvres only"),
+    (("description = \"max |e_lat|\"", "description = \"\""), r"description must be a non-empty string"),
+    (("scenarios = [\"deterministic\"]", "scenarios = []"), r"scenarios must be a non-empty list"),
+])
+def test_every_rejection_names_the_line_and_the_reason(change, message):
+    old, new = change
+    text = GOOD.replace(old, new)
+    assert text != GOOD
+    with pytest.raises(CriteriaError, match=message):
+        parse_criteria(text, "criteria file 'x.toml'")
+
+
+def test_syntax_error_and_duplicates():
+    with pytest.raises(CriteriaError, match=r"not valid TOML: Invalid value \(at line 7, column 10\)"):
+        parse_criteria(GOOD.replace('metric = "max_abs"', 'metric = max_abs'))
+    with pytest.raises(CriteriaError, match=r"line 14 \(criterion 'a'\): duplicate criterion id 'a' \(first at line 4\)"):
+        parse_criteria(GOOD + "\n" + GOOD[GOOD.index("[[criterion]]"):])
+    with pytest.raises(CriteriaError, match="no \\[\\[criterion\\]\\] tables"):
+        parse_criteria('schema = "rcam-bench-criteria/1"\n')
+    with pytest.raises(CriteriaError, match="criteria file 'nope.toml' not found"):
+        load_criteria("nope.toml")

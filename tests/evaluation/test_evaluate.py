@@ -1,0 +1,147 @@
+"""End to end: rcam-bench evaluate on real plugins, results.json and junit.xml."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from importlib import resources
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import rcam_bench
+from rcam_bench.cli import app
+
+runner = CliRunner()
+HOSTILE = Path(__file__).parents[1] / "plugins" / "hostile"
+
+
+def schema():
+    return json.loads(resources.files("rcam_bench.evaluation").joinpath("results.schema.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def template_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("template")
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--out", str(out), "--quiet"])
+    return res, out, json.loads((out / "results.json").read_text())
+
+
+def test_template_runs_the_whole_evaluation_and_fails(template_run):
+    res, out, data = template_run
+    assert res.exit_code == 1, res.output
+    jsonschema.validate(data, schema())
+    assert data["summary"]["complete"] and not data["summary"]["passed"]
+    assert set(data["scenarios"]) == {"nominal", "crosswind", "turbulence", "engine-failure", "windshear",
+                                      "windshear-severe", "corners", "altitude-step", "airspeed-step",
+                                      "lateral-step", "margins"}
+    worst = data["summary"]["worst_by_criterion"]
+    # It holds the wings level: it cannot turn, nor follow a step.
+    assert not worst["track.e_lat.turn"]["passed"]
+    for cid in ("step.altitude.rise", "step.airspeed.rise", "step.lateral.settling"):
+        assert not worst[cid]["passed"], cid
+    assert not worst["safety.completes"]["passed"]
+    path = next(f for f in data["flights"] if f["name"] == "path")
+    assert len(path["aircraft"]) == 6 + 16
+    assert all(a["end_reason"].startswith("diverged: |e_lat| > 500 m") for a in path["aircraft"])
+    assert data["controller"]["name"] == "template-wings-level" and len(data["controller"]["sha256"]) == 64
+    assert data["criteria"]["count"] == 61 and len(data["criteria"]["sha256"]) == 64
+    assert data["seeds"]["turbulence"] == 1
+    assert data["command_line"].startswith("rcam-bench evaluate controllers/template.py")
+
+
+def test_records_one_per_criterion_and_scenario(template_run):
+    _, out, data = template_run
+    keys = {(r["criterion"], r["scenario"]) for r in data["records"]}
+    assert len(keys) == len(data["records"])
+    for r in data["records"]:
+        assert set(r) >= {"criterion", "scenario", "value", "limit", "margin", "passed"}
+        if r["value"] is not None:
+            sign = 1 if r["bound"] == "upper" else -1
+            assert r["margin"] == pytest.approx(sign * (r["limit"] - r["value"]) / abs(r["limit"]))
+            assert r["passed"] == (r["margin"] >= 0)
+        else:
+            assert not r["passed"] and r["note"]
+    corners = next(r for r in data["records"] if r["criterion"] == "track.e_lat.turn" and r["scenario"] == "corners")
+    assert corners["aircraft"] == 16 and corners["value"] == pytest.approx(max(corners["per_aircraft"]))
+
+
+def test_junit_has_one_case_per_record(template_run):
+    _, out, data = template_run
+    root = ET.parse(out / "junit.xml").getroot()
+    cases = root.findall(".//testcase")
+    assert len(cases) == len(data["records"])
+    failed = [c for c in cases if c.find("failure") is not None]
+    assert len(failed) == sum(1 for r in data["records"] if not r["passed"])
+    assert int(root.get("failures")) == len(failed)
+
+
+def test_controller_that_raises_exits_2_with_partial_results(tmp_path):
+    out = tmp_path / "raises"
+    res = runner.invoke(app, ["evaluate", str(HOSTILE / "raises.py"), "--param", "at=5.0", "--out", str(out),
+                              "--scenario", "nominal", "--scenario", "altitude-step", "--quiet"])
+    assert res.exit_code == 2, res.output
+    data = json.loads((out / "results.json").read_text())
+    jsonschema.validate(data, schema())
+    assert not data["summary"]["complete"]
+    assert [e["flight"] for e in data["errors"]] == ["path", "manoeuvres"]
+    assert "controller step raised ZeroDivisionError: boom in step at 5.0 at t = 5.00 s" in data["errors"][0]["message"]
+    assert data["records"], "the records computed so far are kept"
+    assert data["flights"][0]["aircraft"][0]["end_time"] == pytest.approx(4.98, abs=0.03)
+    root = ET.parse(out / "junit.xml").getroot()
+    assert int(root.get("errors")) == 2
+
+
+def test_bad_plugin_and_bad_criteria_exit_2_and_still_write_results(tmp_path):
+    out = tmp_path / "bad"
+    res = runner.invoke(app, ["evaluate", str(HOSTILE / "two_classes.py"), "--out", str(out)])
+    assert res.exit_code == 2 and "defines 2 controller classes" in res.output
+    data = json.loads((out / "results.json").read_text())
+    jsonschema.validate(data, schema())
+    assert "defines 2 controller classes" in data["errors"][0]["message"]
+    crit = tmp_path / "c.toml"
+    crit.write_text('schema = "rcam-bench-criteria/1"\n[[criterion]]\nid = "x"\nmetric = "nope"\n')
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--criteria", str(crit), "--out", str(out)])
+    assert res.exit_code == 2 and "missing key(s)" in res.output
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominall", "--out", str(out)])
+    assert res.exit_code == 2 and "unknown scenario 'nominall'; did you mean 'nominal'?" in res.output
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "monte-carlo", "--out", str(out)])
+    assert res.exit_code == 2 and "needs --monte-carlo N" in res.output
+
+
+def test_library_api_with_a_user_criteria_file(tmp_path):
+    crit = tmp_path / "mine.toml"
+    crit.write_text('''schema = "rcam-bench-criteria/1"
+[[criterion]]
+id = "alpha"
+description = "max alpha"
+metric = "max"
+signal = "alpha"
+scenarios = ["altitude-step"]
+limit = 12.0
+unit = "deg"
+provenance = "test"
+''')
+    from rcam_bench.plugins.loader import load_controller
+
+    controller, _ = load_controller("controllers/template.py")
+    results = rcam_bench.evaluate(controller, criteria=crit)
+    assert results.scenarios == ["altitude-step"]
+    assert len(results.records) == 1 and results.records[0]["passed"]
+    assert results.exit_code == 0
+    assert results.records[0]["value"] == pytest.approx(np.degrees(rcam_bench.trim(80.0, 0.0).output("alpha")[0]),
+                                                        abs=0.01)
+
+
+def test_monte_carlo_is_seeded(tmp_path):
+    from rcam_bench.evaluation.scenarios import monte_carlo_batch
+
+    a, b = monte_carlo_batch(5, seed=3), monte_carlo_batch(5, seed=3)
+    assert [s.to_dict() for s in a] == [s.to_dict() for s in b]
+    for s in monte_carlo_batch(200, seed=1):
+        speed = np.hypot(s.wind[0], s.wind[1])
+        assert 10.0 <= speed <= 20.0 and s.wind[0] <= 5.0 + 1e-9  # at most 5 m/s tailwind on G1
+        assert 100000.0 <= s.mass <= 150000.0 and 0.0 <= s.delay <= 0.1
