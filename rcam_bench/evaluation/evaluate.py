@@ -308,7 +308,10 @@ def _fly(name, specs, runner, path, progress) -> FlightRecord:
 # --- scoring ------------------------------------------------------------------
 
 def _stable(rec: FlightRecord, i: int) -> bool:
-    """Completed, and no oscillation growing over the last minute."""
+    """Completed, and no oscillation growing over the last minute: the peak
+    of the normalised deviations (e_lat and e_vert over 5 m, phi over 2 deg,
+    dVA over 1 m/s) in the last 30 s must not exceed 1.2 times that of the
+    30 s before (a response to the 5 m start offset decays)."""
     if rec.end_reason[i] != "time limit":
         return False
     t, sig = aircraft_signals(rec, i, False)
@@ -319,7 +322,7 @@ def _stable(rec: FlightRecord, i: int) -> bool:
     if not w1.any() or not w2.any():
         return False
     p1, p2 = amp[w1].max(), amp[w2].max()
-    return not (p2 > 1.1 * p1 and p2 > 0.2)
+    return not (p2 > 1.2 * p1 and p2 > 0.01)
 
 
 def margins(rec: FlightRecord, specs) -> dict:
@@ -372,9 +375,13 @@ def score(flights, crit: CriteriaSet, wanted, path) -> list[dict]:
             if scen not in wanted:
                 continue
             values, worst_label, note = [], None, ""
+            note = ""
             if scen == "margins":
                 v = None if margin_values is None else margin_values.get(c.signal)
                 values = [(v, "margins flight")]
+                edges = (S.DELAY_GRID[-1], S.GAIN_GRID[0], S.GAIN_GRID[-1])
+                if v is not None and any(abs(v - e) < 1e-12 for e in edges):
+                    note = "at the edge of the searched grid: the true margin is at least this"
             else:
                 for entry in per_aircraft.get(scen, []):
                     if entry is None:
@@ -383,7 +390,7 @@ def score(flights, crit: CriteriaSet, wanted, path) -> list[dict]:
                     f, i, spec = entry
                     values.append((_value(c, f, i, spec, path), spec.label))
             value, worst_label = _worst(c, values)
-            if value is None:
+            if value is None and scen != "margins":
                 note = (f"no value for {worst_label}: the flight ended (or the event never came) before this "
                         "criterion could be computed")
             v_unit = c.to_unit(value)

@@ -145,3 +145,18 @@ def test_monte_carlo_is_seeded(tmp_path):
         speed = np.hypot(s.wind[0], s.wind[1])
         assert 10.0 <= speed <= 20.0 and s.wind[0] <= 5.0 + 1e-9  # at most 5 m/s tailwind on G1
         assert 100000.0 <= s.mass <= 150000.0 and 0.0 <= s.delay <= 0.1
+
+
+def test_cascade_flies_the_whole_evaluation(tmp_path):
+    """The bundled cascade autopilot completes every scenario; the figures
+    are those quoted in the README (it is a baseline, not a passing design)."""
+    out = tmp_path / "cascade"
+    res = runner.invoke(app, ["evaluate", "controllers/cascade.py", "--out", str(out), "--quiet"])
+    data = json.loads((out / "results.json").read_text())
+    jsonschema.validate(data, schema())
+    assert res.exit_code == 1 and data["summary"]["complete"]
+    worst = data["summary"]["worst_by_criterion"]
+    assert worst["safety.completes"]["passed"]       # every path aircraft reaches the gate
+    assert worst["turb.rms.e_lat"]["passed"] and worst["track.e_vert"]["passed"]
+    assert not worst["track.e_lat.turn"]["passed"]    # no look-ahead into the turn
+    assert worst["margin.delay"]["value"] >= 0.2
