@@ -248,6 +248,39 @@ def check(
     raise typer.Exit(0 if report.passed else 1)
 
 
+@_command
+def analyze(
+    va: Annotated[float, typer.Option("--va", help="Airspeed of the analysis [m/s].")] = 80.0,
+    mass: MASS_OPT = P.NOMINAL_MASS,
+    out: Annotated[str | None, typer.Option("--out", help="Write analysis.html and analysis.json into this folder.")] = None,
+    as_json: JSON_OPT = False,
+):
+    """Open-loop analysis: trim curves, modes, frequency responses, performance, turns, engine out, windshear."""
+    from pathlib import Path
+
+    from rcam_bench.analysis import analyze as run_analysis
+
+    result = run_analysis(va, mass)
+    data = result.to_dict()
+    if as_json:
+        _echo_json(data)
+    if out:
+        from rcam_bench.report.html import write_analysis
+
+        path = write_analysis(result, Path(out))
+        (Path(out) / "analysis.json").write_text(json.dumps(data, indent=2))
+        typer.echo(f"analysis report: {path}")
+    if not as_json:
+        sp = data["speeds"]
+        typer.echo(f"RCAM open-loop analysis at {va:g} m/s, {mass:g} kg")
+        for k, label in (("stall", "stall speed"), ("min_drag", "minimum-drag speed"),
+                         ("min_power", "minimum-power speed"), ("vmc", "minimum control speed Vmc")):
+            typer.echo(f"  {label:<28}{sp[k]:8.2f} m/s" if sp[k] is not None else f"  {label:<28}   none")
+        bc = data["performance"]["best_climb"]
+        typer.echo(f"  best climb {bc['rate_of_climb']:.2f} m/s at {bc['VA']:g} m/s; back side below "
+                   f"{data['backside']['crossing_speed']:.1f} m/s")
+
+
 @app.command()
 def evaluate(
     controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class or an entry point name.")],

@@ -56,6 +56,9 @@ class TrimResult:
     turn_rate: heading rate, shape (n,). [rad/s]
     failed_engine: 0 (none), 1 or 2, shape (n,).
     residual: largest equation residual per aircraft, shape (n,).
+    feasible: within every limit, shape (n,) (always all True unless
+        ``trim(..., strict=False)``).
+    problems: per aircraft, the limits exceeded ("" when none).
     """
 
     state: np.ndarray
@@ -70,6 +73,8 @@ class TrimResult:
     turn_rate: np.ndarray
     failed_engine: np.ndarray
     residual: np.ndarray
+    feasible: np.ndarray | None = None
+    problems: list | None = None
 
     @property
     def n(self) -> int:
@@ -95,6 +100,8 @@ class TrimResult:
             turn_rate=self.turn_rate[idx],
             failed_engine=self.failed_engine[idx],
             residual=self.residual[idx],
+            feasible=None if self.feasible is None else self.feasible[idx],
+            problems=None if self.problems is None else [self.problems[i] for i in idx],
         )
 
     def to_dict(self, i: int = 0) -> dict:
@@ -135,6 +142,8 @@ def trim(
     y_e=0.0,
     failed_engine=0,
     lateral: str = "zero_sideslip",
+    throttle=None,
+    strict: bool = True,
 ) -> TrimResult:
     """Trim a batch of aircraft.
 
@@ -157,6 +166,12 @@ def trim(
     lateral: the extra condition that fixes the lateral equilibrium:
         "zero_sideslip" (beta = 0), "zero_bank" (phi = 0) or
         "zero_rudder" (dR = 0).
+    throttle: instead of gamma, the throttle of the working engine(s) [rad]:
+        the equilibrium then finds the flight-path angle this thrust holds
+        (calm air only; ``gamma`` is ignored).
+    strict: raise on a limit; with False, return every solution with
+        ``feasible`` False and the reason in ``problems`` where a limit is
+        exceeded (for curves across the envelope).
 
     Returns
     -------
@@ -199,22 +214,31 @@ def trim(
     if not np.all(np.isin(failed, (0, 1, 2))):
         raise ParameterError(f"trim: failed_engine must be 0 (none), 1 or 2, received {failed}")
 
+    th_fixed = None
+    if throttle is not None:
+        if np.any(wind != 0):
+            raise ParameterError("trim with a given throttle is for calm air: pass wind_e=(0, 0, 0)")
+        th_fixed = np.broadcast_to(np.asarray(throttle, dtype=float), (n,)).copy()
+        c["gamma"] = np.zeros(n)
     V, gamma_a, chi_a = _wind_triangle(c["VA"], c["gamma"], c["track"], wind)
     _check_lift(c["VA"], gamma_a, c["turn_rate"], aircraft)
 
-    args = (c["VA"], gamma_a, chi_a, c["turn_rate"], wind, failed, lateral, aircraft)
+    args = (c["VA"], gamma_a, chi_a, c["turn_rate"], wind, failed, lateral, aircraft, th_fixed)
     z = _initial_guess(*args)
     if lateral != "zero_sideslip":
         # Continuation: the zero-sideslip equilibrium is a good start for
         # the others (a zero-rudder engine-out trim needs large sideslip).
-        z = _solve(z, args[:6] + ("zero_sideslip", aircraft))
+        z = _solve(z, args[:6] + ("zero_sideslip", aircraft, th_fixed))
     z = _solve(z, args)
     res = np.abs(_residual(z, *args)).max(axis=0)
     state, controls = _state_and_controls(z, *args)[:2]
     state[9], state[10], state[11] = c["x_e"], c["y_e"], -c["altitude"]
-    _check_limits(z, controls, res, c, failed, lateral)
+    problems = _check_limits(z, controls, res, c, failed, lateral, strict)
     wind6 = np.concatenate((wind, np.zeros((3, n))))
     _, y = evaluate(state, np.concatenate((controls, wind6)), aircraft, outputs=True)
+    if th_fixed is not None:
+        gamma_a = y[OUTPUTS.index("gamma")].copy()
+        V = y[OUTPUTS.index("V")].copy()
     return TrimResult(
         state=state,
         controls=controls,
@@ -228,6 +252,8 @@ def trim(
         turn_rate=c["turn_rate"],
         failed_engine=failed,
         residual=res,
+        feasible=np.array([not p for p in problems]),
+        problems=problems,
     )
 
 
@@ -288,7 +314,7 @@ def _check_lift(VA, gamma_a, turn_rate, aircraft):
         )
 
 
-def _initial_guess(VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft):
+def _initial_guess(VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft, th_fixed=None):
     n = VA.size
     phi = np.arctan(VA * turn_rate / P.G)
     qbar_s = 0.5 * P.RHO * VA**2 * P.S_WING
@@ -298,11 +324,11 @@ def _initial_guess(VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraf
     th = np.clip(drag / (P.M_THRUST_SCALE * P.G) / np.where(failed > 0, 1.0, 2.0), 0.6 * P.DEG, 12 * P.DEG)
     z = np.zeros((_NZ, n))
     z[0], z[2], z[3], z[4] = alpha, phi, gamma_a + alpha, chi_a
-    z[6], z[8] = -8.0 * P.DEG, th
+    z[6], z[8] = -8.0 * P.DEG, th if th_fixed is None else th_fixed
     return z
 
 
-def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft):
+def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft, th_fixed=None):
     alpha, beta, phi, theta, psi, dA, dT, dR, th = z
     n = VA.size
     cph, sph, cth, sth = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
@@ -319,7 +345,7 @@ def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral,
     return state, controls, R, va_b, w_b
 
 
-def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft):
+def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft, th_fixed=None):
     state, controls, R, va_b, wb = _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft)
     n = VA.size
     u = np.concatenate((controls, wind, np.zeros((3, n))))
@@ -331,16 +357,19 @@ def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft)
     res = np.empty((_NZ, n))
     res[0:3] = xdot[0:3] * 10.0
     res[3:6] = acc
-    res[6] = -va_e[2] / VA - np.sin(gamma_a)
+    # The flight-path angle is given, or (with a given throttle) free.
+    res[6] = -va_e[2] / VA - np.sin(gamma_a) if th_fixed is None else z[8] - th_fixed
     res[7] = (va_e[1] * np.cos(chi_a) - va_e[0] * np.sin(chi_a)) / VA
     res[8] = {"zero_sideslip": z[1], "zero_bank": z[2], "zero_rudder": z[7]}[lateral]
     return res
 
 
-def _check_limits(z, controls, res, c, failed, lateral):
+def _check_limits(z, controls, res, c, failed, lateral, strict=True):
     problems = []
+    per_aircraft = [""] * z.shape[1]
     n = z.shape[1]
     for i in range(n):
+        first = len(problems)
         where = f"aircraft {i} (VA {c['VA'][i]:.1f} m/s, gamma {np.degrees(c['gamma'][i]):.2f} deg)"
         if res[i] > 1e-8:
             message = (
@@ -348,6 +377,7 @@ def _check_limits(z, controls, res, c, failed, lateral):
                 f"{res[i]:.2e}; for a '{lateral}' trim there may be none (try another lateral condition)"
             )
             problems.append((message, "no equilibrium"))
+            per_aircraft[i] = message
             continue
         if z[0, i] > _ALPHA_CL_MAX:
             problems.append((f"{where}: lift limit: alpha {np.degrees(z[0, i]):.1f} deg is past CLmax at 18 deg", "CLmax"))
@@ -370,10 +400,12 @@ def _check_limits(z, controls, res, c, failed, lateral):
                     (f"{where}: {what}: needs {name} {np.degrees(val):.2f} deg < min {np.degrees(lim.min):.1f} deg{hint}",
                      f"{name} min")
                 )
-    if problems:
+        per_aircraft[i] = "; ".join(p for p, _ in problems[first:])
+    if problems and strict:
         shown = "; ".join(p for p, _ in problems[:3])
         more = f"; and {len(problems) - 3} more" if len(problems) > 3 else ""
         raise TrimInfeasibleError(f"trim infeasible: {shown}{more}", tuple(k for _, k in problems))
+    return per_aircraft
 
 
 def stall_speed(mass, load_factor=1.0):

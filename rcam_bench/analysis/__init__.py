@@ -1,0 +1,58 @@
+"""Open-loop analysis of the RCAM: ``analyze()`` returns every section as data.
+
+Sections (the subjects of the RCAM report's chapters 3 and 4): trim point
+and trim curves, linear model, modes across the envelope, frequency
+responses, steady-flight performance, turning performance, engine failure
+and the minimum control speed, the windshear along the glide path, and the
+back side of the power curve. All SI units and radians; the JSON written
+by ``rcam-bench analyze --json`` is :meth:`Analysis.to_dict`, whose
+``speeds`` entry holds {"stall", "min_drag", "min_power", "vmc"} in m/s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rcam_bench.analysis import compute as C
+
+SECTIONS = ("trim", "trim_curves", "linear_model", "modes", "frequency_responses", "performance", "turning",
+            "engine_failure", "windshear", "backside")
+
+
+@dataclass
+class Analysis:
+    """The open-loop analysis at one condition (airspeed VA, mass)."""
+
+    VA: float
+    mass: float
+    sections: dict
+
+    @property
+    def speeds(self) -> dict:
+        perf = self.sections["performance"]
+        return {"stall": perf["stall_speed"], "min_drag": perf["min_drag_speed"],
+                "min_power": perf["min_power_speed"], "vmc": self.sections["engine_failure"]["vmc"]}
+
+    def to_dict(self) -> dict:
+        return {"schema": "rcam-bench-analysis/1", "condition": {"VA": self.VA, "mass": self.mass},
+                "speeds": self.speeds, **self.sections}
+
+
+def analyze(VA: float = 80.0, mass: float = 120000.0) -> Analysis:
+    """Compute every section at airspeed VA [m/s] and mass [kg] (cg 0.23 c)."""
+    sections = {
+        "trim": C.trim_point(VA, mass),
+        "trim_curves": C.trim_curves(),
+        "linear_model": C.linear_model(VA, mass),
+        "modes": C.modes_table(VA),
+        "frequency_responses": C.frequency_responses(VA, mass),
+        "performance": C.performance(mass),
+        "turning": C.turning(mass, VA),
+        "engine_failure": C.engine_failure(mass, VA),
+        "windshear": C.windshear_profile(VA),
+        "backside": C.backside(mass),
+    }
+    return Analysis(VA, mass, sections)
+
+
+__all__ = ["SECTIONS", "Analysis", "analyze"]

@@ -1,0 +1,1 @@
+"""HTML reports: self-contained files (images embedded, no network fetches)."""

@@ -1,0 +1,38 @@
+"""Rendering reports with jinja2 templates shipped in the package."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jinja2
+
+from rcam_bench.analysis import Analysis
+from rcam_bench.analysis import plots
+
+DEG = 180.0 / math.pi
+
+
+def _env() -> jinja2.Environment:
+    env = jinja2.Environment(loader=jinja2.PackageLoader("rcam_bench.report", "templates"),
+                             autoescape=jinja2.select_autoescape(["html", "j2"]), undefined=jinja2.StrictUndefined)
+    env.filters["deg"] = lambda v, p=2: "-" if v is None else f"{v * DEG + 0.0:.{p}f}".replace("-0.00", "0.00")
+    env.filters["num"] = lambda v, p=3: "-" if v is None else f"{v:.{p}g}" if abs(v) < 1e-3 and v != 0 else \
+        f"{v:.{p}f}"
+    return env
+
+
+def render_analysis(analysis: Analysis) -> str:
+    """The analysis report as one self-contained HTML string."""
+    data = analysis.to_dict()
+    images = {name: plots.png_base64(fig(data)) for name, fig in plots.FIGURES.items()}
+    from rcam_bench import __version__
+
+    return _env().get_template("analysis.html.j2").render(d=data, images=images, version=__version__)
+
+
+def write_analysis(analysis: Analysis, out_dir: Path) -> Path:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "analysis.html"
+    path.write_text(render_analysis(analysis), encoding="utf-8")
+    return path

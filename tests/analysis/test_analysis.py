@@ -1,0 +1,130 @@
+"""Open-loop analysis against physics, its JSON and its HTML report."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from rcam_bench.analysis import SECTIONS, analyze
+from rcam_bench.analysis import compute as C
+from rcam_bench.cli import app
+from rcam_bench.model import parameters as P
+from rcam_bench.model.trim import trim
+
+MASS = 120000.0
+W = MASS * P.G
+
+
+@pytest.fixture(scope="module")
+def analysis():
+    return analyze(80.0, MASS)
+
+
+def test_stall_speed(analysis):
+    assert analysis.speeds["stall"] == pytest.approx(np.sqrt(2 * W / (P.RHO * P.S_WING * P.CL_MAX)))
+
+
+def test_minimum_drag_speed(analysis):
+    perf = analysis.sections["performance"]
+    v = perf["min_drag_speed"]
+    pt = trim(v, 0.0, mass=MASS)
+    thrust = pt.controls[3:5].sum() * P.M_THRUST_SCALE * P.G
+    from rcam_bench.model.equations import drag_coefficient
+
+    drag = 0.5 * P.RHO * v**2 * P.S_WING * float(drag_coefficient(pt.output("alpha")[0]))
+    # Level flight: T cos(alpha) = D.
+    assert thrust * np.cos(pt.output("alpha")[0]) == pytest.approx(drag, rel=1e-6)
+    required = np.array([np.nan if x is None else x for x in perf["thrust_required"]])
+    assert thrust <= np.nanmin(required) * (1 + 1e-6)
+    assert perf["min_power_speed"] < v
+
+
+def test_turn_radius_curves_cross_where_lift_runs_out(analysis):
+    t = analysis.sections["turning"]
+    cross = t["crossing_speed"]
+    assert cross == pytest.approx(np.sqrt(2 * 1.15 * W / (P.RHO * P.S_WING * P.CL_MAX)))
+    va = np.array(t["VA"])
+    nz = np.array([np.nan if v is None else v for v in t["radius_nz_limited"]])
+    lift = np.array([np.nan if v is None else v for v in t["radius_lift_limited"]])
+    i = np.searchsorted(va, cross)
+    assert lift[i - 1] > nz[i - 1] and lift[i + 1] < nz[i + 1]  # lift-limited below, nz-limited above
+
+
+def test_zero_sideslip_engine_out_balances_yaw_with_the_rudder(analysis):
+    e = analysis.sections["engine_failure"]["equilibria"]["zero_sideslip"]
+    assert e["beta"] == pytest.approx(0.0, abs=1e-12) and e["feasible"]
+    qsc = 0.5 * P.RHO * 80.0**2 * P.S_WING * P.CHORD
+    # The live right engine against the failed one idling at 0.5 deg.
+    engine = P.Y_ENGINE[1] * (e["TH2"] - P.ENGINE_FAILURE_THROTTLE) * P.M_THRUST_SCALE * P.G
+    rudder = qsc * (-0.63) * e["dR"]
+    # The rudder's side force acts at the aerodynamic centre, 0.11 c ahead of the cg.
+    side = (0.23 - 0.12) * P.CHORD * 0.5 * P.RHO * 80.0**2 * P.S_WING * P.CY_DR * e["dR"]
+    assert rudder + side == pytest.approx(engine, rel=1e-6)
+    assert analysis.sections["engine_failure"]["equilibria"]["zero_rudder"]["feasible"] is False
+
+
+def test_vmc_is_where_full_rudder_balances_full_single_engine_thrust(analysis):
+    vmc = analysis.speeds["vmc"]
+    pt = trim(vmc, mass=MASS, failed_engine=1, throttle=np.radians(10.0), strict=False)
+    assert np.degrees(pt.controls[2, 0]) == pytest.approx(-30.0, abs=1e-4)
+    assert np.degrees(pt.controls[4, 0]) == pytest.approx(10.0)
+    # Yaw balance at zero sideslip: rudder (with its side force's arm) against the live engine.
+    T = (np.radians(10.0) - P.ENGINE_FAILURE_THROTTLE) * P.M_THRUST_SCALE * P.G  # live minus idling engine
+    k = P.S_WING * (0.63 * P.CHORD - (0.23 - 0.12) * P.CHORD * P.CY_DR) * np.radians(30.0)
+    assert vmc == pytest.approx(np.sqrt(2 * P.Y_ENGINE[1] * T / (P.RHO * k)), rel=1e-4)
+
+
+def test_modes_at_70_match_table_4_1(analysis, table_4_1):
+    nominal = analysis.sections["modes"][0]
+    assert nominal["case"] == "nominal 70 m/s"
+    got = {m["name"]: m for m in nominal["modes"]}
+    want = {m["name"]: m for m in table_4_1}
+    for name in ("short period", "dutch roll"):
+        assert complex(got[name]["real"], got[name]["imag"]) == pytest.approx(
+            complex(want[name]["real"], want[name]["imag"]), rel=0.01)
+    for name in ("roll", "spiral"):
+        assert got[name]["real"] == pytest.approx(want[name]["real"], rel=0.01)
+    assert got["phugoid"]["frequency"] == pytest.approx(want["phugoid"]["frequency"], rel=0.03)
+
+
+def test_flight_path_limits_and_backside(analysis):
+    perf = analysis.sections["performance"]
+    i = perf["VA"].index(80.0)
+    pt = trim(80.0, perf["gamma_max"][i], mass=MASS)
+    assert np.degrees(pt.controls[3, 0]) == pytest.approx(10.0, abs=1e-6)  # full thrust holds gamma_max
+    back = analysis.sections["backside"]
+    assert back["crossing_speed"] == pytest.approx(analysis.speeds["min_drag"], abs=2.5)
+    z = back["zero"]
+    assert z[0] > 0 and z[-1] < 0  # right half-plane when slow, left when fast
+
+
+def test_windshear_section(analysis):
+    cases = {c["scenario"]: c for c in analysis.sections["windshear"]["cases"]}
+    assert cases["windshear"]["peak_f_factor"] == pytest.approx(0.13, rel=0.05)
+    assert cases["windshear-severe"]["peak_tailwind"] == pytest.approx(11.5, rel=0.05)
+
+
+def test_json_output(tmp_path):
+    res = CliRunner().invoke(app, ["analyze", "--json", "--va", "80"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.output)
+    assert d["schema"] == "rcam-bench-analysis/1"
+    assert set(d["speeds"]) == {"stall", "min_drag", "min_power", "vmc"}
+    assert all(isinstance(v, float) for v in d["speeds"].values())
+    assert set(SECTIONS) <= set(d)
+
+
+def test_html_report_is_self_contained(analysis, tmp_path):
+    from rcam_bench.report.html import write_analysis
+
+    html = write_analysis(analysis, tmp_path).read_text()
+    for section in ("speeds", "trim", "trim-curves", "linear-model", "modes", "frequency-responses", "performance",
+                    "turning", "engine-failure", "windshear", "backside"):
+        assert f'id="{section}"' in html
+    assert html.count("data:image/png;base64,") == 7
+    assert not re.search(r"""(src|href)=["']https?://""", html)
+    assert f"{analysis.speeds['vmc']:.2f}" in html
