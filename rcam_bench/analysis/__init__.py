@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 from rcam_bench.analysis import compute as C
 
-SECTIONS = ("trim", "trim_curves", "linear_model", "modes", "frequency_responses", "performance", "turning",
-            "engine_failure", "windshear", "backside")
+SECTIONS = ("trim", "trim_curves", "linear_model", "modes", "frequency_responses", "performance",
+            "performance_by_mass", "turning", "engine_failure", "windshear", "backside")
 
 
 @dataclass
@@ -47,6 +47,7 @@ def analyze(VA: float = 80.0, mass: float = 120000.0) -> Analysis:
         "modes": C.modes_table(VA),
         "frequency_responses": C.frequency_responses(VA, mass),
         "performance": C.performance(mass),
+        "performance_by_mass": [C.performance(m) for m in C.MASSES],
         "turning": C.turning(mass, VA),
         "engine_failure": C.engine_failure(mass, VA),
         "windshear": C.windshear_profile(VA),

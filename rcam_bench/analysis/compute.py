@@ -177,9 +177,11 @@ def engine_failure(mass, va):
     for lateral in ("zero_sideslip", "zero_bank", "zero_rudder"):
         pt = trim(va, 0.0, mass=mass, failed_engine=1, lateral=lateral, strict=False)
         d = pt.to_dict()
-        cases[lateral] = {"feasible": bool(pt.feasible[0]), "problem": pt.problems[0], "dR": d["controls"]["dR"],
-                          "dA": d["controls"]["dA"], "TH2": d["controls"]["TH2"], "phi": d["state"]["phi"],
-                          "beta": d["outputs"]["beta"]}
+        found = pt.residual[0] <= 1e-8  # an equilibrium exists (perhaps beyond a limit)
+        pick = (lambda v: v) if found else (lambda v: None)
+        cases[lateral] = {"feasible": bool(pt.feasible[0]), "problem": pt.problems[0], "dR": pick(d["controls"]["dR"]),
+                          "dA": pick(d["controls"]["dA"]), "TH2": pick(d["controls"]["TH2"]),
+                          "phi": pick(d["state"]["phi"]), "beta": pick(d["outputs"]["beta"])}
     rudder_max = P.ACTUATORS[2].max
 
     def rudder(v):

@@ -79,25 +79,26 @@ def bode(d):
 
 def performance(d):
     p = d["performance"]
-    va = np.array(p["VA"])
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    axes[0].plot(va, _arr(p["thrust_required"]) / 1000, label="thrust required (level)")
+    for q in d["performance_by_mass"]:
+        va = np.array(q["VA"])
+        label = f"{q['mass'] / 1000:.0f} t"
+        axes[0].plot(va, _arr(q["thrust_required"]) / 1000, label=f"thrust required, {label}")
+        axes[0].axvline(q["stall_speed"], color="k", ls=":", lw=0.8)
+        axes[1].plot(va, _arr(q["power_required"]) / 1e6, label=f"power required, {label}")
+        axes[2].plot(va, _arr(q["gamma_max"]) * DEG, label=f"max gamma, {label}")
+        axes[2].plot(va, _arr(q["gamma_min"]) * DEG, "--", label=f"min gamma, {label}")
+    va = np.array(p["VA"])
     axes[0].axhline(p["thrust_available"] / 1000, color="r", label="full thrust")
-    axes[0].axvline(p["stall_speed"], color="k", ls=":", label="stall")
-    axes[0].axvline(p["min_drag_speed"], color="g", ls="--", label="min drag")
-    axes[0].set_ylabel("[kN]")
-    axes[1].plot(va, _arr(p["power_required"]) / 1e6, label="power required")
-    axes[1].plot(va, _arr(p["power_available"]) / 1e6, label="power available")
-    axes[1].axvline(p["min_power_speed"], color="g", ls="--", label="min power")
+    axes[0].set_ylabel("[kN] (dotted: stall speeds)")
+    axes[1].plot(va, _arr(p["power_available"]) / 1e6, "r", label="power available")
     axes[1].set_ylabel("[MW]")
-    axes[2].plot(va, _arr(p["gamma_max"]) * DEG, label="max gamma (full thrust)")
-    axes[2].plot(va, _arr(p["gamma_min"]) * DEG, label="min gamma (idle)")
-    axes[2].set_ylabel("gamma [deg]")
+    axes[2].set_ylabel("gamma [deg] (full thrust / idle)")
     for ax in axes:
         ax.set_xlabel("VA [m/s]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"Steady-flight performance, {p['mass'] / 1000:.0f} t")
+    fig.suptitle("Steady-flight performance, three masses")
     fig.tight_layout()
     return fig
 

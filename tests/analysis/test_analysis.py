@@ -64,7 +64,8 @@ def test_zero_sideslip_engine_out_balances_yaw_with_the_rudder(analysis):
     # The rudder's side force acts at the aerodynamic centre, 0.11 c ahead of the cg.
     side = (0.23 - 0.12) * P.CHORD * 0.5 * P.RHO * 80.0**2 * P.S_WING * P.CY_DR * e["dR"]
     assert rudder + side == pytest.approx(engine, rel=1e-6)
-    assert analysis.sections["engine_failure"]["equilibria"]["zero_rudder"]["feasible"] is False
+    none = analysis.sections["engine_failure"]["equilibria"]["zero_rudder"]
+    assert none["feasible"] is False and none["dR"] is None and "no equilibrium found" in none["problem"]
 
 
 def test_vmc_is_where_full_rudder_balances_full_single_engine_thrust(analysis):
