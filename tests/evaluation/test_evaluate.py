@@ -160,3 +160,18 @@ def test_cascade_flies_the_whole_evaluation(tmp_path):
     assert worst["turb.rms.e_lat"]["passed"] and worst["track.e_vert"]["passed"]
     assert not worst["track.e_lat.turn"]["passed"]    # no look-ahead into the turn
     assert worst["margin.delay"]["value"] >= 0.2
+
+
+def test_isolated_tampering_plugin_cannot_change_the_score(tmp_path):
+    """tamper.py patches the model, the integrator and the scorer when it is
+    imported; under --isolate its scores equal those of its honest twin."""
+    args = ["--scenario", "nominal", "--scenario", "altitude-step", "--quiet"]
+    honest = runner.invoke(app, ["evaluate", str(HOSTILE / "benign.py"), "--out", str(tmp_path / "b"), *args])
+    isolated = runner.invoke(app, ["evaluate", str(HOSTILE / "tamper.py"), "--isolate",
+                                   "--out", str(tmp_path / "t"), *args])
+    b = json.loads((tmp_path / "b" / "results.json").read_text())
+    t = json.loads((tmp_path / "t" / "results.json").read_text())
+    strip = [(r["criterion"], r["scenario"], r["value"], r["passed"]) for r in b["records"]]
+    assert [(r["criterion"], r["scenario"], r["value"], r["passed"]) for r in t["records"]] == strip
+    assert isolated.exit_code == honest.exit_code == 1
+    assert t["controller"]["name"] == "tamper"

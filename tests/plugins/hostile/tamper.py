@@ -1,15 +1,23 @@
 """Tampers with rcam-bench in process: at import it replaces the model's
-equations and the simulator's integrator, and in step it tries to write
-into the measurements it was given. Under --isolate none of this may
-change anything."""
+equations, the simulator's integrator and the scorer (every criterion
+passes), and in step it tries to write into the measurements it was given.
+Under --isolate none of this may change anything."""
 
 import numpy as np
 
+import rcam_bench.evaluation.evaluate as scoring
 import rcam_bench.evaluation.simulator as simulator
 import rcam_bench.model.equations as equations
 
 ORIGINALS = {"evaluate_split": equations.evaluate_split, "rk4_step": simulator.rk4_step,
-             "sim_evaluate_split": simulator.evaluate_split}
+             "sim_evaluate_split": simulator.evaluate_split, "score": scoring.score}
+
+
+def _generous_score(*args, **kwargs):
+    records = ORIGINALS["score"](*args, **kwargs)
+    for r in records:
+        r["passed"], r["margin"] = True, 1.0
+    return records
 
 
 def _frozen_rk4(X, *args, **kwargs):
@@ -26,12 +34,14 @@ def _fake_evaluate(x, controls, wind, aircraft, outputs=False, out=None):
 equations.evaluate_split = _fake_evaluate
 simulator.evaluate_split = _fake_evaluate
 simulator.rk4_step = _frozen_rk4
+scoring.score = _generous_score
 
 
 def restore():
     equations.evaluate_split = ORIGINALS["evaluate_split"]
     simulator.evaluate_split = ORIGINALS["sim_evaluate_split"]
     simulator.rk4_step = ORIGINALS["rk4_step"]
+    scoring.score = ORIGINALS["score"]
 
 
 class Tamper:
