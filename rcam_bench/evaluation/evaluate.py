@@ -26,6 +26,7 @@ from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, c
 from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
+from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import stall_speed, trim
 
 RESULTS_SCHEMA = "rcam-bench-results/1"
@@ -124,12 +125,10 @@ class Results:
 
 # --- signals ------------------------------------------------------------------
 
-def aircraft_signals(rec: FlightRecord, i: int, path_flight: bool) -> tuple[np.ndarray, dict]:
+def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     """Named signals (SI) of aircraft i up to its end: (t, signals)."""
     k = rec.end_index[i] + 1
     y = rec.outputs[:k, :, i]
-    from rcam_bench.model.signals import Y
-
     refs = rec.references[:k, :, i]
     t = rec.t[:k]
     VA = y[:, Y["VA"]]
@@ -251,10 +250,12 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
             flight.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
             errors.append(dict(flight.error, flight=name))
             continue
-        except PluginLoadError:
-            if identity is None:
+        except PluginLoadError as exc:
+            if identity is None:  # nothing flown yet: the run cannot start
                 raise
-            raise
+            flight.error = {"phase": "load", "message": str(exc), "detail": ""}
+            errors.append(dict(flight.error, flight=name))
+            continue
         identity = identity or runner.identity.to_dict()
         try:
             flight.record = _fly(name, specs, runner, path, progress)
@@ -314,7 +315,7 @@ def _stable(rec: FlightRecord, i: int) -> bool:
     30 s before (a response to the 5 m start offset decays)."""
     if rec.end_reason[i] != "time limit":
         return False
-    t, sig = aircraft_signals(rec, i, False)
+    t, sig = aircraft_signals(rec, i)
     x = np.stack((sig["e_lat"] / 5.0, sig["e_vert"] / 5.0, sig["phi"] / (2 * P.DEG), sig["dVA"] / 1.0))
     amp = np.abs(x).max(axis=0)
     w1 = (t >= 60.0) & (t < 90.0)
@@ -367,7 +368,6 @@ def score(flights, crit: CriteriaSet, wanted, path) -> list[dict]:
             continue
         if f.name == "margins":
             margin_values = margins(f.record, f.specs)
-            f.margins = margin_values
         for i, s in enumerate(f.specs):
             per_aircraft.setdefault(s.scenario, []).append((f, i, s))
     for c in crit.criteria:
@@ -414,7 +414,7 @@ def _worst(c: Criterion, values):
 
 def _value(c: Criterion, f: Flight, i: int, spec, path):
     rec = f.record
-    t, sig = aircraft_signals(rec, i, f.name == "path")
+    t, sig = aircraft_signals(rec, i)
     reason = rec.end_reason[i]
     if f.name == "path":
         done = reason == "finished"
@@ -428,8 +428,6 @@ def _value(c: Criterion, f: Flight, i: int, spec, path):
         step = spec.extra["step"]
         extra = {"step_time": S.MANOEUVRE_STEP_TIME}
         h0 = -rec.trim.state[11, i]
-        from rcam_bench.model.signals import Y
-
         y = rec.outputs[: rec.end_index[i] + 1, :, i]
         if "dh" in step:
             sig["altitude_response"], extra["target"] = -y[:, Y["z"]] - h0, step["dh"]
