@@ -292,8 +292,13 @@ def evaluate(
     param: Annotated[list[str] | None, typer.Option("--param", help="Constructor argument key=value (repeatable).")] = None,
     isolate: Annotated[bool, typer.Option("--isolate", help="Run the controller in its own process.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar, no table.")] = False,
+    no_report: Annotated[bool, typer.Option("--no-report", help="Skip report.html (faster CI gating).")] = False,
+    no_rerun: Annotated[bool, typer.Option("--no-rerun", help="Skip the rerun recording.")] = False,
+    rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", help="Open a rerun viewer if one is installed.")] = False,
 ):
-    """Fly the evaluation, score it, write results.json and junit.xml. Exit 0 pass, 1 fail, 2 incomplete."""
+    """Fly the evaluation, score it, write results.json, junit.xml, report.html and recording.rrd.
+
+    Exit 0 pass, 1 fail, 2 incomplete."""
     import shlex
     from pathlib import Path
 
@@ -329,7 +334,42 @@ def evaluate(
         for line in summary_lines(data):
             typer.echo(line)
     typer.echo(f"results: {out_dir / 'results.json'}  junit: {out_dir / 'junit.xml'}")
+    if not no_report:
+        from rcam_bench.report.evaluation import write_report
+
+        typer.echo(f"report: {write_report(results, data, out_dir)}")
+    if not no_rerun:
+        from rcam_bench.report.recording import write_recording
+
+        typer.echo(f"recording: {write_recording(results, data, out_dir / 'recording.rrd', spawn=rerun_spawn)}")
     raise typer.Exit(results.exit_code)
+
+
+@app.command()
+def compare(
+    results: Annotated[list[str], typer.Argument(help="Evaluation folders or results.json files.")],
+    out: Annotated[str | None, typer.Option("--out", help="Folder for compare.html (default reports/compare-<UTC time>).")] = None,
+):
+    """Leaderboard of several evaluations: ranked by criteria passed, then by smallest margin."""
+    from pathlib import Path
+
+    from rcam_bench.evaluation.output import default_out_dir
+    from rcam_bench.report.compare import load_results, write_compare
+
+    try:
+        runs = load_results(results)
+    except RcamBenchError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    out_dir = Path(out) if out else default_out_dir("compare")
+    path, ranked = write_compare(runs, out_dir)
+    typer.echo(f"{'rank':<5} {'controller':<30} {'criteria passed':>16} {'smallest margin':>16}")
+    for k, r in enumerate(ranked, 1):
+        sm = r["summary"]["smallest_margin"]
+        typer.echo(f"{k:<5} {r['controller'].get('name', '?'):<30} "
+                   f"{r['summary']['criteria_passed']:>9}/{r['summary']['criteria_total']:<6} "
+                   f"{'-' if sm is None else format(sm['margin'], '+.3f'):>16}")
+    typer.echo(f"leaderboard: {path}")
 
 
 def main() -> None:

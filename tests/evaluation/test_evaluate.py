@@ -26,7 +26,7 @@ def schema():
 @pytest.fixture(scope="module")
 def template_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("template")
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--out", str(out), "--quiet"])
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--out", str(out), "--quiet", "--no-report", "--no-rerun"])
     return res, out, json.loads((out / "results.json").read_text())
 
 
@@ -82,7 +82,7 @@ def test_junit_has_one_case_per_record(template_run):
 def test_controller_that_raises_exits_2_with_partial_results(tmp_path):
     out = tmp_path / "raises"
     res = runner.invoke(app, ["evaluate", str(HOSTILE / "raises.py"), "--param", "at=5.0", "--out", str(out),
-                              "--scenario", "nominal", "--scenario", "altitude-step", "--quiet"])
+                              "--scenario", "nominal", "--scenario", "altitude-step", "--quiet", "--no-report", "--no-rerun"])
     assert res.exit_code == 2, res.output
     data = json.loads((out / "results.json").read_text())
     jsonschema.validate(data, schema())
@@ -151,7 +151,7 @@ def test_cascade_flies_the_whole_evaluation(tmp_path):
     """The bundled cascade autopilot completes every scenario; the figures
     are those quoted in the README (it is a baseline, not a passing design)."""
     out = tmp_path / "cascade"
-    res = runner.invoke(app, ["evaluate", "controllers/cascade.py", "--out", str(out), "--quiet"])
+    res = runner.invoke(app, ["evaluate", "controllers/cascade.py", "--out", str(out), "--quiet", "--no-report", "--no-rerun"])
     data = json.loads((out / "results.json").read_text())
     jsonschema.validate(data, schema())
     assert res.exit_code == 1 and data["summary"]["complete"]
@@ -165,7 +165,7 @@ def test_cascade_flies_the_whole_evaluation(tmp_path):
 def test_isolated_tampering_plugin_cannot_change_the_score(tmp_path):
     """tamper.py patches the model, the integrator and the scorer when it is
     imported; under --isolate its scores equal those of its honest twin."""
-    args = ["--scenario", "nominal", "--scenario", "altitude-step", "--quiet"]
+    args = ["--scenario", "nominal", "--scenario", "altitude-step", "--quiet", "--no-report", "--no-rerun"]
     honest = runner.invoke(app, ["evaluate", str(HOSTILE / "benign.py"), "--out", str(tmp_path / "b"), *args])
     isolated = runner.invoke(app, ["evaluate", str(HOSTILE / "tamper.py"), "--isolate",
                                    "--out", str(tmp_path / "t"), *args])

@@ -1,0 +1,74 @@
+"""``rcam-bench compare``: a leaderboard of evaluations from their results.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rcam_bench.analysis.plots import png_base64  # noqa: E402
+from rcam_bench.errors import RcamBenchError  # noqa: E402
+from rcam_bench.report.html import _env  # noqa: E402
+
+
+def load_results(items) -> list[dict]:
+    runs = []
+    for item in items:
+        p = Path(item)
+        p = p / "results.json" if p.is_dir() else p
+        if not p.is_file():
+            raise RcamBenchError(f"no results.json at {str(p)!r}: give evaluation folders or results.json files")
+        try:
+            data = json.loads(p.read_text())
+        except json.JSONDecodeError as exc:
+            raise RcamBenchError(f"{str(p)!r} is not valid JSON: {exc}") from None
+        if data.get("schema") != "rcam-bench-results/1":
+            raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {data.get('schema')!r})")
+        data["_source"] = str(p)
+        runs.append(data)
+    if not runs:
+        raise RcamBenchError("nothing to compare")
+    return runs
+
+
+def rank(runs: list[dict]) -> list[dict]:
+    def key(r):
+        s = r["summary"]
+        sm = s["smallest_margin"]["margin"] if s.get("smallest_margin") else -np.inf
+        return (-s["criteria_passed"], -sm)
+
+    return sorted(runs, key=key)
+
+
+def _margins_figure(ranked):
+    ids = list(dict.fromkeys(cid for r in ranked for cid in r["summary"]["worst_by_criterion"]))
+    fig, ax = plt.subplots(figsize=(12, max(4, 0.22 * len(ids))))
+    y = np.arange(len(ids))
+    h = 0.8 / max(len(ranked), 1)
+    for k, r in enumerate(ranked):
+        w = r["summary"]["worst_by_criterion"]
+        m = [np.nan if w.get(c, {}).get("margin") is None else np.clip(w[c]["margin"], -2, 2) for c in ids]
+        ax.barh(y + k * h, m, height=h, label=r["controller"].get("name", "?"))
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_yticks(y + 0.4 - h / 2, ids, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("worst-scenario margin (clipped to [-2, 2]; negative fails)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def write_compare(runs, out_dir: Path):
+    ranked = rank(runs)
+    ids = list(dict.fromkeys(cid for r in ranked for cid in r["summary"]["worst_by_criterion"]))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    html = _env().get_template("compare.html.j2").render(runs=ranked, ids=ids,
+                                                        image=png_base64(_margins_figure(ranked)))
+    path = out_dir / "compare.html"
+    path.write_text(html, encoding="utf-8")
+    return path, ranked

@@ -1,0 +1,117 @@
+"""The evaluation report, the rerun recording and the leaderboard, from real runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from rcam_bench.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--scenario",
+                              "engine-failure", "--scenario", "corners", "--scenario", "altitude-step", "--out", str(out),
+                              "--quiet"])
+    assert res.exit_code == 1, res.output
+    return out, json.loads((out / "results.json").read_text()), (out / "report.html").read_text()
+
+
+def test_report_structure_and_numbers(run):
+    out, data, html = run
+    assert 'id="summary"' in html and 'id="criteria"' in html
+    for scen in data["scenarios"]:
+        assert f'id="scenario-{scen}"' in html
+    for cid in data["summary"]["worst_by_criterion"]:
+        assert f'data-criterion="{cid}"' in html
+    s = data["summary"]
+    assert f'<span id="criteria-passed">{s["criteria_passed"]}</span>' in html
+    assert f'<span id="criteria-total">{s["criteria_total"]}</span>' in html
+    assert f'{s["smallest_margin"]["margin"]:.3f}' in html
+    for cid, w in s["worst_by_criterion"].items():
+        if w["value"] is not None:
+            row = re.search(rf'data-criterion="{re.escape(cid)}">(.*?)</tr>', html, re.S).group(1)
+            assert f'{w["value"]:.4g}' in row, cid
+    # Open-loop analysis at 80 and 70 m/s, figures embedded, nothing fetched.
+    assert 'id="a80-speeds"' in html and 'id="a70-speeds"' in html
+    assert html.count("data:image/png;base64,") == 3 * 3 + 2 + 2 * 7  # 3 per path scenario, 2 per manoeuvre
+    assert not re.search(r"""(src|href)=["']?(https?:)?//""", html)
+
+
+def test_recording_holds_every_scenario_and_aircraft(run):
+    from rerun.chunk import RrdReader
+
+    out, data, _ = run
+    schema = str(RrdReader(str(out / "recording.rrd")).store().schema())
+    for f in data["flights"]:
+        counts = {}
+        for a in f["aircraft"]:
+            j = counts[a["scenario"]] = counts.get(a["scenario"], -1) + 1
+            for part in ("path", "aircraft", "series/e_lat", "series/VA"):
+                assert f"/{a['scenario']}/{j}/{part}" in schema, (a["scenario"], j, part)
+    assert "/corners/15/path" in schema
+    assert "/criteria" in schema and "/reference" in schema
+    assert "/engine-failure/0/events" in schema  # its end (it never reaches the failure) is logged
+
+
+def test_plugin_text_is_escaped(tmp_path):
+    plugin = tmp_path / "xss.py"
+    plugin.write_text('"""<img src=x onerror=alert(2)> a controller."""\nimport numpy as np\n'
+                      "class X:\n    name = '<script>alert(1)</script>'\n    version = '<b>1</b>'\n"
+                      "    def reset(self, n, info): self.n = n\n"
+                      "    def step(self, t, m, r): return np.zeros((5, self.n))\n")
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["evaluate", str(plugin), "--scenario", "altitude-step", "--out", str(out), "--quiet",
+                              "--no-rerun"])
+    assert res.exit_code == 1, res.output
+    html = (out / "report.html").read_text()
+    assert "<script>alert(1)</script>" not in html and "&lt;script&gt;alert(1)&lt;/script&gt;" in html
+    assert "<img src=x" not in html and "<b>1</b>" not in html
+
+
+def test_compare_ranks_and_lists_every_criterion(run, tmp_path):
+    out, data, _ = run
+    other = tmp_path / "other"
+    other.mkdir()
+    better = json.loads(json.dumps(data))
+    better["controller"]["name"] = "better"
+    better["summary"]["criteria_passed"] += 1
+    (other / "results.json").write_text(json.dumps(better))
+    res = runner.invoke(app, ["compare", str(out), str(other), "--out", str(tmp_path / "cmp")])
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.output.splitlines() if ln[:1].isdigit()]
+    assert "better" in lines[0] and "template-wings-level" in lines[1]
+    html = (tmp_path / "cmp" / "compare.html").read_text()
+    for cid in data["summary"]["worst_by_criterion"]:
+        assert cid in html
+    res = runner.invoke(app, ["compare", str(tmp_path / "nothing")])
+    assert res.exit_code == 2 and "no results.json" in res.output
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"), reason="needs Debian's chromium (.ci/run installs it)")
+def test_report_loads_in_headless_chromium(run, tmp_path):
+    out, _, _ = run
+    assert CHROMIUM, "CI must have chromium: .ci/run installs it"
+    shot = tmp_path / "report.png"
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0", "--window-size=1200,2400",
+           f"--screenshot={shot}", (out / "report.html").as_uri()]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert shot.is_file() and shot.stat().st_size > 10000, proc.stderr[-2000:]
+    console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln and ("Error" in ln or "error" in ln)]
+    assert not console, console
+    Path(out / "report-screenshot.png").write_bytes(shot.read_bytes())
