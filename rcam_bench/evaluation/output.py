@@ -21,6 +21,9 @@ results.json (schema "rcam-bench-results/1"):
   ``complete``, criteria and records passed out of total, the smallest
   margin and where, and the worst scenario of every criterion.
 
+histories.npz beside it holds key channels of every aircraft at 2 Hz
+(keys "<scenario>/<index>/<channel>"), which ``rcam-bench compare`` overlays.
+
 A run that cannot start (the plugin or the criteria file is unusable)
 still writes results.json, with the error and no records.
 """
@@ -62,7 +65,34 @@ def write_results(results: Results, out_dir: Path) -> dict:
     data = _clean(results.to_dict())
     (out_dir / "results.json").write_text(json.dumps(data, indent=2))
     (out_dir / "junit.xml").write_text(junit_xml(data))
+    write_histories(results, out_dir)
     return data
+
+
+HISTORY_CHANNELS = ("e_lat", "e_vert", "VA", "VA_ref", "phi", "beta", "z")
+
+
+def write_histories(results: Results, out_dir: Path, rate: float = 2.0) -> Path:
+    """Key channels of every aircraft at ``rate`` Hz in histories.npz (for
+    ``rcam-bench compare``): keys "<scenario>/<index>/<channel>" and ".../t"."""
+    import numpy as np
+
+    arrays = {}
+    for flight in results.flights:
+        rec = flight.record
+        if rec is None:
+            continue
+        every = max(1, round(1.0 / (rate * rec.dt * rec.record_every)))
+        counts: dict[str, int] = {}
+        for i, spec in enumerate(flight.specs):
+            j = counts[spec.scenario] = counts.get(spec.scenario, -1) + 1
+            base = f"{spec.scenario}/{j}"
+            arrays[f"{base}/t"] = rec.time(i)[::every]
+            for ch in HISTORY_CHANNELS:
+                arrays[f"{base}/{ch}"] = rec.channel(ch, i)[::every]
+    path = out_dir / "histories.npz"
+    np.savez_compressed(path, **arrays)
+    return path
 
 
 def write_failed_start(out_dir: Path, message: str, command_line: str, controller_spec: str) -> dict:

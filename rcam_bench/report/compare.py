@@ -30,6 +30,8 @@ def load_results(items) -> list[dict]:
         if data.get("schema") != "rcam-bench-results/1":
             raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {data.get('schema')!r})")
         data["_source"] = str(p)
+        hist = p.parent / "histories.npz"
+        data["_histories"] = dict(np.load(hist)) if hist.is_file() else {}
         runs.append(data)
     if not runs:
         raise RcamBenchError("nothing to compare")
@@ -63,12 +65,41 @@ def _margins_figure(ranked):
     return fig
 
 
+OVERLAYS = (("nominal", ("e_lat", "e_vert", "dVA")), ("crosswind", ("e_lat", "e_vert", "dVA")),
+            ("altitude-step", ("h", "dVA")), ("airspeed-step", ("VA", "e_vert")), ("lateral-step", ("e_lat", "phi")))
+
+
+def _overlay_figures(ranked):
+    """Key time histories of the runs overlaid, for the scenarios they share."""
+    figs = {}
+    for scen, channels in OVERLAYS:
+        have = [r for r in ranked if f"{scen}/0/t" in r["_histories"]]
+        if not have:
+            continue
+        fig, axes = plt.subplots(1, len(channels), figsize=(4.2 * len(channels), 3.2))
+        for ax, ch in zip(np.atleast_1d(axes), channels):
+            for r in have:
+                h = r["_histories"]
+                t = h[f"{scen}/0/t"]
+                y = {"dVA": lambda: h[f"{scen}/0/VA"] - h[f"{scen}/0/VA_ref"], "h": lambda: -h[f"{scen}/0/z"],
+                     "phi": lambda: np.degrees(h[f"{scen}/0/phi"])}.get(ch, lambda: h[f"{scen}/0/{ch}"])()
+                ax.plot(t, y, label=r["controller"].get("name", "?"))
+            ax.set_title(f"{scen}: {ch}", fontsize=9)
+            ax.set_xlabel("t [s]")
+            ax.grid(True, alpha=0.3)
+        np.atleast_1d(axes)[0].legend(fontsize=7)
+        fig.tight_layout()
+        figs[scen] = png_base64(fig)
+    return figs
+
+
 def write_compare(runs, out_dir: Path):
     ranked = rank(runs)
     ids = list(dict.fromkeys(cid for r in ranked for cid in r["summary"]["worst_by_criterion"]))
     out_dir.mkdir(parents=True, exist_ok=True)
     html = _env().get_template("compare.html.j2").render(runs=ranked, ids=ids,
-                                                        image=png_base64(_margins_figure(ranked)))
+                                                        image=png_base64(_margins_figure(ranked)),
+                                                        overlays=_overlay_figures(ranked))
     path = out_dir / "compare.html"
     path.write_text(html, encoding="utf-8")
     return path, ranked

@@ -34,7 +34,12 @@ def write_recording(results, data: dict, path: Path, spawn: bool = False) -> Pat
 
     rec = rr.RecordingStream("rcam-bench", recording_id=data.get("created_utc"))
     if spawn:
-        rec.spawn()
+        try:
+            rec.spawn()
+        except Exception as exc:  # no viewer installed, or no display
+            import sys
+
+            print(f"note: could not open a rerun viewer ({exc}); the recording is still written", file=sys.stderr)
     rec.save(str(path))
     ref = results.path
     s = np.linspace(0, ref.gate, 1500)

@@ -94,6 +94,8 @@ def test_compare_ranks_and_lists_every_criterion(run, tmp_path):
     html = (tmp_path / "cmp" / "compare.html").read_text()
     for cid in data["summary"]["worst_by_criterion"]:
         assert cid in html
+    assert 'alt="nominal overlaid"' in html and 'alt="altitude-step overlaid"' in html
+    assert (out / "histories.npz").is_file()
     res = runner.invoke(app, ["compare", str(tmp_path / "nothing")])
     assert res.exit_code == 2 and "no results.json" in res.output
 
