@@ -52,7 +52,7 @@ class Environment:
         self.turbulence = turbulence
         self.windshear = windshear
         self._shear_on = windshear is not None and bool(np.any(windshear.circulation > 0))
-        self._last = None
+        self._air_at = None
 
     def wind(self, t: float, X) -> np.ndarray:
         """Wind inputs [WxE, WyE, WzE, WxB, WyB, WzB] at plant states X, shape (6, n). [m/s]"""
@@ -61,9 +61,9 @@ class Environment:
         if self._shear_on:
             out[:3] += self.windshear.wind_e(X[9:12])
         if self.turbulence is not None:
-            VA, h = self._air(X, out)
-            out[3:] = self.turbulence.gusts(VA, h)
-        self._last = out
+            # Kept for advance(), which the simulator calls with the same X.
+            self._air_at = (X, *self._air(X, out))
+            out[3:] = self.turbulence.gusts(*self._air_at[1:])
         return out
 
     def _air(self, X, wind):
@@ -76,6 +76,6 @@ class Environment:
     def advance(self, t: float, dt: float, X) -> None:
         """Move the turbulence filters on by dt from the states X of the step's start."""
         if self.turbulence is not None:
-            wind = self._last if self._last is not None else self.wind(t, X)
-            VA, h = self._air(X, wind)
-            self.turbulence.advance(dt, VA, h)
+            if self._air_at is None or self._air_at[0] is not X:
+                self.wind(t, X)
+            self.turbulence.advance(dt, *self._air_at[1:])

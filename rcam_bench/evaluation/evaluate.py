@@ -219,13 +219,7 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
     def new_runner():
         if isinstance(controller, str):
             return make_runner(controller, params, isolate=isolate, step_timeout=limit)
-        from rcam_bench.plugins.loader import ControllerIdentity
-
-        ident = ControllerIdentity(spec="<object>", name=str(getattr(controller, "name", type(controller).__name__)),
-                                   version=str(getattr(controller, "version", None)), source=None, sha256=None,
-                                   qualname=f"{type(controller).__module__}:{type(controller).__qualname__}",
-                                   sample_time=float(getattr(controller, "sample_time", 0.02)))
-        return InProcessRunner(controller, ident, step_timeout=limit)
+        return InProcessRunner.for_object(controller, step_timeout=limit)
 
     path = ApproachPath()
     plans = []

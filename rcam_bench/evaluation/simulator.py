@@ -197,16 +197,9 @@ def _as_runner(controller):
     """A runner for a controller object (runners pass through)."""
     if hasattr(controller, "identity") and hasattr(controller, "close"):
         return controller
-    from rcam_bench.plugins.loader import ControllerIdentity
     from rcam_bench.plugins.runner import InProcessRunner
 
-    ident = ControllerIdentity(
-        spec="<object>", name=str(getattr(controller, "name", type(controller).__name__)),
-        version=str(getattr(controller, "version", "0")), source=None, sha256=None,
-        qualname=f"{type(controller).__module__}:{type(controller).__qualname__}",
-        sample_time=float(getattr(controller, "sample_time", 0.02)),
-    )
-    return InProcessRunner(controller, ident, step_timeout=None, run_timeout=None)
+    return InProcessRunner.for_object(controller, step_timeout=None, run_timeout=None)
 
 
 def fly(

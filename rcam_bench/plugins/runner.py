@@ -27,7 +27,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-from rcam_bench.controller import INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
+from rcam_bench.controller import DEFAULT_SAMPLE_TIME, INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
 from rcam_bench.errors import ControllerError, ControllerTimeout, InvalidControllerOutput, PluginLoadError
 from rcam_bench.plugins.loader import ControllerIdentity, _plugin_traceback, load_controller
 
@@ -106,6 +106,18 @@ class InProcessRunner:
         self.elapsed = 0.0
         self.calls = 0
         self.n = 0
+
+    @classmethod
+    def for_object(cls, controller, **kw) -> InProcessRunner:
+        """A runner for a controller object built by the caller (no plugin file)."""
+        version = getattr(controller, "version", None)
+        ident = ControllerIdentity(
+            spec="<object>", name=str(getattr(controller, "name", type(controller).__name__)),
+            version=None if version is None else str(version), source=None, sha256=None,
+            qualname=f"{type(controller).__module__}:{type(controller).__qualname__}",
+            sample_time=float(getattr(controller, "sample_time", DEFAULT_SAMPLE_TIME)),
+        )
+        return cls(controller, ident, **kw)
 
     @classmethod
     def load(cls, spec: str, params: dict | None = None, **kw) -> InProcessRunner:
