@@ -1,0 +1,240 @@
+"""Control design against rcam-bench's own linear models.
+
+A controller designer's view of the plant: the RCAM linearised about a
+trim point (:func:`rcam_bench.model.linearize.linearize`, the same
+equations of motion the evaluation flies), with the actuator and engine
+lags of table 2.3 in series, both throttles driven together, and the path
+errors of the evaluation as outputs. Everything here returns
+python-control systems with named signals, so a design is ordinary
+python-control work: ``control.lqr``, ``control.feedback``,
+``control.stability_margins``, Bode plots.
+
+Conventions: the plant is linearised on a northbound track (course 000),
+so the lateral path error ``e_lat`` is the east position y and the
+vertical error ``e_vert`` is minus the down position z. Every signal is a
+deviation from the trim point, in SI units and radians. Inputs are the
+controller's increments [dA, dT, dR, TH], TH being the common increment
+of both throttles (the evaluation's throttle loop group).
+
+Example::
+
+    from rcam_bench import design
+    P = design.plant(design.linear_model(VA=80.0))
+    K = ...                       # a controller from P's outputs to its inputs
+    design.loop_margins(P, K)     # gain, phase and delay margin per loop group
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from rcam_bench.model import parameters as P_
+from rcam_bench.model.linearize import LinearModel, linearize
+from rcam_bench.model.trim import trim
+
+INPUTS = ("dA", "dT", "dR", "TH")
+"""Plant inputs: aileron, tailplane, rudder, both throttles together. [rad]"""
+
+OUTPUTS = ("q", "nz", "VA", "V", "beta", "p", "r", "phi", "chi", "gamma", "e_lat", "e_vert")
+"""Plant outputs: the measured signals a design needs (gamma = -asin(wV/V)),
+and the path errors (positive right of and above the path). SI, radians."""
+
+RIGID_STATES = ("p", "q", "r", "phi", "theta", "psi", "u_b", "v_b", "w_b", "y_e", "z_e")
+"""Rigid-body states kept (the along-track position x_e does not feed back)."""
+
+LOOP_GROUPS = {"elevator": "dT", "throttles": "TH", "aileron": "dA", "rudder": "dR"}
+"""The evaluation's gain-margin loop groups and the plant input each scales."""
+
+
+def linear_model(VA: float = 80.0, gamma: float = 0.0, mass: float = P_.NOMINAL_MASS,
+                 xcg: float = P_.NOMINAL_CG[0], turn_rate: float = 0.0, altitude: float = 1000.0) -> LinearModel:
+    """The RCAM linearised (central differences) about a northbound trim."""
+    point = trim(VA, gamma, mass=mass, xcg=xcg, track=0.0, turn_rate=turn_rate, altitude=altitude)
+    return linearize(point)
+
+
+def plant(model: LinearModel, actuators: bool = True) -> control.StateSpace:
+    """The design plant: rigid body, actuator and engine lags, path errors.
+
+    Parameters
+    ----------
+    model: a :class:`LinearModel` from :func:`linear_model` (northbound).
+    actuators: put the first-order actuator and engine lags of table 2.3
+        in series with the rigid body (rate and position limits are not
+        linear and are left to simulation).
+
+    Returns
+    -------
+    A python-control state-space system, inputs :data:`INPUTS`, outputs
+    :data:`OUTPUTS`.
+    """
+    rigid = model.select(states=RIGID_STATES, inputs=("dA", "dT", "dR", "TH1", "TH2"))
+    # Both throttles together: one input that drives TH1 and TH2 alike.
+    to_four = np.zeros((5, 4))
+    to_four[0, 0] = to_four[1, 1] = to_four[2, 2] = to_four[3, 3] = to_four[4, 3] = 1.0
+    A, B = rigid.A, rigid.B @ to_four
+    out = model.select(states=RIGID_STATES, inputs=("dA", "dT", "dR", "TH1", "TH2"),
+                       outputs=("q", "nz", "VA", "V", "beta", "p", "r", "phi", "chi", "gamma"))
+    C = np.vstack((out.C, np.eye(len(RIGID_STATES))[[RIGID_STATES.index("y_e")]],
+                   -np.eye(len(RIGID_STATES))[[RIGID_STATES.index("z_e")]]))
+    D = np.vstack((out.D @ to_four, np.zeros((2, 4))))
+    states = list(RIGID_STATES)
+    if actuators:
+        tau = np.array([P_.ACTUATORS[i].tau for i in (0, 1, 2, 3)])
+        na = tau.size
+        # x_a' = (u - x_a) / tau; the rigid body is driven by x_a.
+        A = np.block([[A, B], [np.zeros((na, A.shape[0])), -np.diag(1.0 / tau)]])
+        B = np.vstack((np.zeros((len(RIGID_STATES), na)), np.diag(1.0 / tau)))
+        C = np.hstack((C, D))
+        D = np.zeros((C.shape[0], na))
+        states += [f"{u}_act" for u in INPUTS]
+    return control.ss(A, B, C, D, states=states, inputs=list(INPUTS), outputs=list(OUTPUTS), name="rcam-design")
+
+
+def static(matrix, inputs=None, outputs=None) -> control.StateSpace:
+    """A static gain matrix as a state-space system (no states)."""
+    matrix = np.atleast_2d(np.asarray(matrix, dtype=float))
+    return control.ss(np.zeros((0, 0)), np.zeros((0, matrix.shape[1])), np.zeros((matrix.shape[0], 0)), matrix,
+                      inputs=inputs, outputs=outputs)
+
+
+def rows(names, of) -> np.ndarray:
+    """Selection matrix picking the named signals out of the tuple ``of``."""
+    sel = np.zeros((len(names), len(of)))
+    for i, n in enumerate(names):
+        sel[i, of.index(n)] = 1.0
+    return sel
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """Stability margins of one loop broken at a plant input, the others closed.
+
+    gain_low/gain_high: the gain factors (below and above 1) at which the
+    loop loses stability (0 and inf when none); phase: the smallest phase
+    margin [deg] and its crossover [rad/s]; delay: the smallest delay
+    margin, phase margin over crossover frequency [s].
+    """
+
+    loop: str
+    gain_low: float
+    gain_high: float
+    phase: float
+    crossover: float
+    delay: float
+
+    def to_dict(self) -> dict:
+        return {"loop": self.loop, "gain_low": self.gain_low, "gain_high": self.gain_high,
+                "phase_deg": self.phase, "crossover": self.crossover, "delay": self.delay}
+
+
+def closed_loop(plant_sys: control.StateSpace, controller: control.StateSpace) -> control.StateSpace:
+    """u = u_ext + K y around the plant (positive feedback: K carries its own signs)."""
+    return control.feedback(plant_sys, controller, sign=+1)
+
+
+def broken_loop(plant_sys: control.StateSpace, controller: control.StateSpace, channel: str) -> control.StateSpace:
+    """Loop transfer L(s) at plant input ``channel`` with every other loop closed,
+    in the negative-feedback convention of :func:`control.stability_margins`."""
+    j = INPUTS.index(channel)
+    cut = np.eye(len(INPUTS))
+    cut[j, j] = 0.0
+    others = static(cut) * controller
+    cl = closed_loop(plant_sys, others)
+    return -(controller[j, :] * cl[:, j])
+
+
+def loop_margins(plant_sys: control.StateSpace, controller: control.StateSpace, groups=None) -> list[LoopMargins]:
+    """Gain, phase and delay margins of each loop group (default :data:`LOOP_GROUPS`)."""
+    found = []
+    for loop, channel in (groups or LOOP_GROUPS).items():
+        L = broken_loop(plant_sys, controller, channel)
+        with np.errstate(all="ignore"):  # python-control's polynomial margins overflow and meet NaN at pure integrators
+            gm, pm, _sm, _wpc, wgc, _wms = control.stability_margins(L, returnall=True)
+        gm = np.atleast_1d(gm)
+        gm = gm[np.isfinite(gm) & (gm < 1e6)]  # larger: numerically infinite
+        low = float(gm[gm < 1.0].max()) if np.any(gm < 1.0) else 0.0
+        high = float(gm[gm > 1.0].min()) if np.any(gm > 1.0) else float("inf")
+        pm, wgc = np.atleast_1d(pm), np.atleast_1d(wgc)
+        if pm.size:
+            pm_wrapped = np.mod(pm + 180.0, 360.0) - 180.0
+            k = int(np.argmin(pm_wrapped))
+            delays = np.where(wgc > 0, np.radians(np.maximum(pm_wrapped, 0.0)) / np.maximum(wgc, 1e-12), np.inf)
+            found.append(LoopMargins(loop, low, high, float(pm_wrapped[k]), float(wgc[k]), float(delays.min())))
+        else:
+            found.append(LoopMargins(loop, low, high, float("inf"), 0.0, float("inf")))
+    return found
+
+
+def crossover_gain(loop_unit: control.StateSpace, frequency: float) -> float:
+    """The gain that puts the crossover of ``loop_unit`` (the loop at unit
+    gain) at ``frequency`` [rad/s]: 1/|L(j w)|."""
+    return 1.0 / float(np.abs(loop_unit(1j * frequency)).squeeze())
+
+
+def is_stable(sys: control.StateSpace, tolerance: float = 1e-9) -> bool:
+    """All poles in the open left half-plane (beyond ``tolerance``)."""
+    return bool(np.all(np.real(sys.poles()) < -tolerance))
+
+
+class PathPreview:
+    """The published approach path ahead of each aircraft, from what a controller sees.
+
+    The evaluation's references describe the path at the nearest point
+    only; a turn or pitch-over that starts a few seconds ahead is not in
+    them. The standard path is published (evaluation.md section 1), so a
+    controller may anticipate it, as a flight-management system anticipates
+    the turns of its flight plan. This estimates each aircraft's progress
+    along the path from measurements and references alone (on L1 the east
+    position y, on T1 the course chi_ref, on L2 dead reckoning of ground
+    speed, on D1 gamma_ref, on G1 h_ref) and returns the path's turn and
+    pitch rates ``lead`` seconds ahead.
+
+    Off the standard path (the straight-line references of the manoeuvres
+    and margins: segment 0 on a course other than 090) the preview is the
+    current reference itself.
+    """
+
+    def __init__(self, path=None):
+        from rcam_bench.evaluation.path import ApproachPath
+
+        self.path = path or ApproachPath()
+        self._s2 = None
+
+    def reset(self, n: int) -> None:
+        self._s2 = np.full(n, np.nan)
+
+    def progress(self, m, r, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(progress [m], on the standard path [bool]) of each aircraft."""
+        p, st = self.path, self.path.starts
+        seg = np.rint(r["segment"]).astype(int)
+        v_ground = np.hypot(m["uV"], m["vV"])
+        s = np.zeros(seg.size)
+        on = np.ones(seg.size, dtype=bool)
+        l1 = seg == 0
+        on[l1] = np.abs(r["chi_ref"][l1] - np.pi / 2) < 1e-6
+        s[l1] = m["y"][l1]
+        t1 = seg == 1
+        s[t1] = st[1] + (np.pi / 2 - r["chi_ref"][t1]) * p.turn_radius
+        l2 = seg == 2
+        self._s2 = np.where(l2 & np.isnan(self._s2), st[2], self._s2)
+        self._s2 = np.where(l2, self._s2 + v_ground * dt, self._s2)
+        s[l2] = self._s2[l2]
+        d1 = seg == 3
+        s[d1] = st[3] + p.pitch_radius * np.sin(np.clip(-r["gamma_ref"][d1], 0.0, 1.0))
+        g1 = seg >= 4
+        h_g1 = p.h0 - p.pitch_radius * (1 - np.cos(p.glide))
+        s[g1] = st[4] + (h_g1 - r["h_ref"][g1]) / np.tan(-p.glide)
+        return s, on
+
+    def ahead(self, m, r, dt: float, lead: float) -> tuple[np.ndarray, np.ndarray]:
+        """(chi_dot, gamma_dot) of the path ``lead`` seconds ahead. [rad/s]"""
+        s, on = self.progress(m, r, dt)
+        v_ground = np.hypot(m["uV"], m["vV"])
+        kh, kv = self.path.curvature(s + v_ground * lead)
+        chi_dot = np.where(on, kh * v_ground, r["chi_dot_ref"])
+        gamma_dot = np.where(on, kv * v_ground / np.cos(r["gamma_ref"]), r["gamma_dot_ref"])
+        return chi_dot, gamma_dot
