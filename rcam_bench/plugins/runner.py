@@ -32,7 +32,10 @@ from rcam_bench.errors import ControllerError, ControllerTimeout, InvalidControl
 from rcam_bench.plugins.loader import ControllerIdentity, _plugin_traceback, load_controller
 
 STEP_TIMEOUT = 2.0
-"""Default limit on one controller call. [s]"""
+"""Default limit on one controller step. [s]"""
+RESET_TIMEOUT = 60.0
+"""Default limit on one controller reset, which may design the controller
+(trim, linearise, solve Riccati equations). [s]"""
 RUN_TIMEOUT = 1800.0
 """Default limit on the controller's total time in a run. [s]"""
 
@@ -98,10 +101,11 @@ class InProcessRunner:
     """Runs a controller object in this process."""
 
     def __init__(self, controller, identity: ControllerIdentity, step_timeout: float | None = STEP_TIMEOUT,
-                 run_timeout: float | None = RUN_TIMEOUT):
+                 run_timeout: float | None = RUN_TIMEOUT, reset_timeout: float | None = RESET_TIMEOUT):
         self.controller = controller
         self.identity = identity
         self.step_timeout = step_timeout
+        self.reset_timeout = reset_timeout
         self.run_timeout = run_timeout
         self.elapsed = 0.0
         self.calls = 0
@@ -129,7 +133,7 @@ class InProcessRunner:
         return self.identity.sample_time
 
     def _call(self, what, t, func, *args):
-        limit = self.step_timeout
+        limit = self.reset_timeout if what == "reset" else self.step_timeout
         limit_text = f"its time limit of {limit:g} s" if limit else ""
         if self.run_timeout is not None:
             left = self.run_timeout - self.elapsed
@@ -231,8 +235,10 @@ class IsolatedRunner:
     """
 
     def __init__(self, spec: str, params: dict | None = None, step_timeout: float | None = STEP_TIMEOUT,
-                 run_timeout: float | None = RUN_TIMEOUT, start_timeout: float = 60.0):
+                 run_timeout: float | None = RUN_TIMEOUT, start_timeout: float = 60.0,
+                 reset_timeout: float | None = RESET_TIMEOUT):
         self.step_timeout = step_timeout
+        self.reset_timeout = reset_timeout
         self.run_timeout = run_timeout
         self.elapsed = 0.0
         self.calls = 0
@@ -308,7 +314,7 @@ class IsolatedRunner:
             "evaluation_version": info.evaluation_version,
         }
         self._conn.send(("reset", [b.name for b in self._blocks], n, fields))
-        self._receive(self.step_timeout, "reset", None)
+        self._receive(self.reset_timeout, "reset", None)
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
         self._meas[:] = measurements

@@ -160,3 +160,18 @@ def test_measurements_are_read_only(point):
 
     rec = fly(point, Writer(), 0.1)
     assert "read-only" in seen["error"] and rec.error is None
+
+
+@pytest.mark.parametrize("isolate", MODES)
+def test_reset_has_its_own_limit_for_controllers_that_design_themselves(tmp_path, point, isolate):
+    plugin = tmp_path / "designs_at_reset.py"
+    plugin.write_text("import time\nimport numpy as np\nclass DesignsAtReset:\n"
+                      "    def reset(self, n, info):\n        time.sleep(0.6)\n        self.n = n\n"
+                      "    def step(self, t, m, r):\n        return np.zeros((5, self.n))\n")
+    # A reset longer than the step limit is allowed up to the reset limit ...
+    rec = run(str(plugin), point, isolate, t_final=0.5, step_timeout=0.3, reset_timeout=5.0)
+    assert rec.error is None and rec.t[-1] == pytest.approx(0.5)
+    # ... and ended beyond it.
+    rec = run(str(plugin), point, isolate, t_final=0.5, step_timeout=5.0, reset_timeout=0.3)
+    assert isinstance(rec.error, ControllerTimeout)
+    assert "controller reset exceeded its time limit of 0.3 s" in str(rec.error)
