@@ -23,16 +23,34 @@ VA, chi, phi, beta, p, r and the path's references only.
 
 Design (``design()``, run once at reset): trim and linearise the RCAM at
 80 m/s and 120 t with :mod:`rcam_bench.design` (actuator and engine lags
-in series), then close the loops one at a time, inner to outer. Each
-gain puts its loop's crossover, with every loop inside it closed, at a
-chosen frequency (a separation of about 2.5 between nested loops), each
-integrator's zero sits at a quarter of its loop's crossover, and the
-feed-forwards come from trims of the same model (turn, glide path). The
-finished design is checked with ``control.stability_margins`` at each
-loop group (the evaluation's elevator, throttles, aileron and rudder
-groups), and ``design()`` refuses a result with less than 6 dB, 35 deg or
-0.25 s. Run ``python controllers/classical.py`` to print the gains and
-margins.
+in series), then close the loops one at a time, inner to outer. The yaw
+damper gain gives the Dutch roll a damping of 0.6; every other gain puts
+its loop's crossover, with every loop inside it closed, at a chosen
+frequency (CROSSOVER), with each integrator's zero at a quarter of its
+loop's crossover; the cross-track loop is kinematic guidance (a track
+command of -(w/V) e_lat, w = 0.12 rad/s, integrator zero at w/10). The
+feed-forwards come from trims of the same model (turn, glide path) and
+the aileron-rudder interconnect from the linear model's sideslip
+responses. The finished design is checked with python-control at each of
+the evaluation's loop groups (elevator, throttles, aileron, rudder), and
+``design()`` refuses a result with less than 6 dB, 35 deg or 0.25 s. Run
+``python controllers/classical.py`` to print the gains and margins.
+
+Around the linear design, what large signals need:
+
+- the path is anticipated (``design.PathPreview``, LEAD s ahead) and the
+  turn's bank rolled in at ROLL_RATE, so the roll is centred on the turn's
+  start and end;
+- bank commands stay within BANK_MAX (more only where a tailwind in the
+  turn asks for it), flight-path corrections within GAMMA_AUTHORITY, and
+  the flight-path command reaches the elevator at most at GAMMA_RATE so
+  the engines keep up with the energy it asks;
+- throttles are commanded inside TH_MIN..TH_MAX (never onto the stops),
+  integrators do not wind up (conditional integration), and at idle an
+  overspeed is traded for height on the elevator;
+- on the descent the airspeed target lets a windshear's fast wind changes
+  through (``design.ShearSpeedTarget``), so the autothrottle neither buys
+  energy a dying tailwind gives back nor loses what a dying headwind takes.
 """
 
 from __future__ import annotations
@@ -55,13 +73,18 @@ MASS_DESIGN = 120e3
 # fraction of its crossover.
 CROSSOVER = {
     "roll_rate": 2.5, "bank": 1.0, "track": 0.4, "cross_track": 0.12, "sideslip": 1.0,
-    "pitch_rate": 3.0, "flight_path": 0.6, "altitude": 0.2, "airspeed": 0.3,
+    "pitch_rate": 3.0, "flight_path": 0.6, "altitude": 0.3, "airspeed": 0.3,
 }
 PI_ZERO = 0.25
+BANK_MAX = np.radians(28.0)   # largest bank command, calm rate-one turn [rad]
+BANK_MARGIN = np.radians(4.5)  # bank kept beyond the path's bank, up to BANK_LIMIT [rad]
+BANK_LIMIT = np.radians(34.0)  # largest bank command ever [rad]
 ROLL_RATE = np.radians(5.0)   # roll rate of the turn feed-forward [rad/s]
 LEAD = 3.0                    # turn anticipation [s]
+GAMMA_AUTHORITY = np.radians(1.6)  # largest flight-path correction [rad]
 GAMMA_RATE = np.radians(1.0)  # fastest flight-path command to the elevator [rad/s]
 K_SPEED_ON_ELEVATOR = 0.004   # flight path per m/s of overspeed at idle [rad/(m/s)]
+C_WIND = 0.8                  # windshear: fraction of a fast wind change the airspeed may follow
 TH_MIN, TH_MAX = np.radians(0.55), np.radians(9.8)  # throttle authority used [rad]
 DUTCH_ROLL_DAMPING = 0.6
 REQUIRED = {"gain": 2.0, "phase": 35.0, "delay": 0.25}
@@ -238,6 +261,7 @@ class Classical(BaseController):
         self.phi_ff = np.zeros(n)
         self.gamma_e = np.zeros(n)
         self.idle_fast = np.zeros(n, dtype=bool)
+        self.speed_target = D.ShearSpeedTarget(C_WIND)
 
     def step(self, t, m, r):
         k, ff, dt = self.d.gains, self.d.feedforward, self.info.sample_time
@@ -261,8 +285,12 @@ class Classical(BaseController):
         target = np.arctan(v_ground * chi_dot_ahead / G)
         self.phi_ff = self.phi_ff + np.clip(target - self.phi_ff, -ROLL_RATE * dt, ROLL_RATE * dt)
         phi_ff = self.phi_ff
-        phi_c = phi_ff - k["k_chi"] * chi_err - k["k_y"] * e_y - k["k_y_i"] * self.i_y
-        phi_c = np.clip(phi_c, -np.radians(27.0), np.radians(27.0))
+        correction = -k["k_chi"] * chi_err - k["k_y"] * e_y - k["k_y_i"] * self.i_y
+        # The path's bank plus a correction, within BANK_MAX, or BANK_MARGIN
+        # beyond the path's bank where a strong tailwind in the turn asks
+        # for more (never over BANK_LIMIT).
+        bank_max = np.clip(np.abs(phi_ff) + BANK_MARGIN, BANK_MAX, BANK_LIMIT)
+        phi_c = np.clip(phi_ff + correction, -bank_max, bank_max)
         dA = k["k_p"] * m["p"] + k["k_phi"] * (phi - phi_c) + ff["dA_per_phi"] * phi_ff
         # Directional: turn-compensated yaw damper, sideslip PI.
         self.i_beta = np.clip(self.i_beta + m["beta"] * dt, -2.0, 2.0)
@@ -271,13 +299,18 @@ class Classical(BaseController):
 
         # Vertical: e_vert -> gamma command -> flight-path PI -> tailplane.
         gamma_c = r["gamma_ref"] - k["k_h"] * r["e_vert"]
-        gamma_c = np.clip(gamma_c, r["gamma_ref"] - np.radians(3.0), r["gamma_ref"] + np.radians(3.0))
+        gamma_c = np.clip(gamma_c, r["gamma_ref"] - GAMMA_AUTHORITY, r["gamma_ref"] + GAMMA_AUTHORITY)
         # The elevator and the throttles' energy feed-forward follow gamma_c
         # at most GAMMA_RATE, so the engines (1.5 s lag, 1.6 deg/s) keep up
         # with the thrust a path change needs. With the throttles at idle and
         # the aircraft fast, the elevator trades the excess speed for
         # height (the energy has nowhere else to go).
-        e_v = r["VA_ref"] - VA
+        # Windshear on the approach: on the descent the autothrottle lets the
+        # airspeed follow a fast change of the along-track wind (see
+        # design.ShearSpeedTarget), so it does not pay for energy a dying
+        # tailwind will give back.
+        VA_target = self.speed_target(m, r, dt)
+        e_v = VA_target - VA
         target = gamma_c - np.where(self.idle_fast & (e_v < 0.0), K_SPEED_ON_ELEVATOR * e_v, 0.0)
         change = np.clip(target - self.gamma_e, -GAMMA_RATE * dt, GAMMA_RATE * dt)
         self.gamma_e = self.gamma_e + change

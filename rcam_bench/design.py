@@ -45,6 +45,9 @@ and the path errors (positive right of and above the path). SI, radians."""
 RIGID_STATES = ("p", "q", "r", "phi", "theta", "psi", "u_b", "v_b", "w_b", "y_e", "z_e")
 """Rigid-body states kept (the along-track position x_e does not feed back)."""
 
+FREQUENCY_POINTS = 4000
+"""Frequencies on which loop margins are computed (log-spaced from 1e-3 rad/s)."""
+
 LOOP_GROUPS = {"elevator": "dT", "throttles": "TH", "aileron": "dA", "rudder": "dR"}
 """The evaluation's gain-margin loop groups and the plant input each scales."""
 
@@ -152,8 +155,13 @@ def loop_margins(plant_sys: control.StateSpace, controller: control.StateSpace, 
     found = []
     for loop, channel in (groups or LOOP_GROUPS).items():
         L = broken_loop(plant_sys, controller, channel)
-        with np.errstate(all="ignore"):  # python-control's polynomial margins overflow and meet NaN at pure integrators
-            gm, pm, _sm, _wpc, wgc, _wms = control.stability_margins(L, returnall=True)
+        # On a dense frequency grid (to the Nyquist frequency of a sampled
+        # loop): python-control's polynomial margins lose accuracy on loops
+        # of some 50 states, its frequency-response ones do not.
+        top = np.pi / L.dt * 0.999 if L.isdtime(strict=True) else 1e3
+        F = control.frd(L, np.logspace(-3, np.log10(top), FREQUENCY_POINTS))
+        with np.errstate(all="ignore"):
+            gm, pm, _sm, _wpc, wgc, _wms = control.stability_margins(F, returnall=True)
         gm = np.atleast_1d(gm)
         gm = gm[np.isfinite(gm) & (gm < 1e6)]  # larger: numerically infinite
         low = float(gm[gm < 1.0].max()) if np.any(gm < 1.0) else 0.0
@@ -176,7 +184,10 @@ def crossover_gain(loop_unit: control.StateSpace, frequency: float) -> float:
 
 
 def is_stable(sys: control.StateSpace, tolerance: float = 1e-9) -> bool:
-    """All poles in the open left half-plane (beyond ``tolerance``)."""
+    """All poles in the open left half-plane, or inside the unit circle for a
+    sampled system (beyond ``tolerance``)."""
+    if sys.isdtime(strict=True):
+        return bool(np.all(np.abs(sys.poles()) < 1.0 - tolerance))
     return bool(np.all(np.real(sys.poles()) < -tolerance))
 
 
@@ -238,3 +249,34 @@ class PathPreview:
         chi_dot = np.where(on, kh * v_ground, r["chi_dot_ref"])
         gamma_dot = np.where(on, kv * v_ground / np.cos(r["gamma_ref"]), r["gamma_dot_ref"])
         return chi_dot, gamma_dot
+
+
+class ShearSpeedTarget:
+    """An airspeed target that lets a windshear's fast wind changes through on the descent.
+
+    On the descent (gamma_ref < 0) the target follows a band-pass of the
+    along-track wind (tailwind = ground speed - VA cos(gamma), filtered
+    between ``fast`` and ``slow`` seconds) by the fraction ``fraction``,
+    so an autothrottle does not buy the energy a dying tailwind will give
+    back, nor throw away what a dying headwind takes (the idea of
+    "ground speed mini" autothrottles). A steady wind passes the filter
+    and the target returns to VA_ref; elsewhere the target is VA_ref.
+    """
+
+    def __init__(self, fraction: float = 0.8, fast: float = 3.0, slow: float = 60.0):
+        self.fraction, self.fast, self.slow = fraction, fast, slow
+        self._w_fast = self._w_slow = None
+
+    def reset(self, n: int) -> None:
+        self._w_fast = self._w_slow = None
+
+    def __call__(self, m, r, dt: float) -> np.ndarray:
+        V = np.maximum(m["V"], 1.0)
+        gamma = -np.arcsin(np.clip(m["wV"] / V, -1.0, 1.0))
+        w_tail = np.hypot(m["uV"], m["vV"]) - m["VA"] * np.cos(gamma)
+        if self._w_fast is None:
+            self._w_fast, self._w_slow = w_tail.copy(), w_tail.copy()
+        self._w_fast = self._w_fast + (w_tail - self._w_fast) * (dt / self.fast)
+        self._w_slow = self._w_slow + (w_tail - self._w_slow) * (dt / self.slow)
+        descent = r["gamma_ref"] < 0.0
+        return r["VA_ref"] - np.where(descent, self.fraction * (self._w_fast - self._w_slow), 0.0)

@@ -1,4 +1,4 @@
-"""The reference controller controllers/classical.py and the design helpers it is built with."""
+"""The reference controllers (controllers/classical.py, controllers/lqi.py) and the design helpers they are built with."""
 
 from __future__ import annotations
 
@@ -15,19 +15,13 @@ from rcam_bench.controller import MEASUREMENTS, REFERENCES, Channels
 from rcam_bench.model import parameters as P
 from rcam_bench.model.linearize import linearize
 from rcam_bench.model.trim import trim
-from rcam_bench.plugins.loader import load_controller
 
 ROOT = Path(__file__).resolve().parents[2]
-CLASSICAL = ROOT / "controllers" / "classical.py"
 
 
 @pytest.fixture(scope="module")
-def classical_design():
-    import sys
-
-    controller, _identity = load_controller(str(CLASSICAL))
-    module = sys.modules[type(controller).__module__]
-    return module.design()
+def classical_design(classical_module):
+    return classical_module.design()
 
 
 def test_design_plant_has_the_models_modes_and_the_actuator_lags():
@@ -112,10 +106,11 @@ def test_path_preview_sees_the_turn_ahead_on_l1_only():
     assert np.all(gamma_dot == 0.0)
 
 
-def test_classical_passes_the_nominal_scenario(tmp_path):
-    """The issue's CI gate: evaluate controllers/classical.py on nominal, exit 0."""
-    res = CliRunner().invoke(app, ["evaluate", str(CLASSICAL), "--scenario", "nominal", "--out", str(tmp_path),
-                                   "--no-report", "--no-rerun", "--quiet"])
+@pytest.mark.parametrize("name", ["classical", "lqi"])
+def test_reference_controller_passes_the_nominal_scenario(name, tmp_path):
+    """The CI gate: `rcam-bench evaluate controllers/<name>.py --scenario nominal` exits 0."""
+    res = CliRunner().invoke(app, ["evaluate", str(ROOT / "controllers" / f"{name}.py"), "--scenario", "nominal",
+                                   "--out", str(tmp_path), "--no-report", "--no-rerun", "--quiet"])
     results = json.loads((tmp_path / "results.json").read_text())
     failing = [(r["criterion"], r["value"], r["limit"]) for r in results["records"] if not r["passed"]]
     assert res.exit_code == 0, failing
