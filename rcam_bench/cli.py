@@ -26,6 +26,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Markdown, not rich markup: rich would read the help's units ("[m/s]") as tags and drop them.
+    rich_markup_mode="markdown",
 )
 
 

@@ -95,3 +95,9 @@ def test_malformed_wind_is_a_usage_error():
     res = run("trim", "--wind", "1,2")
     assert res.exit_code == 2
     assert "WX,WY,WZ" in res.output
+
+
+def test_help_shows_the_units_in_brackets():
+    res = run("trim", "--help")
+    assert res.exit_code == 0
+    assert "Airspeed [m/s]." in res.output and "Mass [kg]" in res.output
