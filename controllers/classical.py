@@ -38,9 +38,9 @@ the evaluation's loop groups (elevator, throttles, aileron, rudder), and
 
 Around the linear design, what large signals need:
 
-- the path is anticipated (``design.PathPreview``, LEAD s ahead) and the
-  turn's bank rolled in at ROLL_RATE, so the roll is centred on the turn's
-  start and end;
+- the path is anticipated (``design.PathPreview``) and the turn's bank
+  rolled in at ROLL_RATE, looking ahead half the roll-in time plus
+  LEAD_LAG, so the roll is centred on the turn's start and end;
 - bank commands stay within BANK_MAX (more only where a tailwind in the
   turn asks for it), flight-path corrections within GAMMA_AUTHORITY, and
   the flight-path command reaches the elevator at most at GAMMA_RATE so
@@ -80,7 +80,7 @@ BANK_MAX = np.radians(28.0)   # largest bank command, calm rate-one turn [rad]
 BANK_MARGIN = np.radians(4.5)  # bank kept beyond the path's bank, up to BANK_LIMIT [rad]
 BANK_LIMIT = np.radians(34.0)  # largest bank command ever [rad]
 ROLL_RATE = np.radians(5.0)   # roll rate of the turn feed-forward [rad/s]
-LEAD = 3.0                    # turn anticipation [s]
+LEAD_LAG = 0.69               # turn anticipation beyond half the roll-in [s] (3.0 s in all at 80 m/s)
 GAMMA_AUTHORITY = np.radians(1.6)  # largest flight-path correction [rad]
 GAMMA_RATE = np.radians(1.0)  # fastest flight-path command to the elevator [rad/s]
 K_SPEED_ON_ELEVATOR = 0.004   # flight path per m/s of overspeed at idle [rad/(m/s)]
@@ -271,7 +271,11 @@ class Classical(BaseController):
         gamma = -np.arcsin(np.clip(m["wV"] / V, -1.0, 1.0))
         phi = m["phi"]
 
-        chi_dot_ahead, gamma_dot_ahead = self.preview.ahead(m, r, dt, LEAD)
+        # The roll into (or out of) the turn takes bank / ROLL_RATE: look ahead
+        # half of it, plus the roll's lag, so the roll is centred on the turn.
+        turn_bank = np.arctan(v_ground ** 2 / (self.preview.path.turn_radius * G))
+        lead = LEAD_LAG + 0.5 * turn_bank / ROLL_RATE
+        chi_dot_ahead, gamma_dot_ahead = self.preview.ahead(m, r, dt, lead)
         # Lateral: cross track (PI) -> track -> bank -> aileron.
         e_y = r["e_lat"]
         # Integrate the cross-track error on straight legs and near the path
@@ -280,7 +284,7 @@ class Classical(BaseController):
         straight = (chi_dot_ahead == 0.0) & (r["chi_dot_ref"] == 0.0) & (np.abs(e_y) < 8.0)
         self.i_y = np.clip(self.i_y + np.where(straight, e_y, 0.0) * dt, -300.0, 300.0)
         chi_err = np.angle(np.exp(1j * (m["chi"] - r["chi_ref"])))
-        # Turn anticipation: the path's turn rate LEAD s ahead, its bank
+        # Turn anticipation: the path's turn rate ahead (above), its bank
         # rolled in at ROLL_RATE so that the roll is centred on the turn's start.
         target = np.arctan(v_ground * chi_dot_ahead / G)
         self.phi_ff = self.phi_ff + np.clip(target - self.phi_ff, -ROLL_RATE * dt, ROLL_RATE * dt)
