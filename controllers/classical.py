@@ -63,9 +63,10 @@ import numpy as np
 
 from rcam_bench import design as D
 from rcam_bench.controller import BaseController
+from rcam_bench.evaluation.path import coordinated_bank
+from rcam_bench.model.parameters import G
 from rcam_bench.model.trim import trim
 
-G = 9.81
 VA_DESIGN = 80.0
 MASS_DESIGN = 120e3
 
@@ -129,15 +130,12 @@ def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     plant = D.plant(D.linear_model(VA=VA, mass=mass))
     terms = {}  # name -> (gain, inputs, channels, pi zero): the controller, term by term
 
-    def build():
+    def build(names=None):
+        """The controller of the terms so far (or of the named ones)."""
         K = D.static(np.zeros((len(D.INPUTS), len(D.OUTPUTS))))
-        for gain, inputs, channels, z in terms.values():
-            K = K + _term(gain, inputs, channels, z)
+        for name in terms if names is None else names:
+            K = K + _term(*terms[name])
         return K
-
-    def build_only(name):
-        gain, inputs, channels, z = terms[name]
-        return D.static(np.zeros((len(D.INPUTS), len(D.OUTPUTS)))) + _term(gain, inputs, channels, z)
 
     K = build()
     gains = {}
@@ -211,7 +209,7 @@ def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     # Aileron-rudder interconnect: the rudder per aileron that cancels the
     # sideslip of a roll at the bank loop's crossover (yaw damper closed).
     lam = 1j * CROSSOVER["bank"]
-    with_damper = D.closed_loop(plant, build_only("k_r"))
+    with_damper = D.closed_loop(plant, build(["k_r"]))
     beta = D.OUTPUTS.index("beta")
     ff["ari"] = float(np.real(-with_damper[beta, 0](lam) / with_damper[beta, 2](lam)))
     interconnect = np.eye(len(D.INPUTS))
@@ -265,15 +263,14 @@ class Classical(BaseController):
 
     def step(self, t, m, r):
         k, ff, dt = self.d.gains, self.d.feedforward, self.info.sample_time
-        V = np.maximum(m["V"], 1.0)
         VA = np.maximum(m["VA"], 1.0)
-        v_ground = np.maximum(np.hypot(m["uV"], m["vV"]), 1.0)
-        gamma = -np.arcsin(np.clip(m["wV"] / V, -1.0, 1.0))
+        v_ground = np.maximum(D.ground_speed(m), 1.0)
+        gamma = D.flight_path_angle(m)
         phi = m["phi"]
 
         # The roll into (or out of) the turn takes bank / ROLL_RATE: look ahead
         # half of it, plus the roll's lag, so the roll is centred on the turn.
-        turn_bank = np.arctan(v_ground ** 2 / (self.preview.path.turn_radius * G))
+        turn_bank = coordinated_bank(v_ground / self.preview.path.turn_radius, v_ground)
         lead = LEAD_LAG + 0.5 * turn_bank / ROLL_RATE
         chi_dot_ahead, gamma_dot_ahead = self.preview.ahead(m, r, dt, lead)
         # Lateral: cross track (PI) -> track -> bank -> aileron.
@@ -286,7 +283,7 @@ class Classical(BaseController):
         chi_err = np.angle(np.exp(1j * (m["chi"] - r["chi_ref"])))
         # Turn anticipation: the path's turn rate ahead (above), its bank
         # rolled in at ROLL_RATE so that the roll is centred on the turn's start.
-        target = np.arctan(v_ground * chi_dot_ahead / G)
+        target = coordinated_bank(chi_dot_ahead, v_ground)
         self.phi_ff = self.phi_ff + np.clip(target - self.phi_ff, -ROLL_RATE * dt, ROLL_RATE * dt)
         phi_ff = self.phi_ff
         correction = -k["k_chi"] * chi_err - k["k_y"] * e_y - k["k_y_i"] * self.i_y

@@ -40,13 +40,13 @@ import numpy as np
 
 from rcam_bench import design as D
 from rcam_bench.controller import BaseController
+from rcam_bench.evaluation.path import coordinated_bank
+from rcam_bench.model.parameters import DEG
 from rcam_bench.model.trim import trim
 
-G = 9.81
 VA_DESIGN = 80.0
 MASS_DESIGN = 120e3
 DT = 0.02
-DEG = np.pi / 180.0
 
 MEASURED = ("q", "nz", "VA", "beta", "p", "r", "phi", "chi", "gamma", "e_lat", "e_vert")
 """Design-plant outputs the filter uses (V is left out: in a steady wind it
@@ -87,7 +87,6 @@ class Design:
     B_turn: np.ndarray
     C_turn: np.ndarray
     L_turn: np.ndarray
-    x_level: np.ndarray       # reference states, deviations from the level trim
     x_glide: np.ndarray
     x_turn: np.ndarray
     u_glide: np.ndarray       # reference inputs [dA, dT, dR, TH], deviations
@@ -162,15 +161,14 @@ def _point(VA, mass, turn_rate):
     QN = np.diag(np.concatenate((np.full(3, GUST ** 2 / DT), np.full(n, STATE_NOISE ** 2))))
     RN = np.diag([NOISE[y] ** 2 for y in MEASURED]) / DT
     L, _P, _E = control.dlqe(A, Gd, C, QN, RN)
-    return plant, sel, np.asarray(K), A, B, C, np.asarray(L), np.asarray(poles)
+    return plant, np.asarray(K), A, B, C, np.asarray(L), np.asarray(poles)
 
 
 @functools.cache
 def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     """The gains at level flight and in the rate-one turn, and the reference trims."""
-    plant, sel, K, A, B, C, L, poles = _point(VA, mass, 0.0)
-    _p, _s, K_t, A_t, B_t, C_t, L_t, poles_t = _point(VA, mass, TURN_RATE)
-    n, ni = A.shape[0], len(INTEGRATED)
+    plant, K, A, B, C, L, poles = _point(VA, mass, 0.0)
+    _p, K_t, A_t, B_t, C_t, L_t, poles_t = _point(VA, mass, TURN_RATE)
     level = trim(VA, 0.0, mass=mass, track=0.0)
     glide = trim(VA, GLIDE, mass=mass, track=0.0)
     turn = trim(VA, 0.0, mass=mass, track=0.0, turn_rate=TURN_RATE)
@@ -178,28 +176,32 @@ def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     x_turn, u_turn, y_turn = _reference(turn, level)
     y_level = np.array([float(level.output(nm)[0]) if nm in ("q", "nz", "VA", "beta", "p", "r", "phi") else 0.0
                         for nm in MEASURED])
-    margins = _margins(plant, sel, K, L, A, B, C, n, ni)
+    margins = _margins(plant, K, A, B, C, L)
     return Design(K=K, A=A, B=B, C=C, L=L, K_turn=K_t, A_turn=A_t, B_turn=B_t, C_turn=C_t, L_turn=L_t,
-                  x_level=np.zeros(n), x_glide=x_glide, x_turn=x_turn, u_glide=u_glide, u_turn=u_turn,
+                  x_glide=x_glide, x_turn=x_turn, u_glide=u_glide, u_turn=u_turn,
                   y_glide=y_glide, y_turn=y_turn, y_level=y_level, poles=poles, poles_turn=poles_t, margins=margins)
 
 
-def _margins(plant, sel, K, L, A, B, C, n, ni):
-    """Loop margins of the discrete observer-based controller around the continuous plant."""
-    # Controller: inputs y (MEASURED), output u; states x_hat, xi.
+def controller_system(K, A, B, C, L) -> control.StateSpace:
+    """The observer-based LQI as a sampled python-control system, from the
+    design plant's outputs (:data:`rcam_bench.design.OUTPUTS`) to its inputs.
+
+    u = -Kx x_hat - Ki xi;  x_hat+ = A x_hat + B u + L (y - C x_hat);
+    xi+ = xi + DT (the integrated measurements), as :meth:`LQI.step` runs it.
+    """
+    n, ni = A.shape[0], len(INTEGRATED)
     Kx, Ki = K[:, :n], K[:, n:]
-    # u = -Kx xh - Ki xi;  xh+ = A xh + B u + L (y - C xh);  xi+ = xi + DT Cz xh... (integrate the
-    # measured errors: xi+ = xi + DT Sz y).
     Sz = D.rows(INTEGRATED, MEASURED)
     Ak = np.block([[A - B @ Kx - L @ C, -B @ Ki], [np.zeros((ni, n)), np.eye(ni)]])
     Bk = np.vstack((L, DT * Sz))
     Ck = np.hstack((-Kx, -Ki))
-    Dk = np.zeros((Ck.shape[0], Bk.shape[1]))
-    ctrl = control.ss(Ak, Bk, Ck, Dk, DT)
-    # Evaluate it against the plant discretised alike (the ZOH of the 50 Hz loop).
-    pd = control.c2d(plant, DT, method="zoh")
-    ctrl_full = ctrl * control.ss([], [], [], sel, DT)
-    return D.loop_margins(pd, ctrl_full)
+    ctrl = control.ss(Ak, Bk, Ck, np.zeros((Ck.shape[0], Bk.shape[1])), DT)
+    return ctrl * control.ss([], [], [], D.rows(MEASURED, D.OUTPUTS), DT)
+
+
+def _margins(plant, K, A, B, C, L):
+    """Loop margins of the controller around the plant discretised alike (the ZOH of the 50 Hz loop)."""
+    return D.loop_margins(control.c2d(plant, DT, method="zoh"), controller_system(K, A, B, C, L))
 
 
 class LQI(BaseController):
@@ -219,18 +221,16 @@ class LQI(BaseController):
         self.preview.reset(n)
         self.speed_target = D.ShearSpeedTarget()
         self.turn = np.zeros(n)     # fraction of the rate-one turn the references ask for
-        self.u_prev = np.zeros((4, n))
         self.started = False
 
     def step(self, t, m, r):
         d = self.d
-        v_ground = np.maximum(np.hypot(m["uV"], m["vV"]), 1.0)
-        V = np.maximum(m["V"], 1.0)
-        gamma = -np.arcsin(np.clip(m["wV"] / V, -1.0, 1.0))
+        v_ground = np.maximum(D.ground_speed(m), 1.0)
+        gamma = D.flight_path_angle(m)
         # References: turn (anticipated, rolled in at ROLL_RATE) and glide.
         chi_dot, _gamma_dot = self.preview.ahead(m, r, DT, LEAD)
-        bank = np.arctan(v_ground * chi_dot / G)
-        bank_turn = np.arctan(VA_DESIGN * TURN_RATE / G)
+        bank = coordinated_bank(chi_dot, v_ground)
+        bank_turn = coordinated_bank(TURN_RATE, VA_DESIGN)
         target = bank / bank_turn
         rate = ROLL_RATE / abs(bank_turn) * DT
         self.turn = self.turn + np.clip(target - self.turn, -rate, rate)

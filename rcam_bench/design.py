@@ -191,6 +191,16 @@ def is_stable(sys: control.StateSpace, tolerance: float = 1e-9) -> bool:
     return bool(np.all(np.real(sys.poles()) < -tolerance))
 
 
+def ground_speed(m) -> np.ndarray:
+    """Horizontal inertial speed from the measurements uV and vV. [m/s]"""
+    return np.hypot(m["uV"], m["vV"])
+
+
+def flight_path_angle(m) -> np.ndarray:
+    """Inertial flight-path angle from the measurements wV and V, positive up. [rad]"""
+    return -np.arcsin(np.clip(m["wV"] / np.maximum(m["V"], 1.0), -1.0, 1.0))
+
+
 class PathPreview:
     """The published approach path ahead of each aircraft, from what a controller sees.
 
@@ -218,11 +228,11 @@ class PathPreview:
     def reset(self, n: int) -> None:
         self._s2 = np.full(n, np.nan)
 
-    def progress(self, m, r, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def progress(self, m, r, dt: float, v_ground=None) -> tuple[np.ndarray, np.ndarray]:
         """(progress [m], on the standard path [bool]) of each aircraft."""
         p, st = self.path, self.path.starts
         seg = np.rint(r["segment"]).astype(int)
-        v_ground = np.hypot(m["uV"], m["vV"])
+        v_ground = ground_speed(m) if v_ground is None else v_ground
         s = np.zeros(seg.size)
         on = np.ones(seg.size, dtype=bool)
         l1 = seg == 0
@@ -237,14 +247,14 @@ class PathPreview:
         d1 = seg == 3
         s[d1] = st[3] + p.pitch_radius * np.sin(np.clip(-r["gamma_ref"][d1], 0.0, 1.0))
         g1 = seg >= 4
-        h_g1 = p.h0 - p.pitch_radius * (1 - np.cos(p.glide))
+        h_g1 = float(p.altitude(st[4])[0])  # the path's own altitude where G1 starts
         s[g1] = st[4] + (h_g1 - r["h_ref"][g1]) / np.tan(-p.glide)
         return s, on
 
     def ahead(self, m, r, dt: float, lead: float) -> tuple[np.ndarray, np.ndarray]:
         """(chi_dot, gamma_dot) of the path ``lead`` seconds ahead. [rad/s]"""
-        s, on = self.progress(m, r, dt)
-        v_ground = np.hypot(m["uV"], m["vV"])
+        v_ground = ground_speed(m)
+        s, on = self.progress(m, r, dt, v_ground)
         kh, kv = self.path.curvature(s + v_ground * lead)
         chi_dot = np.where(on, kh * v_ground, r["chi_dot_ref"])
         gamma_dot = np.where(on, kv * v_ground / np.cos(r["gamma_ref"]), r["gamma_dot_ref"])
@@ -271,9 +281,7 @@ class ShearSpeedTarget:
         self._w_fast = self._w_slow = None
 
     def __call__(self, m, r, dt: float) -> np.ndarray:
-        V = np.maximum(m["V"], 1.0)
-        gamma = -np.arcsin(np.clip(m["wV"] / V, -1.0, 1.0))
-        w_tail = np.hypot(m["uV"], m["vV"]) - m["VA"] * np.cos(gamma)
+        w_tail = ground_speed(m) - m["VA"] * np.cos(flight_path_angle(m))
         if self._w_fast is None:
             self._w_fast, self._w_slow = w_tail.copy(), w_tail.copy()
         self._w_fast = self._w_fast + (w_tail - self._w_fast) * (dt / self.fast)

@@ -366,11 +366,11 @@ def fly(
                 end(np.abs(X[3]) > _PHI_LIMIT, f"diverged: |phi| > 90 deg at t = {t:.2f} s", t)
                 end(X[11] > 0, f"diverged: below the ground (h < 0) at t = {t:.2f} s", t)
             finished = None
-            if hasattr(refsrc, "status") and i % ratio == 0:
+            if sample and hasattr(refsrc, "status"):
                 finished, failures = refsrc.status(t, y, refs)
                 for reason, mask in failures.items():
                     end(np.asarray(mask, bool), f"diverged: {reason} at t = {t:.2f} s", t)
-            if hasattr(refsrc, "engine_failures") and i % ratio == 0:
+            if sample and hasattr(refsrc, "engine_failures"):
                 trigger = np.asarray(refsrc.engine_failures(t, y, refs), bool) & np.isinf(fail_t) & active
                 fail_t[trigger] = t
             # Delay line: the increments of step i reach the actuators at step i + delay.

@@ -97,19 +97,30 @@ class _Alarm:
         return False
 
 
-class InProcessRunner:
-    """Runs a controller object in this process."""
+class _Budget:
+    """The time limits of a runner and the controller time it has spent."""
 
-    def __init__(self, controller, identity: ControllerIdentity, step_timeout: float | None = STEP_TIMEOUT,
-                 run_timeout: float | None = RUN_TIMEOUT, reset_timeout: float | None = RESET_TIMEOUT):
-        self.controller = controller
-        self.identity = identity
+    def __init__(self, step_timeout: float | None, run_timeout: float | None, reset_timeout: float | None):
         self.step_timeout = step_timeout
         self.reset_timeout = reset_timeout
         self.run_timeout = run_timeout
         self.elapsed = 0.0
         self.calls = 0
         self.n = 0
+
+    def call_limit(self, what: str) -> float | None:
+        """The limit on one call of ``what`` ("reset" or "step"). [s]"""
+        return self.reset_timeout if what == "reset" else self.step_timeout
+
+
+class InProcessRunner(_Budget):
+    """Runs a controller object in this process."""
+
+    def __init__(self, controller, identity: ControllerIdentity, step_timeout: float | None = STEP_TIMEOUT,
+                 run_timeout: float | None = RUN_TIMEOUT, reset_timeout: float | None = RESET_TIMEOUT):
+        super().__init__(step_timeout, run_timeout, reset_timeout)
+        self.controller = controller
+        self.identity = identity
 
     @classmethod
     def for_object(cls, controller, **kw) -> InProcessRunner:
@@ -133,7 +144,7 @@ class InProcessRunner:
         return self.identity.sample_time
 
     def _call(self, what, t, func, *args):
-        limit = self.reset_timeout if what == "reset" else self.step_timeout
+        limit = self.call_limit(what)
         limit_text = f"its time limit of {limit:g} s" if limit else ""
         if self.run_timeout is not None:
             left = self.run_timeout - self.elapsed
@@ -226,7 +237,7 @@ def _child_main(conn, spec, params):
                        _plugin_traceback(exc), phase))
 
 
-class IsolatedRunner:
+class IsolatedRunner(_Budget):
     """Runs the controller named by ``spec`` in a spawned process.
 
     This process never imports the plugin: the child finds the class,
@@ -237,12 +248,7 @@ class IsolatedRunner:
     def __init__(self, spec: str, params: dict | None = None, step_timeout: float | None = STEP_TIMEOUT,
                  run_timeout: float | None = RUN_TIMEOUT, start_timeout: float = 60.0,
                  reset_timeout: float | None = RESET_TIMEOUT):
-        self.step_timeout = step_timeout
-        self.reset_timeout = reset_timeout
-        self.run_timeout = run_timeout
-        self.elapsed = 0.0
-        self.calls = 0
-        self.n = 0
+        super().__init__(step_timeout, run_timeout, reset_timeout)
         self._blocks: list[shared_memory.SharedMemory] = []
         ctx = multiprocessing.get_context("spawn")
         self._conn, child = ctx.Pipe()
@@ -314,13 +320,13 @@ class IsolatedRunner:
             "evaluation_version": info.evaluation_version,
         }
         self._conn.send(("reset", [b.name for b in self._blocks], n, fields))
-        self._receive(self.reset_timeout, "reset", None)
+        self._receive(self.call_limit("reset"), "reset", None)
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
         self._meas[:] = measurements
         self._refs[:] = references
         self._conn.send(("step", float(t)))
-        self._receive(self.step_timeout, "step", t)
+        self._receive(self.call_limit("step"), "step", t)
         return self._out.copy()
 
     def _free(self):

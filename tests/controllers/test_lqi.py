@@ -17,18 +17,6 @@ def lqi(lqi_module):
     return lqi_module, lqi_module.design()
 
 
-def _controller(mod, d, K, A, B, C, L):
-    """The observer-based LQI as a sampled python-control system from the plant's outputs to its inputs."""
-    n, ni = A.shape[0], len(mod.INTEGRATED)
-    Kx, Ki = K[:, :n], K[:, n:]
-    Sz = D.rows(mod.INTEGRATED, mod.MEASURED)
-    Ak = np.block([[A - B @ Kx - L @ C, -B @ Ki], [np.zeros((ni, n)), np.eye(ni)]])
-    Bk = np.vstack((L, mod.DT * Sz))
-    Ck = np.hstack((-Kx, -Ki))
-    ctrl = control.ss(Ak, Bk, Ck, np.zeros((Ck.shape[0], Bk.shape[1])), mod.DT)
-    return ctrl * control.ss([], [], [], D.rows(mod.MEASURED, D.OUTPUTS), mod.DT)
-
-
 @pytest.mark.parametrize("turn", [False, True])
 def test_lqi_closes_a_stable_loop_with_a_stable_filter(lqi, turn):
     mod, d = lqi
@@ -36,7 +24,7 @@ def test_lqi_closes_a_stable_loop_with_a_stable_filter(lqi, turn):
     K, A, B, C, L = (d.K_turn, d.A_turn, d.B_turn, d.C_turn, d.L_turn) if turn else (d.K, d.A, d.B, d.C, d.L)
     assert np.max(np.abs(np.linalg.eigvals(A - L @ C))) < 1.0
     plant = control.c2d(D.plant(D.linear_model(VA=80.0, turn_rate=turn_rate)), mod.DT)
-    cl = D.closed_loop(plant, _controller(mod, d, K, A, B, C, L))
+    cl = D.closed_loop(plant, mod.controller_system(K, A, B, C, L))
     assert D.is_stable(cl)
     # Separation: the loop's poles are the regulator's and the filter's.
     expected = np.concatenate(((d.poles_turn if turn else d.poles), np.linalg.eigvals(A - L @ C)))
@@ -54,7 +42,7 @@ def test_lqi_margins_at_the_loop_groups(lqi):
     # The aileron's upper gain margin is where a scaled loop goes unstable.
     m = {m.loop: m for m in d.margins}["aileron"]
     plant = control.c2d(D.plant(D.linear_model(VA=80.0)), mod.DT)
-    ctrl = _controller(mod, d, d.K, d.A, d.B, d.C, d.L)
+    ctrl = mod.controller_system(d.K, d.A, d.B, d.C, d.L)
     j = D.INPUTS.index("dA")
 
     def scaled(k):
