@@ -292,7 +292,15 @@ def evaluate(
     criteria: Annotated[str | None, typer.Option("--criteria", help="Criteria file (TOML); default set if omitted.")] = None,
     out: Annotated[str | None, typer.Option("--out", help="Output folder (default reports/<controller>-<UTC time>).")] = None,
     param: Annotated[list[str] | None, typer.Option("--param", help="Constructor argument key=value (repeatable).")] = None,
-    isolate: Annotated[bool, typer.Option("--isolate", help="Run the controller in its own process.")] = False,
+    isolate: Annotated[bool, typer.Option(
+        "--isolate", help="Run the controller in its own confined process (Landlock, limits, no pickle): for "
+        "untrusted submissions. Without it the controller runs inside rcam-bench: trusted code only. "
+        "See docs/ci-gating.md.")] = False,
+    isolate_strict: Annotated[bool, typer.Option(
+        "--isolate-strict", help="As --isolate, but refuse to run (exit 2) where the kernel cannot confine the "
+        "controller (no Landlock).")] = False,
+    isolate_memory: Annotated[float, typer.Option(
+        "--isolate-memory", help="Address-space limit of the isolated controller [GiB].", min=0.25)] = 4.0,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar, no table.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", help="Skip report.html (faster CI gating).")] = False,
     no_rerun: Annotated[bool, typer.Option("--no-rerun", help="Skip the rerun recording.")] = False,
@@ -305,8 +313,20 @@ def evaluate(
     from pathlib import Path
 
     from rcam_bench.evaluation.evaluate import evaluate as run_evaluation
-    from rcam_bench.evaluation.output import default_out_dir, summary_lines, write_failed_start, write_results
+    from rcam_bench.evaluation.output import (
+        OutputError,
+        OutputFolder,
+        default_out_dir,
+        failed_start_data,
+        sha256_file,
+        summary_lines,
+        verdict_lines,
+        write_failed_start,
+        write_results,
+    )
+    from rcam_bench.plugins import landlock
     from rcam_bench.plugins.loader import parse_params
+    from rcam_bench.plugins.sandbox import GIB, Limits
 
     # The command line as parsed (the same whether run from a shell or a test).
     words = ["rcam-bench", "evaluate", controller]
@@ -318,32 +338,75 @@ def evaluate(
             words += [flag, str(value)]
     for p in param or ():
         words += ["--param", p]
-    words += ["--isolate"] * isolate + ["--quiet"] * quiet
+    words += ["--isolate"] * isolate + ["--isolate-strict"] * isolate_strict + ["--quiet"] * quiet
+    if isolate_memory != 4.0:
+        words += ["--isolate-memory", f"{isolate_memory:g}"]
     command_line = " ".join(shlex.quote(w) for w in words)
     stem = Path(controller.split(":")[0]).stem or controller
     out_dir = Path(out) if out else default_out_dir(stem)
     try:
-        results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=monte_carlo, seed=seed,
-                                 criteria=criteria, params=parse_params(param), isolate=isolate,
-                                 progress=not quiet, command_line=command_line)
+        folder = OutputFolder(out_dir)
     except RcamBenchError as exc:
-        write_failed_start(out_dir, str(exc), command_line, controller)
         typer.echo(f"error: {exc}", err=True)
-        typer.echo(f"results (no records): {out_dir / 'results.json'}", err=True)
         raise typer.Exit(2) from None
-    data = write_results(results, out_dir)
-    if not quiet:
+    isolated = isolate or isolate_strict
+    limits = Limits(memory=int(isolate_memory * GIB))
+    if isolated:
+        # Everything the scorer imports after the flight is imported before the controller starts.
+        from rcam_bench.report import preload
+
+        preload(report=not no_report, recording=not no_rerun)
+        if landlock.abi_version() < 1 and not isolate_strict:
+            typer.echo("warning: this kernel offers no Landlock: --isolate runs the controller in its own process "
+                       "with resource limits, but cannot stop it from writing files or using the network "
+                       "(recorded in results.json; --isolate-strict refuses to run)", err=True)
+    try:
+        folder.begin(failed_start_data("run in progress (a run that stops here was interrupted or killed)",
+                                       command_line, controller, phase="in progress"))
+        try:
+            results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=monte_carlo, seed=seed,
+                                     criteria=criteria, params=parse_params(param), isolate=isolated,
+                                     progress=not quiet, command_line=command_line, limits=limits,
+                                     strict=isolate_strict)
+        except RcamBenchError as exc:
+            write_failed_start(folder.staging, str(exc), command_line, controller)
+            folder.commit()
+            typer.echo(f"error: {exc}", err=True)
+            typer.echo(f"results (no records): {out_dir / 'results.json'}", err=True)
+            raise typer.Exit(2) from None
+        data = write_results(results, folder.staging)
+        digest = sha256_file(folder.staging / "results.json")
+        written = []
+        try:
+            if not no_report:
+                from rcam_bench.report.evaluation import write_report
+
+                written.append(("report", write_report(results, data, folder.staging).name))
+            if not no_rerun:
+                from rcam_bench.report.recording import write_recording
+
+                written.append(("recording", write_recording(results, data, folder.staging / "recording.rrd",
+                                                             spawn=rerun_spawn).name))
+        finally:
+            folder.commit()
+    except OutputError as exc:
+        folder.discard()
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    except OSError as exc:
+        folder.discard()
+        typer.echo(f"error: cannot write {exc.filename or out_dir}: {exc.strerror or exc}; choose a writable --out",
+                   err=True)
+        raise typer.Exit(2) from None
+    if quiet:  # progress and the table go; the verdict, why a run ended early and each failure stay
+        for line in verdict_lines(data):
+            typer.echo(line, err=True)
+    else:
         for line in summary_lines(data):
             typer.echo(line)
-    typer.echo(f"results: {out_dir / 'results.json'}  junit: {out_dir / 'junit.xml'}")
-    if not no_report:
-        from rcam_bench.report.evaluation import write_report
-
-        typer.echo(f"report: {write_report(results, data, out_dir)}")
-    if not no_rerun:
-        from rcam_bench.report.recording import write_recording
-
-        typer.echo(f"recording: {write_recording(results, data, out_dir / 'recording.rrd', spawn=rerun_spawn)}")
+    typer.echo(f"results: {out_dir / 'results.json'} (sha256 {digest})  junit: {out_dir / 'junit.xml'}")
+    for label, name in written:
+        typer.echo(f"{label}: {out_dir / name}")
     raise typer.Exit(results.exit_code)
 
 

@@ -59,3 +59,7 @@ class InvalidControllerOutput(ControllerError):
 
 class ControllerTimeout(ControllerError):
     """A controller call exceeded its time limit."""
+
+
+class SandboxUnavailable(RcamBenchError):
+    """--isolate-strict was asked for where the controller cannot be confined."""

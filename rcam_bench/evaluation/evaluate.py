@@ -59,6 +59,7 @@ class Results:
     command_line: str = ""
     wall_time: float = 0.0
     path: ApproachPath = field(default_factory=ApproachPath)
+    isolation: dict = field(default_factory=lambda: {"mode": "in-process"})
 
     @property
     def complete(self) -> bool:
@@ -119,6 +120,7 @@ class Results:
             "records": self.records,
             "errors": self.errors,
             "summary": self.summary(),
+            "isolation": self.isolation,
             "timing": {"wall_time_s": round(self.wall_time, 3)},
         }
 
@@ -182,7 +184,8 @@ def _samples(t, sig, criterion: Criterion, completed: bool, at_gate, extra) -> S
 
 def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0, criteria=None,
              params: dict | None = None, isolate: bool = False, progress: bool = False,
-             command_line: str = "", step_timeout: float | None = None) -> Results:
+             command_line: str = "", step_timeout: float | None = None, limits=None,
+             strict: bool = False) -> Results:
     """Fly and score a controller.
 
     Parameters
@@ -196,7 +199,14 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
     criteria: a :class:`CriteriaSet`, a path to a criteria file, or None for
         the default set.
     params: constructor arguments for a spec.
-    isolate: run the controller in its own process (specs only).
+    isolate: run the controller in its own confined process (specs only;
+        see docs/ci-gating.md for what that protects). When a script calls
+        this, nothing of the script is re-run: the child is a fresh
+        interpreter that imports only the plugin.
+    limits: :class:`~rcam_bench.plugins.sandbox.Limits` of the isolated
+        process (default: 4 GiB of address space, ...).
+    strict: refuse to run where the controller cannot be confined
+        (no Landlock), instead of warning; implies ``isolate``.
 
     Returns
     -------
@@ -205,8 +215,12 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
     :class:`~rcam_bench.errors.PluginLoadError`.
     """
     from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
+    from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 
     start = time.perf_counter()
+    isolate = isolate or strict
+    protect_scorer()
+    run_tick = now_ticks()
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
     if scenarios:
         wanted = S.check_scenarios(scenarios)
@@ -218,7 +232,7 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
 
     def new_runner():
         if isinstance(controller, str):
-            return make_runner(controller, params, isolate=isolate, step_timeout=limit)
+            return make_runner(controller, params, isolate=isolate, step_timeout=limit, limits=limits, strict=strict)
         return InProcessRunner.for_object(controller, step_timeout=limit)
 
     path = ApproachPath()
@@ -233,6 +247,7 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
         plans.append(("margins", S.margin_specs()))
 
     identity = None
+    isolation = {"mode": "in-process", "note": "the controller ran inside the scorer: for trusted code only"}
     flights, errors = [], []
     for name, specs in plans:
         flight = Flight(name, specs)
@@ -255,11 +270,20 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
             flight.record = _fly(name, specs, runner, path, progress)
         finally:
             runner.close()
+            left = [] if isolate else kill_descendants(run_tick)
         flight.wall_time = time.perf_counter() - t0
         err = flight.record.error
         if err is not None:
             flight.error = {"phase": err.phase, "t": err.t, "message": str(err), "detail": err.detail}
             errors.append(dict(flight.error, flight=name))
+        if isolate:
+            isolation = _merge_isolation(isolation, runner.record(), name)
+            problems = runner.violations
+        else:
+            problems = [f"the controller left {len(left)} process(es) running (pid {', '.join(map(str, left))}): "
+                        "killed"] if left else []
+        for problem in problems:
+            errors.append({"flight": name, "phase": "sandbox", "message": f"sandbox: {problem}"})
 
     records = score(flights, crit, wanted, path)
     seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if monte_carlo else None,
@@ -267,7 +291,19 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
                                         if s.scenario == "monte-carlo"]}
     return Results(controller=identity or {}, criteria=crit, scenarios=wanted, records=records, flights=flights,
                    errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
-                   wall_time=time.perf_counter() - start, path=path)
+                   wall_time=time.perf_counter() - start, path=path, isolation=isolation)
+
+
+def _merge_isolation(so_far: dict, flight: dict, name: str) -> dict:
+    """One isolation record for the run: the protections (the same for every
+    flight's process) and each flight's output and violations."""
+    own = {"output": flight.get("output"), "violations": flight.get("violations", [])}
+    if so_far.get("mode") == "isolated":
+        merged = dict(so_far)
+    else:
+        merged = {k: v for k, v in flight.items() if k not in own}
+    merged["flights"] = {**so_far.get("flights", {}), name: own}
+    return merged
 
 
 def _fly(name, specs, runner, path, progress) -> FlightRecord:

@@ -30,15 +30,114 @@ still writes results.json, with the error and no records.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import datetime as _dt
+import hashlib
 import json
 import math
+import os
 import re
+import shutil
+import tempfile
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
 from rcam_bench.controller import EVALUATION_VERSION
+from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.evaluate import RESULTS_SCHEMA, Results
+
+
+class OutputError(RcamBenchError):
+    """The output folder cannot be used or written."""
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    return fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0
+
+
+def _new_folder(parent: Path, prefix: str) -> Path:
+    """A fresh folder with the usual permissions (mkdtemp's are 0700)."""
+    path = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    path.chmod(0o777 & ~umask)
+    return path
+
+
+class OutputFolder:
+    """The output folder of one run, replaced whole and atomically.
+
+    Files are written into a staging folder beside ``path``
+    (:attr:`staging`); :meth:`commit` swaps it into place, so that a reader
+    sees the previous run or the new one, never a mixture, and no file of
+    an earlier run survives next to new results. :meth:`begin` puts a
+    placeholder results.json ("in progress", ``complete: false``) in place
+    at the start, so a run that is killed leaves no older verdict behind.
+
+    A folder that exists, is not empty and holds no results.json is not
+    an rcam-bench output folder: it is refused, never replaced.
+    """
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise OutputError(f"--out {str(self.path)!r} is a file, not a folder; give a folder path "
+                              "(it is created if missing)")
+        if self.path.is_dir() and any(self.path.iterdir()) and not (self.path / "results.json").exists():
+            raise OutputError(f"--out {str(self.path)!r} is a folder that holds other files and no results.json; "
+                              "rcam-bench replaces its output folder whole: give a new or empty folder")
+        parent = self.path.resolve().parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.staging = _new_folder(parent, f".{self.path.name}.partial-")
+        except OSError as exc:
+            raise OutputError(f"cannot write the output folder {str(self.path)!r}: {exc.strerror or exc} "
+                              f"({parent}); choose a writable --out") from None
+
+    def _swap_in(self, folder: Path) -> None:
+        target = self.path.resolve()
+        if target.exists():
+            if not _exchange(folder, target):
+                old = folder.with_name(folder.name + ".old")
+                os.rename(target, old)
+                os.rename(folder, target)
+                folder = old
+            shutil.rmtree(folder, ignore_errors=True)  # now the previous run
+        else:
+            os.rename(folder, target)
+
+    def begin(self, placeholder: dict) -> None:
+        """Replace any earlier run with a placeholder that says a run is in progress."""
+        holder = _new_folder(self.path.resolve().parent, f".{self.path.name}.start-")
+        try:
+            (holder / "results.json").write_text(json.dumps(placeholder, indent=2))
+            (holder / "junit.xml").write_text(junit_xml(placeholder))
+            self._swap_in(holder)
+        except OSError as exc:
+            shutil.rmtree(holder, ignore_errors=True)
+            raise OutputError(f"cannot write the output folder {str(self.path)!r}: {exc.strerror or exc}") from None
+
+    def commit(self) -> None:
+        """Put the staging folder in place of the output folder."""
+        self._swap_in(self.staging)
+
+    def discard(self) -> None:
+        shutil.rmtree(self.staging, ignore_errors=True)
+
+
+def sha256_file(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def default_out_dir(name: str, root: str | Path = "reports") -> Path:
@@ -61,12 +160,20 @@ def _clean(obj):
 
 
 def write_results(results: Results, out_dir: Path) -> dict:
+    """results.json, junit.xml (carrying results.json's sha256) and histories.npz."""
     out_dir.mkdir(parents=True, exist_ok=True)
     data = _clean(results.to_dict())
-    (out_dir / "results.json").write_text(json.dumps(data, indent=2))
-    (out_dir / "junit.xml").write_text(junit_xml(data))
+    _write_json_and_junit(data, out_dir)
     write_histories(results, out_dir)
     return data
+
+
+def _write_json_and_junit(data: dict, out_dir: Path) -> str:
+    text = json.dumps(data, indent=2)
+    (out_dir / "results.json").write_text(text)
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    (out_dir / "junit.xml").write_text(junit_xml(data, results_sha256=digest))
+    return digest
 
 
 HISTORY_CHANNELS = ("e_lat", "e_vert", "VA", "VA_ref", "phi", "beta", "z")
@@ -97,24 +204,29 @@ def write_histories(results: Results, out_dir: Path, rate: float = 2.0) -> Path:
 
 def write_failed_start(out_dir: Path, message: str, command_line: str, controller_spec: str) -> dict:
     """results.json and junit.xml for a run that could not start."""
-    from rcam_bench import __version__
-
     out_dir.mkdir(parents=True, exist_ok=True)
-    data = {
-        "schema": RESULTS_SCHEMA, "evaluation_version": EVALUATION_VERSION, "package_version": __version__,
-        "created_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"), "command_line": command_line,
-        "controller": {"spec": controller_spec}, "criteria": None, "scenarios": [], "seeds": {}, "flights": [],
-        "records": [], "errors": [{"phase": "start", "message": message}],
-        "summary": {"passed": False, "complete": False, "criteria_passed": 0, "criteria_total": 0,
-                    "records_passed": 0, "records_total": 0, "smallest_margin": None, "worst_by_criterion": {}},
-    }
-    (out_dir / "results.json").write_text(json.dumps(data, indent=2))
-    (out_dir / "junit.xml").write_text(junit_xml(data))
+    data = failed_start_data(message, command_line, controller_spec)
+    _write_json_and_junit(data, out_dir)
     return data
 
 
-def junit_xml(data: dict) -> str:
-    """One test case per criterion and scenario; run errors as error cases."""
+def failed_start_data(message: str, command_line: str, controller_spec: str, phase: str = "start") -> dict:
+    """results.json of a run with no records: one that could not start, or one in progress."""
+    from rcam_bench import __version__
+
+    return {
+        "schema": RESULTS_SCHEMA, "evaluation_version": EVALUATION_VERSION, "package_version": __version__,
+        "created_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"), "command_line": command_line,
+        "controller": {"spec": controller_spec}, "criteria": None, "scenarios": [], "seeds": {}, "flights": [],
+        "records": [], "errors": [{"phase": phase, "message": message}],
+        "summary": {"passed": False, "complete": False, "criteria_passed": 0, "criteria_total": 0,
+                    "records_passed": 0, "records_total": 0, "smallest_margin": None, "worst_by_criterion": {}},
+    }
+
+
+def junit_xml(data: dict, results_sha256: str | None = None) -> str:
+    """One test case per criterion and scenario; run errors as error cases;
+    the sha256 of results.json as a property of the suite."""
     records = data.get("records", [])
     errors = data.get("errors", [])
     failures = sum(1 for r in records if not r["passed"])
@@ -123,6 +235,9 @@ def junit_xml(data: dict) -> str:
              f'errors="{len(errors)}">',
              f'  <testsuite name={quoteattr("rcam-bench " + EVALUATION_VERSION)} tests="{len(records) + len(errors)}" '
              f'failures="{failures}" errors="{len(errors)}">']
+    if results_sha256:
+        lines += ["    <properties>", f'      <property name="results_sha256" value="{results_sha256}"/>',
+                  "    </properties>"]
     for r in records:
         name = quoteattr(f"{r['criterion']} [{r['scenario']}]")
         lines.append(f'    <testcase classname={quoteattr(r["criterion"])} name={name}>')
@@ -143,11 +258,42 @@ def junit_xml(data: dict) -> str:
     return "\n".join(lines)
 
 
+def controller_line(data: dict) -> str:
+    """Who was evaluated; a name the plugin gave itself (under --isolate) is marked as claimed."""
+    ctl = data.get("controller") or {}
+    claimed = " (names itself)" if "name" in (ctl.get("claimed") or ()) else ""
+    return (f"rcam-bench {data['evaluation_version']}: {ctl.get('name', ctl.get('spec', '?'))}{claimed} "
+            f"(version {ctl.get('version')}, file {ctl.get('source')}, sha256 {str(ctl.get('sha256'))[:12]})")
+
+
+def _verdict(data: dict) -> str:
+    s = data["summary"]
+    sm = s.get("smallest_margin")
+    tail = f"smallest margin {sm['margin']:+.2f} ({sm['criterion']}, {sm['scenario']})" if sm else "no margins"
+    verdict = "PASSED" if s["passed"] else ("INCOMPLETE" if not s["complete"] else "FAILED")
+    return (f"{verdict}: {s['criteria_passed']}/{s['criteria_total']} criteria passed, "
+            f"{s['records_passed']}/{s['records_total']} criterion-scenario records; {tail}")
+
+
+def verdict_lines(data: dict) -> list[str]:
+    """What --quiet still prints: the controller, why the run ended early,
+    one line per failing record, and the verdict."""
+    out = [controller_line(data)]
+    out += [f"error ({e.get('flight', e.get('phase'))}): {e['message']}" for e in data.get("errors", [])]
+    for r in data.get("records", []):
+        if not r["passed"]:
+            value = "-" if r["value"] is None else f"{r['value']:.4g}"
+            op = "<=" if r["bound"] == "upper" else ">="
+            note = f" ({r['note']})" if r.get("note") else ""
+            out.append(f"FAIL {r['criterion']} [{r['scenario']}]: {value} {r['unit']}, limit {op} {r['limit']:g}"
+                       f"{note}")
+    out.append(_verdict(data))
+    return out
+
+
 def summary_lines(data: dict, width: int = 100) -> list[str]:
     s = data["summary"]
-    ctl = data.get("controller") or {}
-    out = [f"rcam-bench {data['evaluation_version']}: {ctl.get('name', ctl.get('spec', '?'))} "
-           f"(version {ctl.get('version')}, sha256 {str(ctl.get('sha256'))[:12]})"]
+    out = [controller_line(data)]
     worst = s.get("worst_by_criterion", {})
     if worst:
         out.append(f"{'criterion':<30} {'worst scenario':<18} {'value':>10} {'limit':>10} {'unit':<5} {'margin':>8}  ")
@@ -159,9 +305,5 @@ def summary_lines(data: dict, width: int = 100) -> list[str]:
                        f"{'pass' if w['passed'] else 'FAIL'}")
     for e in data.get("errors", []):
         out.append(f"error ({e.get('flight', e.get('phase'))}): {e['message']}")
-    sm = s.get("smallest_margin")
-    tail = f"smallest margin {sm['margin']:+.2f} ({sm['criterion']}, {sm['scenario']})" if sm else "no margins"
-    verdict = "PASSED" if s["passed"] else ("INCOMPLETE" if not s["complete"] else "FAILED")
-    out.append(f"{verdict}: {s['criteria_passed']}/{s['criteria_total']} criteria passed, "
-               f"{s['records_passed']}/{s['records_total']} criterion-scenario records; {tail}")
+    out.append(_verdict(data))
     return out

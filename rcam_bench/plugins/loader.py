@@ -59,12 +59,16 @@ class ControllerIdentity:
     params: dict = field(default_factory=dict)
     sample_time: float = DEFAULT_SAMPLE_TIME
     doc: str = ""
+    claimed: tuple[str, ...] = ()
+    """Fields that the plugin stated about itself, unverified (under
+    --isolate: name, version, qualname, sample_time, doc). ``source`` and
+    ``sha256`` are then computed by the scorer from the file it was given."""
 
     def to_dict(self) -> dict:
         return {
             "spec": self.spec, "name": self.name, "version": self.version, "source": self.source,
             "sha256": self.sha256, "qualname": self.qualname, "params": self.params,
-            "sample_time": self.sample_time, "doc": self.doc,
+            "sample_time": self.sample_time, "doc": self.doc, "claimed": list(self.claimed),
         }
 
 
@@ -98,12 +102,68 @@ def _sha256(path) -> str | None:
         return None
 
 
-def _import_file(path: Path):
+def _check_file(path: Path) -> None:
+    if path.is_dir():
+        raise PluginLoadError(
+            f"controller file {str(path)!r} is a directory, not a .py file; give the path of the file that "
+            "defines the controller class"
+        )
     if not path.is_file():
         raise PluginLoadError(
             f"controller file {str(path)!r} not found (looked at {path.resolve()}); "
             "give the path of a .py file, package.module:Class or an entry point name"
         )
+
+
+def _split_spec(spec: str) -> tuple[str, str | None]:
+    """(file or module part, attribute or None) of a spec."""
+    text = spec.strip()
+    path_part, sep, attr = text.rpartition(":") if ":" in text else (text, "", "")
+    return (path_part, attr or None) if sep else (text, None)
+
+
+def _is_file_spec(part: str) -> bool:
+    return part.endswith(".py") or Path(part).suffix == ".py"
+
+
+def _module_file(modname: str) -> str | None:
+    """The source file of a module, found without importing it or its packages."""
+    from importlib.machinery import PathFinder
+
+    search, found = None, None
+    parts = modname.split(".")
+    for k in range(len(parts)):
+        found = PathFinder.find_spec(".".join(parts[: k + 1]), search)
+        if found is None:
+            return None
+        search = found.submodule_search_locations
+    return found.origin if found is not None and found.has_location else None
+
+
+def resolve_source(spec: str) -> tuple[str | None, str | None]:
+    """(source path, sha256) of the file a spec names, read by the caller
+    without importing anything of the plugin (the scorer's identity under
+    --isolate).
+
+    Raises
+    ------
+    PluginLoadError: a file spec whose file does not exist or is a directory.
+    """
+    part, _ = _split_spec(spec)
+    if _is_file_spec(part):
+        path = Path(part)
+        _check_file(path)
+        source = str(path.resolve())
+    elif ":" in spec:
+        source = _module_file(part)
+    else:
+        eps = {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+        source = _module_file(eps[part].module) if part in eps else None
+    return source, (_sha256(source) if source else None)
+
+
+def _import_file(path: Path):
+    _check_file(path)
     name = f"rcam_bench_plugin_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:12]}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
@@ -188,13 +248,11 @@ def _pick(module, where: str, attr: str | None):
 def _resolve(spec: str):
     """(factory, source path, distribution version) for a spec."""
     text = spec.strip()
-    path_part, sep, attr = text.rpartition(":") if ":" in text else (text, "", "")
-    if not sep:
-        path_part, attr = text, None
-    if path_part.endswith(".py") or Path(path_part).suffix == ".py":
+    path_part, attr = _split_spec(text)
+    if _is_file_spec(path_part):
         module = _import_file(Path(path_part))
-        return _pick(module, path_part, attr or None), module.__file__, None
-    if sep:
+        return _pick(module, path_part, attr), module.__file__, None
+    if attr is not None:
         module = _import_module(path_part)
         obj = _pick(module, path_part, attr)
         return obj, getattr(module, "__file__", None), None

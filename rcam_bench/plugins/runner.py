@@ -6,30 +6,68 @@ Both runners offer the same three calls to the simulator:
 Every failure of the plugin arrives as a :class:`ControllerError` that
 says what happened, when, and carries the plugin's traceback.
 
-Isolation (``IsolatedRunner``): the controller lives in a spawned (not
-forked) process that imports the plugin; this process never does. Arrays
-travel through shared memory, a pipe carries the calls. A call that
-exceeds the per-step limit, or a run whose controller time exceeds the
-whole-run limit, kills the child.
+Isolation (``IsolatedRunner``): the controller lives in a fresh,
+confined interpreter (:mod:`rcam_bench.plugins.sandbox`) that imports the
+plugin; this process never does. Arrays travel through a sealed memfd,
+JSON packets carry the calls; nothing is unpickled. A call that exceeds
+the per-step limit, or a run whose controller time exceeds the whole-run
+limit, kills the child and everything it started.
 
-In process (``InProcessRunner``): the per-step limit is enforced with
-SIGALRM when running on the main thread (on other threads there is none).
+In process (``InProcessRunner``): for trusted code only. The per-step
+limit is enforced with SIGALRM when running on the main thread (on other
+threads there is none).
 """
 
 from __future__ import annotations
 
-import multiprocessing
+import dataclasses
+import fcntl
+import json
+import mmap
+import os
+import select
+import shutil
 import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
 import threading
 import time
-import traceback
-from multiprocessing import shared_memory
+from pathlib import Path
 
 import numpy as np
 
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME, INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
-from rcam_bench.errors import ControllerError, ControllerTimeout, InvalidControllerOutput, PluginLoadError
-from rcam_bench.plugins.loader import ControllerIdentity, _plugin_traceback, load_controller
+from rcam_bench.errors import (
+    ControllerError,
+    ControllerTimeout,
+    InvalidControllerOutput,
+    PluginLoadError,
+    SandboxUnavailable,
+)
+from rcam_bench.plugins import landlock
+from rcam_bench.plugins._child import MAX_PACKET, OK, STEP
+from rcam_bench.plugins.loader import (
+    ControllerIdentity,
+    _is_file_spec,
+    _plugin_traceback,
+    _split_spec,
+    load_controller,
+    resolve_source,
+)
+from rcam_bench.plugins.sandbox import (
+    Limits,
+    OutputRelay,
+    child_environment,
+    descendants,
+    kill_descendants,
+    process_table,
+    protect_scorer,
+    start_time,
+    thread_count,
+)
 
 STEP_TIMEOUT = 2.0
 """Default limit on one controller step. [s]"""
@@ -184,98 +222,207 @@ class InProcessRunner(_Budget):
 
 # --- isolation ---------------------------------------------------------------
 
-def _child_main(conn, spec, params):
-    """The isolated process: load the plugin, then serve reset/step calls."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        controller, identity = load_controller(spec, params)
-    except (PluginLoadError, ControllerError) as exc:
-        conn.send(("error", type(exc).__name__, str(exc), getattr(exc, "detail", ""), getattr(exc, "phase", "load")))
-        return
-    except BaseException as exc:  # anything else the import did
-        conn.send(("error", "PluginLoadError", f"loading the controller failed: {type(exc).__name__}: {exc}",
-                   traceback.format_exc(), "load"))
-        return
-    conn.send(("identity", identity.to_dict()))
-    blocks = []
-    n = 0
-    meas = refs = out = None
-    while True:
-        try:
-            msg = conn.recv()
-        except EOFError:
-            return
-        kind = msg[0]
-        try:
-            if kind == "reset":
-                _, names, n, info_fields = msg
-                blocks = [shared_memory.SharedMemory(name=nm) for nm in names]
-                meas = np.ndarray((len(MEASUREMENTS), n), dtype=np.float64, buffer=blocks[0].buf)
-                refs = np.ndarray((len(REFERENCES), n), dtype=np.float64, buffer=blocks[1].buf)
-                out = np.ndarray((len(INCREMENTS), n), dtype=np.float64, buffer=blocks[2].buf)
-                info = ControllerInfo(**info_fields)
-                controller.reset(n, info)
-                conn.send(("ok",))
-            elif kind == "step":
-                t = msg[1]
-                result = controller.step(t, Channels(MEASUREMENTS, meas), Channels(REFERENCES, refs))
-                try:
-                    out[:] = validate_increments(result, n, t)
-                except InvalidControllerOutput as exc:
-                    conn.send(("invalid", str(exc)))
-                    continue
-                conn.send(("ok",))
-            elif kind == "close":
-                for b in blocks:
-                    b.close()
-                conn.send(("ok",))
-                return
-        except BaseException as exc:
-            phase = "reset" if kind == "reset" else "step"
-            when = f" at t = {msg[1]:.2f} s" if kind == "step" else ""
-            conn.send(("error", "ControllerError", f"controller {phase} raised {type(exc).__name__}: {exc}{when}",
-                       _plugin_traceback(exc), phase))
+_BOOT = "import sys; sys.path.insert(0, sys.argv[2]); from rcam_bench.plugins._child import main; main(int(sys.argv[1]))"
+_T = struct.Struct("<d")
+_KINDS = {"confined", "identity", "error", "invalid"}
+_ERRORS = {"PluginLoadError", "ControllerError", "InvalidControllerOutput"}
+_PHASES = {"load", "construct", "reset", "step"}
+_live_children: set[int] = set()
+
+
+class ProtocolViolation(ControllerError):
+    """The isolated process sent something that is not a valid message."""
+
+
+def _text(value, limit: int, lines: bool = False) -> str:
+    """A claimed string, made safe to record and print: str, no control
+    characters (newlines only where ``lines``), at most ``limit`` characters."""
+    if value is None:
+        return ""
+    text = str(value) if isinstance(value, (str, int, float)) else ""
+    keep = "\n\t" if lines else ""
+    return "".join(ch if ch.isprintable() or ch in keep else "?" for ch in text[:limit])
 
 
 class IsolatedRunner(_Budget):
-    """Runs the controller named by ``spec`` in a spawned process.
+    """Runs the controller named by ``spec`` in its own confined process.
 
-    This process never imports the plugin: the child finds the class,
-    builds it and reports its identity; only arrays and short messages come
-    back.
+    This process never imports the plugin. The child (:mod:`rcam_bench.plugins._child`)
+    is a fresh interpreter that confines itself before the import
+    (:func:`rcam_bench.plugins.sandbox.confine`). Nothing it sends is
+    unpickled: control messages are JSON packets whose every field is
+    checked here, arrays live in one sealed memfd of fixed layout, and the
+    increments are copied out of it and checked like any controller's.
+    The identity's source and sha256 come from the file this process was
+    given; what the plugin says of itself is recorded as claimed.
+
+    Parameters
+    ----------
+    limits: :class:`~rcam_bench.plugins.sandbox.Limits` of the child.
+    strict: refuse to run (:class:`~rcam_bench.errors.SandboxUnavailable`)
+        where the kernel offers no Landlock, instead of warning.
     """
 
     def __init__(self, spec: str, params: dict | None = None, step_timeout: float | None = STEP_TIMEOUT,
                  run_timeout: float | None = RUN_TIMEOUT, start_timeout: float = 60.0,
-                 reset_timeout: float | None = RESET_TIMEOUT):
+                 reset_timeout: float | None = RESET_TIMEOUT, limits: Limits | None = None, strict: bool = False):
         super().__init__(step_timeout, run_timeout, reset_timeout)
-        self._blocks: list[shared_memory.SharedMemory] = []
-        ctx = multiprocessing.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_child_main, args=(child, spec, dict(params or {})), daemon=True,
-                                 name="rcam-bench-controller")
-        self._proc.start()
+        self.limits = limits or Limits()
+        self.violations: list[str] = []
+        self._closed = False
+        self._io = None
+        if strict and landlock.abi_version() < 1:
+            raise SandboxUnavailable(
+                "--isolate-strict: this kernel offers no Landlock, so the controller cannot be confined; "
+                "run on Linux 5.13 or newer with Landlock enabled, or drop --isolate-strict")
+        source, sha256 = resolve_source(spec)
+        self.scorer = protect_scorer()
+        self._private = tempfile.mkdtemp(prefix="rcam-bench-controller-")
+        self._conn, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        import rcam_bench
+
+        package_root = os.path.dirname(os.path.dirname(os.path.abspath(rcam_bench.__file__)))
+        self._proc = subprocess.Popen(
+            [sys.executable, "-I", "-c", _BOOT, str(child.fileno()), package_root],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, pass_fds=(child.fileno(),),
+            env=child_environment(self._private), cwd=self._private, start_new_session=True,
+        )
         child.close()
-        reply = self._receive(start_timeout, "load", None)
-        self.identity = ControllerIdentity(**reply[1])
+        _live_children.add(self._proc.pid)
+        self._tick = start_time(self._proc.pid) or 0
+        self._relays = [OutputRelay(self._proc.stdout, "stdout", self.limits.output),
+                        OutputRelay(self._proc.stderr, "stderr", self.limits.output)]
+        for r in self._relays:
+            r.start()
+        self._watch = threading.Thread(target=self._watchdog, daemon=True, name="rcam-bench-watchdog")
+        self._watch.start()
+        try:
+            self._start(spec, params, source, sha256, start_timeout, strict)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, spec, params, source, sha256, start_timeout, strict) -> None:
+        part, attr = _split_spec(spec)
+        # The child runs in its private folder: a file is named to it by its absolute path.
+        child_spec = (source + (f":{attr}" if attr else "")) if _is_file_spec(part) and source else spec
+        self._conn.send(json.dumps({
+            "spec": child_spec, "params": dict(params or {}), "sys_path": [p for p in sys.path if isinstance(p, str)],
+            "private_dir": self._private, "limits": dataclasses.asdict(self.limits),
+        }).encode())
+        confined = self._receive(start_timeout, "load", None, expect="confined")
+        self.confinement = self._confinement(confined.get("confinement"))
+        if strict and not self.confinement["landlock"]:
+            raise SandboxUnavailable(f"--isolate-strict: Landlock could not be applied "
+                                     f"({self.confinement['landlock_error']}); drop --isolate-strict to run anyway")
+        claim = self._receive(start_timeout, "load", None, expect="identity")
+        ts = claim.get("sample_time")
+        self.identity = ControllerIdentity(
+            spec=spec, name=_text(claim.get("name"), 200) or Path(spec.split(":")[0]).stem,
+            version=_text(claim.get("version"), 100) if claim.get("version") is not None else None,
+            source=source, sha256=sha256, qualname=_text(claim.get("qualname"), 300), params=dict(params or {}),
+            sample_time=float(ts) if isinstance(ts, (int, float)) and not isinstance(ts, bool) else float("nan"),
+            doc=_text(claim.get("doc"), 2000, lines=True),
+            claimed=("name", "version", "qualname", "sample_time", "doc"),
+        )
+
+    @staticmethod
+    def _confinement(c) -> dict:
+        """What the child applied, reported before any plugin code ran; kept to known keys."""
+        c = c if isinstance(c, dict) else {}
+        ll = c.get("landlock")
+        out = {"landlock": None, "landlock_error": _text(c.get("landlock_error"), 300) or None,
+               "capabilities_dropped": c.get("capabilities_dropped") is True,
+               "no_new_privs": c.get("no_new_privs") is True}
+        if isinstance(ll, dict):
+            out["landlock"] = {
+                "abi": int(ll.get("abi", 0)) if isinstance(ll.get("abi"), int) else 0,
+                "read_only": [_text(p, 300) for p in ll.get("read_only", [])][:64],
+                "writable": [_text(p, 300) for p in ll.get("writable", [])][:8],
+                "tcp_bind_connect_denied": ll.get("tcp_bind_connect_denied") is True,
+                "signals_scoped": ll.get("signals_scoped") is True,
+                "abstract_unix_sockets_scoped": ll.get("abstract_unix_sockets_scoped") is True,
+            }
+        return out
 
     @property
     def sample_time(self) -> float:
         return self.identity.sample_time
 
-    def _kill(self):
-        if self._proc.is_alive():
-            self._proc.kill()
-        self._proc.join(timeout=5)
+    def _watchdog(self) -> None:
+        """Kill the child when it and its descendants hold too many threads or processes."""
+        pid = self._proc.pid
+        while self._proc.poll() is None and not self._closed:
+            table = process_table()
+            mine = [p for p in descendants(pid, table)]
+            me = os.getpid()
+            mine += [p for p, (pp, st) in table.items() if pp == me and st >= self._tick
+                     and p not in _live_children and p not in mine]
+            threads = thread_count(pid) + sum(thread_count(p) for p in mine)
+            problem = None
+            if threads > self.limits.threads:
+                problem = f"the controller started {threads} threads (limit {self.limits.threads})"
+            elif len(mine) > self.limits.processes:
+                problem = f"the controller started {len(mine)} processes (limit {self.limits.processes})"
+            if problem:
+                self.violations.append(problem + ": it was killed")
+                self._kill()
+                kill_descendants(self._tick, exclude=_live_children - {pid})
+                return
+            time.sleep(0.05)
 
-    def _receive(self, timeout, what, t):
+    def _kill(self) -> None:
+        if self._proc.poll() is None:
+            try:
+                self._proc.kill()
+            except OSError:
+                pass
+        try:
+            self._proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            pass
+
+    def _died(self, what, t) -> ControllerError:
+        self._kill()
+        code = self._proc.returncode
+        how = f"killed by signal {signal.Signals(-code).name}" if code is not None and code < 0 else \
+            f"exit code {code}"
+        if code is not None and -code == signal.SIGXCPU:
+            how += f": its CPU-time limit of {self.limits.cpu_time} s"
+        reason = f" ({self.violations[-1]})" if self.violations else ""
+        return ControllerError(
+            f"the isolated controller process died during {what} ({how}){reason}"
+            + (f" at t = {t:.2f} s" if t is not None else ""), what, t)
+
+    def _violation(self, what, t, problem) -> ProtocolViolation:
+        self.violations.append(f"protocol violation: {problem}")
+        self._kill()
+        return ProtocolViolation(f"the isolated controller broke the message protocol during {what}: {problem}; "
+                                 "its process was killed", what, t)
+
+    def _wait(self, limit: float | None) -> bool:
+        """Whether a reply is ready within ``limit`` seconds; also True as soon
+        as the child is gone (its descendants may still hold the socket open)."""
+        deadline = None if limit is None else time.perf_counter() + limit
+        while True:
+            left = 0.25 if deadline is None else min(0.25, deadline - time.perf_counter())
+            if select.select([self._conn], [], [], max(left, 0.0))[0]:
+                return True
+            if self._proc.poll() is not None:
+                return True
+            if deadline is not None and time.perf_counter() >= deadline:
+                return False
+
+    def _receive(self, timeout, what, t, expect: str | None = None) -> dict:
+        """The next reply: {} for OK, the checked JSON fields otherwise."""
         start = time.perf_counter()
         limit = timeout
         if what != "load" and self.run_timeout is not None:
             left = self.run_timeout - self.elapsed
             limit = min(limit, left) if limit else left
-        ready = self._conn.poll(limit)
-        self.elapsed += time.perf_counter() - start if what != "load" else 0.0
+        ready = self._wait(limit)
+        if what != "load":
+            self.elapsed += time.perf_counter() - start
         self.calls += 1
         if not ready:
             self._kill()
@@ -284,71 +431,121 @@ class IsolatedRunner(_Budget):
                           else f"its time limit of {timeout:g} s")
             raise ControllerTimeout(
                 f"controller {what} exceeded {limit_text}" + (f" at t = {t:.2f} s" if t is not None else "")
-                + " (isolated process killed)",
-                what, t,
-            )
+                + " (isolated process killed)", what, t)
+        if self._proc.poll() is not None and not select.select([self._conn], [], [], 0.0)[0]:
+            raise self._died(what, t)
         try:
-            reply = self._conn.recv()
-        except (EOFError, OSError):
+            data, _, flags, _ = self._conn.recvmsg(MAX_PACKET)
+        except OSError:
+            data, flags = b"", 0
+        if not data:
+            raise self._died(what, t)
+        if flags & socket.MSG_TRUNC:
+            raise self._violation(what, t, f"a message longer than {MAX_PACKET} bytes")
+        if data == OK and expect is None:
+            return {}
+        try:
+            msg = json.loads(data.decode("utf-8"))
+        except Exception:  # not JSON (a pickle, say), bad UTF-8, nesting that exhausts the parser
+            raise self._violation(what, t, f"{len(data)} bytes that are not a JSON message "
+                                           f"(starting {data[:16]!r})") from None
+        kind = msg.get("kind") if isinstance(msg, dict) else None
+        if kind not in _KINDS:
+            raise self._violation(what, t, f"a message of unknown kind {_text(kind, 40)!r}")
+        if kind == "error":
+            err, phase = msg.get("error"), msg.get("phase")
+            if err not in _ERRORS or phase not in _PHASES or not isinstance(msg.get("message"), str):
+                raise self._violation(what, t, "a malformed error message")
+            message, detail = _text(msg["message"], 4000, lines=True), _text(msg.get("detail"), 20000, lines=True)
             self._kill()
-            code = self._proc.exitcode
-            raise ControllerError(
-                f"the isolated controller process died during {what} (exit code {code})"
-                + (f" at t = {t:.2f} s" if t is not None else ""), what, t,
-            ) from None
-        if reply[0] == "error":
-            _, kind, message, detail, phase = reply
-            self._kill()
-            if kind == "PluginLoadError":
+            if err == "PluginLoadError":
                 raise PluginLoadError(message)
             raise ControllerError(message, phase, t, detail)
-        if reply[0] == "invalid":
-            raise InvalidControllerOutput(reply[1], "step", t)
-        return reply
+        if kind == "invalid":
+            raise InvalidControllerOutput(_text(msg.get("message"), 2000), "step", t)
+        if expect is None or kind != expect:
+            raise self._violation(what, t, f"a {kind!r} message where {expect or 'OK'!r} was due")
+        return msg
 
     def reset(self, n: int, info: ControllerInfo) -> None:
         self.n = n
-        self._free()
-        sizes = (len(MEASUREMENTS), len(REFERENCES), len(INCREMENTS))
-        self._blocks = [shared_memory.SharedMemory(create=True, size=8 * k * n) for k in sizes]
-        self._meas = np.ndarray((sizes[0], n), dtype=np.float64, buffer=self._blocks[0].buf)
-        self._refs = np.ndarray((sizes[1], n), dtype=np.float64, buffer=self._blocks[1].buf)
-        self._out = np.ndarray((sizes[2], n), dtype=np.float64, buffer=self._blocks[2].buf)
-        fields = {
-            "n": info.n, "sample_time": info.sample_time, "trim_controls": np.array(info.trim_controls),
-            "measurements": info.measurements, "references": info.references, "increments": info.increments,
-            "evaluation_version": info.evaluation_version,
-        }
-        self._conn.send(("reset", [b.name for b in self._blocks], n, fields))
+        rows = (len(MEASUREMENTS), len(REFERENCES), len(INCREMENTS), len(INCREMENTS))
+        size = 8 * sum(rows) * n
+        fd = os.memfd_create("rcam-bench-io", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+        try:
+            os.ftruncate(fd, size)
+            # The child cannot resize it: a shrunk mapping would fault (SIGBUS) in this process.
+            fcntl.fcntl(fd, fcntl.F_ADD_SEALS, fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_SEAL)
+            self._io = mmap.mmap(fd, size)
+            views, offset = [], 0
+            for k in rows:
+                views.append(np.ndarray((k, n), dtype=np.float64, buffer=self._io, offset=offset))
+                offset += 8 * k * n
+            self._meas, self._refs, self._out, trim_view = views
+            trim_view[:] = np.asarray(info.trim_controls, dtype=np.float64)
+            socket.send_fds(self._conn, [json.dumps({
+                "op": "reset", "n": n, "sample_time": float(info.sample_time),
+                "evaluation_version": info.evaluation_version}).encode()], [fd])
+        finally:
+            os.close(fd)
         self._receive(self.call_limit("reset"), "reset", None)
 
     def step(self, t: float, measurements: np.ndarray, references: np.ndarray) -> np.ndarray:
         self._meas[:] = measurements
         self._refs[:] = references
-        self._conn.send(("step", float(t)))
+        try:
+            self._conn.send(STEP + _T.pack(float(t)))
+        except OSError:
+            raise self._died("step", t) from None
         self._receive(self.call_limit("step"), "step", t)
-        return self._out.copy()
-
-    def _free(self):
-        for b in self._blocks:
-            try:
-                b.close()
-                b.unlink()
-            except FileNotFoundError:
-                pass
-        self._blocks = []
+        return np.array(self._out, dtype=np.float64, copy=True)
 
     def close(self) -> None:
-        if self._proc.is_alive():
+        """End the child and every process it started (double forks and new
+        sessions included), then remove its private folder."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._proc.poll() is None:
             try:
-                self._conn.send(("close",))
-                if self._conn.poll(5):
-                    self._conn.recv()
-            except (OSError, EOFError, BrokenPipeError):
+                self._conn.send(json.dumps({"op": "close"}).encode())
+                self._proc.wait(timeout=2)
+            except (OSError, subprocess.TimeoutExpired):
                 pass
         self._kill()
-        self._free()
+        left = kill_descendants(self._tick, exclude=_live_children)
+        _live_children.discard(self._proc.pid)
+        if left and not any("processes (limit" in v for v in self.violations):
+            pids = ", ".join(map(str, left[:10])) + (", ..." if len(left) > 10 else "")
+            self.violations.append(f"the controller left {len(left)} process(es) running after its process ended "
+                                   f"(pid {pids}): killed")
+        for r in self._relays:
+            r.join(timeout=5)
+            r.stream.close()
+        for r in self._relays:
+            if r.dropped:
+                sys.stderr.write(f"rcam-bench: the controller wrote {r.total} bytes to {r.label}; "
+                                 f"{r.dropped} bytes beyond the {r.cap}-byte cap were dropped\n")
         self._conn.close()
+        self._io = None
+        shutil.rmtree(self._private, ignore_errors=True)
+
+    def record(self) -> dict:
+        """What protected this run, for results.json."""
+        ll = self.confinement.get("landlock")
+        return {
+            "mode": "isolated",
+            "landlock": ll,
+            "landlock_error": self.confinement.get("landlock_error"),
+            "capabilities_dropped": self.confinement.get("capabilities_dropped"),
+            "no_new_privs": self.confinement.get("no_new_privs"),
+            "limits": self.limits.to_dict(),
+            "network": f"TCP bind and connect denied (Landlock ABI {ll['abi']})" if ll and
+            ll.get("tcp_bind_connect_denied") else "not restricted",
+            "scorer": {"dumpable": self.scorer.get("dumpable"), "child_subreaper": self.scorer.get("subreaper")},
+            "output": {r.label: r.summary() for r in self._relays},
+            "violations": list(self.violations),
+        }
 
     def __del__(self):
         try:
@@ -357,6 +554,9 @@ class IsolatedRunner(_Budget):
             pass
 
 
-def make_runner(spec: str, params: dict | None = None, isolate: bool = False, **kw):
+def make_runner(spec: str, params: dict | None = None, isolate: bool = False, limits: Limits | None = None,
+                strict: bool = False, **kw):
     """An :class:`IsolatedRunner` or an :class:`InProcessRunner` for ``spec``."""
-    return IsolatedRunner(spec, params, **kw) if isolate else InProcessRunner.load(spec, params, **kw)
+    if isolate or strict:
+        return IsolatedRunner(spec, params, limits=limits, strict=strict, **kw)
+    return InProcessRunner.load(spec, params, **kw)

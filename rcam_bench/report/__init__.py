@@ -1,1 +1,24 @@
 """HTML reports: self-contained files (images embedded, no network fetches)."""
+
+
+def preload(report: bool = True, recording: bool = True) -> None:
+    """Import every module the scorer uses after a flight, and load the
+    report's templates, before an untrusted controller starts: nothing it
+    could do to the files on disk then reaches this process."""
+    import json  # noqa: F401
+    import xml.sax.saxutils  # noqa: F401
+
+    import rcam_bench.evaluation.output  # noqa: F401
+    import rcam_bench.report.compare  # noqa: F401
+
+    if report:
+        import rcam_bench.report.evaluation  # noqa: F401
+        from rcam_bench.report.html import TEMPLATES, _env
+
+        for name in TEMPLATES:
+            _env().get_template(name)
+    if recording:
+        import rerun  # noqa: F401
+        import rerun.blueprint  # noqa: F401
+
+        import rcam_bench.report.recording  # noqa: F401

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -13,9 +14,17 @@ from rcam_bench.analysis import plots
 DEG = 180.0 / math.pi
 
 
+TEMPLATES = ("evaluation.html.j2", "compare.html.j2", "analysis.html.j2", "_analysis.html.j2")
+
+
+@functools.cache
 def _env() -> jinja2.Environment:
+    """One environment per process; templates, once loaded, are never re-read
+    from disk (``auto_reload=False``), so :func:`rcam_bench.report.preload`
+    fixes them before an isolated controller runs."""
     env = jinja2.Environment(loader=jinja2.PackageLoader("rcam_bench.report", "templates"),
-                             autoescape=jinja2.select_autoescape(["html", "j2"]), undefined=jinja2.StrictUndefined)
+                             autoescape=jinja2.select_autoescape(["html", "j2"]), undefined=jinja2.StrictUndefined,
+                             auto_reload=False)
     env.filters["deg"] = lambda v, p=2: "-" if v is None else f"{v * DEG + 0.0:.{p}f}".replace("-0.00", "0.00")
     env.filters["num"] = lambda v, p=3: "-" if v is None else f"{v:.{p}g}" if abs(v) < 1e-3 and v != 0 else \
         f"{v:.{p}f}"

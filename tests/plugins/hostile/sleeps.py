@@ -1,4 +1,4 @@
-"""Hangs in step from t >= at."""
+"""Hangs in step from t >= at (or in reset, with where="reset")."""
 
 import time
 
@@ -8,11 +8,14 @@ import numpy as np
 class Sleeps:
     name = "sleeps"
 
-    def __init__(self, at=0.5):
-        self.at = at
+    def __init__(self, at=0.5, where="step"):
+        self.at, self.where = at, where
 
     def reset(self, n, info):
         self.n = n
+        if self.where == "reset":
+            while True:
+                time.sleep(1000)
 
     def step(self, t, m, r):
         if t >= self.at:
