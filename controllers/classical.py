@@ -71,9 +71,12 @@ VA_DESIGN = 80.0
 MASS_DESIGN = 120e3
 
 # Loop crossover targets [rad/s], inner to outer, and each PI zero as a
-# fraction of its crossover.
+# fraction of its crossover. The bank loop's 0.85 rad/s (1.0 until
+# evaluation v2): at 1.0, a heavy aircraft with 70 ms of input delay in
+# turbulence fell into a limit cycle in the turn, the aileron on its
+# position and rate limits, and banked 37.7 deg (Monte-Carlo aircraft 221).
 CROSSOVER = {
-    "roll_rate": 2.5, "bank": 1.0, "track": 0.4, "cross_track": 0.12, "sideslip": 1.0,
+    "roll_rate": 2.5, "bank": 0.85, "track": 0.4, "cross_track": 0.12, "sideslip": 1.0,
     "pitch_rate": 3.0, "flight_path": 0.6, "altitude": 0.3, "airspeed": 0.3,
 }
 PI_ZERO = 0.25
@@ -254,8 +257,7 @@ class Classical(BaseController):
         self.i_y = np.zeros(n)
         self.i_gamma = np.zeros(n)
         self.i_v = np.zeros(n)
-        self.preview = D.PathPreview()
-        self.preview.reset(n)
+        self.preview = D.PathPreview(info.flight_plan)
         self.phi_ff = np.zeros(n)
         self.gamma_e = np.zeros(n)
         self.idle_fast = np.zeros(n, dtype=bool)
@@ -270,9 +272,9 @@ class Classical(BaseController):
 
         # The roll into (or out of) the turn takes bank / ROLL_RATE: look ahead
         # half of it, plus the roll's lag, so the roll is centred on the turn.
-        turn_bank = coordinated_bank(v_ground / self.preview.path.turn_radius, v_ground)
+        turn_bank = coordinated_bank(v_ground / self.preview.turn_radius, v_ground)
         lead = LEAD_LAG + 0.5 * turn_bank / ROLL_RATE
-        chi_dot_ahead, gamma_dot_ahead = self.preview.ahead(m, r, dt, lead)
+        chi_dot_ahead, gamma_dot_ahead = self.preview.ahead(m, r, lead)
         # Lateral: cross track (PI) -> track -> bank -> aileron.
         e_y = r["e_lat"]
         # Integrate the cross-track error on straight legs and near the path

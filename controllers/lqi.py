@@ -21,7 +21,7 @@ How to design against the tool's models, in one file:
 5. Feed-forward: the trims of the same model on a glide path and in a
    rate-one turn give the state and controls the path asks for; the
    controller regulates the deviation from them, with the turn
-   anticipated from the published path (``design.PathPreview``) and the
+   anticipated from the flight plan (``design.PathPreview``) and the
    windshear handled on the autothrottle (``design.ShearSpeedTarget``).
 
 Signals are deviations from the level trim at 80 m/s; path quantities
@@ -217,8 +217,7 @@ class LQI(BaseController):
         self.trim_th = info.trim_controls[3].copy()
         self.x_hat = np.zeros((self.d.A.shape[0], n))
         self.xi = np.zeros((len(INTEGRATED), n))
-        self.preview = D.PathPreview()
-        self.preview.reset(n)
+        self.preview = D.PathPreview(info.flight_plan)
         self.speed_target = D.ShearSpeedTarget()
         self.turn = np.zeros(n)     # fraction of the rate-one turn the references ask for
         self.started = False
@@ -228,7 +227,7 @@ class LQI(BaseController):
         v_ground = np.maximum(D.ground_speed(m), 1.0)
         gamma = D.flight_path_angle(m)
         # References: turn (anticipated, rolled in at ROLL_RATE) and glide.
-        chi_dot, _gamma_dot = self.preview.ahead(m, r, DT, LEAD)
+        chi_dot, _gamma_dot = self.preview.ahead(m, r, LEAD)
         bank = coordinated_bank(chi_dot, v_ground)
         bank_turn = coordinated_bank(TURN_RATE, VA_DESIGN)
         target = bank / bank_turn

@@ -283,11 +283,34 @@ def analyze(
                    f"{data['backside']['crossing_speed']:.1f} m/s")
 
 
+def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
+    """What is wrong with the Monte-Carlo options, checked before anything flies."""
+    if n is not None and n < 0:
+        return f"--monte-carlo {n}: N must be 0 (leave the scenario out) or more"
+    if k is not None:
+        if k < 0 or (n is not None and k >= n) or (n is None and k >= 300):
+            top = (300 if n is None else n) - 1
+            return f"--monte-carlo-aircraft {k}: the campaign's aircraft are 0 to {top}; give one of them"
+        if n == 0:
+            return "--monte-carlo-aircraft needs a campaign: drop --monte-carlo 0"
+        if scenarios and list(scenarios) != ["monte-carlo"]:
+            return "--monte-carlo-aircraft flies one Monte-Carlo aircraft only: drop --scenario"
+    if n not in (None, 0) and scenarios and "monte-carlo" not in scenarios:
+        return (f"--monte-carlo {n} has no effect: --scenario does not include monte-carlo; add "
+                "--scenario monte-carlo or drop --monte-carlo")
+    return None
+
+
 @app.command()
 def evaluate(
     controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class or an entry point name.")],
     scenario: Annotated[list[str] | None, typer.Option("--scenario", help="Fly only this scenario (repeatable).")] = None,
-    monte_carlo: Annotated[int, typer.Option("--monte-carlo", help="Number of Monte-Carlo aircraft.")] = 0,
+    monte_carlo: Annotated[int | None, typer.Option(
+        "--monte-carlo", help="Number N of Monte-Carlo aircraft (default 300; 0 leaves the scenario out).",
+        show_default=False)] = None,
+    monte_carlo_aircraft: Annotated[int | None, typer.Option(
+        "--monte-carlo-aircraft", help="Re-fly aircraft K of the Monte-Carlo campaign (N, --seed) alone; its "
+        "values equal those it has in the whole campaign.", show_default=False)] = None,
     seed: Annotated[int, typer.Option("--seed", help="Monte-Carlo seed.")] = 0,
     criteria: Annotated[str | None, typer.Option("--criteria", help="Criteria file (TOML); default set if omitted.")] = None,
     out: Annotated[str | None, typer.Option("--out", help="Output folder (default reports/<controller>-<UTC time>).")] = None,
@@ -306,9 +329,10 @@ def evaluate(
     no_rerun: Annotated[bool, typer.Option("--no-rerun", help="Skip the rerun recording.")] = False,
     rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", help="Open a rerun viewer if one is installed.")] = False,
 ):
-    """Fly the evaluation, score it, write results.json, junit.xml, report.html and recording.rrd.
+    """Fly the evaluation (version rcam-bench-v2, defined in docs/evaluation.md), score it, write
+    results.json, junit.xml, report.html and recording.rrd.
 
-    Exit 0 pass, 1 fail, 2 incomplete."""
+    Exit 0 pass, 1 fail, 2 incomplete or bad input."""
     import shlex
     from pathlib import Path
 
@@ -324,6 +348,7 @@ def evaluate(
         write_failed_start,
         write_results,
     )
+    from rcam_bench.evaluation.scenarios import MONTE_CARLO_N
     from rcam_bench.plugins import landlock
     from rcam_bench.plugins.loader import parse_params
     from rcam_bench.plugins.sandbox import GIB, Limits
@@ -332,8 +357,8 @@ def evaluate(
     words = ["rcam-bench", "evaluate", controller]
     for name in scenario or ():
         words += ["--scenario", name]
-    for flag, value, default in (("--monte-carlo", monte_carlo, 0), ("--seed", seed, 0), ("--criteria", criteria, None),
-                                 ("--out", out, None)):
+    for flag, value, default in (("--monte-carlo", monte_carlo, None), ("--monte-carlo-aircraft", monte_carlo_aircraft, None),
+                                 ("--seed", seed, 0), ("--criteria", criteria, None), ("--out", out, None)):
         if value != default:
             words += [flag, str(value)]
     for p in param or ():
@@ -344,6 +369,11 @@ def evaluate(
     command_line = " ".join(shlex.quote(w) for w in words)
     stem = Path(controller.split(":")[0]).stem or controller
     out_dir = Path(out) if out else default_out_dir(stem)
+    problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario)
+    if problem:
+        typer.echo(f"error: {problem}", err=True)
+        raise typer.Exit(2)
+    n_mc = MONTE_CARLO_N if monte_carlo is None else monte_carlo
     try:
         folder = OutputFolder(out_dir)
     except RcamBenchError as exc:
@@ -364,7 +394,8 @@ def evaluate(
         folder.begin(failed_start_data("run in progress (a run that stops here was interrupted or killed)",
                                        command_line, controller, phase="in progress"))
         try:
-            results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=monte_carlo, seed=seed,
+            results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=n_mc, seed=seed,
+                                     monte_carlo_aircraft=monte_carlo_aircraft,
                                      criteria=criteria, params=parse_params(param), isolate=isolated,
                                      progress=not quiet, command_line=command_line, limits=limits,
                                      strict=isolate_strict)
@@ -419,13 +450,17 @@ def compare(
     from pathlib import Path
 
     from rcam_bench.evaluation.output import default_out_dir
-    from rcam_bench.report.compare import load_results, write_compare
+    from rcam_bench.report.compare import comparable, load_results, write_compare
 
     try:
         runs = load_results(results)
     except RcamBenchError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    why = comparable(runs)
+    if why:
+        typer.echo(f"error: {why}", err=True)
+        raise typer.Exit(2)
     out_dir = Path(out) if out else default_out_dir("compare")
     path, ranked = write_compare(runs, out_dir)
     typer.echo(f"{'rank':<5} {'controller':<30} {'criteria passed':>16} {'smallest margin':>16}")

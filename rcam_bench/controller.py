@@ -14,11 +14,13 @@ A controller is any object with two methods (subclassing
         def step(self, t, measurements, references):
             return increments       # numpy array of shape (5, n)
 
-Contract (evaluation.md section 4):
+Contract (docs/evaluation.md, "What a controller sees and commands"):
 
 1. ``reset(n, info)`` is called once before the flight. ``info`` is a
    :class:`ControllerInfo`: the batch size, the sample time, the trim
-   controls of every aircraft, the channel names and the evaluation version.
+   controls of every aircraft, the channel names, the evaluation version
+   and the flight plan of every aircraft (``info.flight_plan``, a
+   :class:`rcam_bench.flightplan.BatchPlan`).
 2. ``step(t, measurements, references)`` is called every ``sample_time``
    seconds from t = 0, for the whole batch at once. ``measurements`` and
    ``references`` are :class:`Channels`: ``measurements["VA"]`` is an array
@@ -29,12 +31,23 @@ Contract (evaluation.md section 4):
    aircraft's trim controls, in radians, as a float array of shape (5, n).
    They are held until the next call (zero-order hold), pass any input
    delay of the scenario, and go through the actuator and engine models
-   (lags, rate and position limits).
+   (lags, rate and position limits, :data:`ACTUATOR_LIMITS`).
 4. Aircraft are independent: what the controller does for aircraft i must
    depend only on aircraft i's inputs. The batch is an implementation
    convenience, never a channel between aircraft.
 5. A non-finite increment ends that aircraft's flight (a failure); any
    other malformed return value ends the run.
+
+Frames: FE is earth-fixed, x north, y east, z down (altitude h = -z); FB
+is the body frame, x nose, y right wing, z down; FV is FE's orientation
+carried with the aircraft (north, east, down velocities). Angles in rad,
+SI units; sensors are perfect (no noise, no lag).
+
+The path ahead: ``info.flight_plan.at(r["s"] + d)`` is every aircraft's
+path ``d`` metres ahead (its course, flight-path angle, altitude, position
+and curvatures); a controller may anticipate the turn and the pitch-over
+with it. Nothing else of the scenario (winds, failure time, mass, cg,
+delay) is told.
 """
 
 from __future__ import annotations
@@ -47,22 +60,64 @@ import numpy as np
 
 from rcam_bench.model.signals import CONTROLS, MEASURED_OUTPUTS
 
-EVALUATION_VERSION = "rcam-bench-v1"
+EVALUATION_VERSION = "rcam-bench-v2"
 """Version of the evaluation definition that every result records."""
 
 MEASUREMENTS = MEASURED_OUTPUTS
-"""Measured outputs a controller sees, in order (table 2.6): q, nx, nz, wV,
-z, VA, V, beta, p, r, phi, uV, vV, y, chi. SI units, radians."""
+"""Measured outputs a controller sees, in order (table 2.6); see
+:data:`MEASUREMENT_DOCS` for each one's meaning, unit, frame and sign."""
 
-REFERENCES = ("VA_ref", "h_ref", "e_lat", "e_vert", "chi_ref", "gamma_ref", "chi_dot_ref", "gamma_dot_ref", "segment")
-"""References from the path point nearest each aircraft, in order:
-airspeed [m/s], altitude [m], lateral error (positive right of the path) [m],
-vertical error (positive above) [m], path course [rad], path flight-path
-angle [rad], their rates as feed-forward of the path's curvature at the
-current ground speed [rad/s], and the segment index (0, 1, ...) as a float."""
+MEASUREMENT_DOCS = {
+    "q": "pitch rate about the body y axis, positive nose up [rad/s] (FB)",
+    "nx": "specific force along body x over g, (FxA + FxT)/(m g): positive when thrust exceeds drag [-] (FB)",
+    "nz": "specific force along body -z over g, -FzA/(m g): about +1 in level flight [-] (FB)",
+    "wV": "inertial velocity down, positive descending [m/s] (FV)",
+    "z": "position down: z = -h, so -1000 at 1000 m altitude [m] (FE)",
+    "VA": "airspeed, the magnitude of the velocity relative to the air [m/s]",
+    "V": "inertial (ground-referenced) speed, |[uV, vV, wV]| [m/s]",
+    "beta": "sideslip, positive with the air coming from the right, asin(v_a / VA) [rad]",
+    "p": "roll rate about the body x axis, positive right wing down [rad/s] (FB)",
+    "r": "yaw rate about the body z axis, positive nose right [rad/s] (FB)",
+    "phi": "bank angle, positive right wing down [rad]",
+    "uV": "inertial velocity north [m/s] (FV)",
+    "vV": "inertial velocity east [m/s] (FV)",
+    "y": "position east [m] (FE)",
+    "chi": "ground track (course over the ground), atan2(vV, uV), from north, positive clockwise [rad]",
+}
+
+REFERENCES = ("VA_ref", "h_ref", "e_lat", "e_vert", "chi_ref", "gamma_ref", "chi_dot_ref", "gamma_dot_ref", "segment",
+              "s")
+"""References from the path point nearest each aircraft, in order; see
+:data:`REFERENCE_DOCS`."""
+
+REFERENCE_DOCS = {
+    "VA_ref": "airspeed to hold [m/s]",
+    "h_ref": "altitude of the path at the nearest point, positive up [m]",
+    "e_lat": "lateral error, positive when the aircraft is right of the path [m]",
+    "e_vert": "vertical error h - h_ref, positive when the aircraft is above the path [m]",
+    "chi_ref": "the path's ground course there, from north, positive clockwise [rad]",
+    "gamma_ref": "the path's flight-path angle there, positive up (-6 deg on the glide path) [rad]",
+    "chi_dot_ref": "the path's course rate at the current ground speed: curvature_h x ground speed, negative in "
+                   "a left turn [rad/s]",
+    "gamma_dot_ref": "the path's flight-path-angle rate at the current ground speed (pitch-over), negative "
+                     "pitching down [rad/s]",
+    "segment": "index of the path's segment in the flight plan (0 = L1, 1 = T1, ...), as a float [-]",
+    "s": "distance of the nearest point along the flight plan's ground track, from its start [m]",
+}
 
 INCREMENTS = CONTROLS
 """Rows of the returned increments: dA, dT, dR, TH1, TH2. [rad]"""
+
+ACTUATOR_LIMITS = {
+    "dA": "aileron: lag 0.15 s, -25 to +25 deg, 25 deg/s; positive rolls left (right wing up)",
+    "dT": "tailplane: lag 0.15 s, -25 to +10 deg, 15 deg/s; positive pitches nose down",
+    "dR": "rudder: lag 0.30 s, -30 to +30 deg, 25 deg/s; positive yaws nose left",
+    "TH1": "throttle of engine 1 (left): lag 1.5 s, 0.5 to 10 deg, 1.6 deg/s; thrust TH1 x 120000 kg x g",
+    "TH2": "throttle of engine 2 (right): as TH1",
+}
+"""Table 2.3 of the RCAM report, as the actuator and engine models apply
+them to trim + increment (rcam_bench.model.parameters.ACTUATORS holds the
+numbers)."""
 
 DEFAULT_SAMPLE_TIME = 0.02
 
@@ -79,7 +134,11 @@ class ControllerInfo:
     measurements: measurement channel names, in order.
     references: reference channel names, in order.
     increments: the rows of the increments to return.
-    evaluation_version: e.g. "rcam-bench-v1".
+    evaluation_version: e.g. "rcam-bench-v2".
+    flight_plan: every aircraft's flight plan
+        (:class:`rcam_bench.flightplan.BatchPlan`; ``flight_plan[i]`` is
+        aircraft i's :class:`~rcam_bench.flightplan.FlightPlan`), or None
+        for a flight without a path.
     """
 
     n: int
@@ -89,6 +148,7 @@ class ControllerInfo:
     references: tuple[str, ...] = REFERENCES
     increments: tuple[str, ...] = INCREMENTS
     evaluation_version: str = EVALUATION_VERSION
+    flight_plan: Any = None
 
 
 class Channels(Mapping):
@@ -202,6 +262,7 @@ class PerAircraft(BaseController):
                 n=1, sample_time=info.sample_time, trim_controls=np.array(info.trim_controls[:, i]),
                 measurements=info.measurements, references=info.references, increments=info.increments,
                 evaluation_version=info.evaluation_version,
+                flight_plan=None if info.flight_plan is None else info.flight_plan[i],
             ))
             self._units.append(unit)
 

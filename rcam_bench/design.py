@@ -202,63 +202,39 @@ def flight_path_angle(m) -> np.ndarray:
 
 
 class PathPreview:
-    """The published approach path ahead of each aircraft, from what a controller sees.
+    """The path ahead of each aircraft, from its flight plan.
 
-    The evaluation's references describe the path at the nearest point
-    only; a turn or pitch-over that starts a few seconds ahead is not in
-    them. The standard path is published (evaluation.md section 1), so a
-    controller may anticipate it, as a flight-management system anticipates
-    the turns of its flight plan. This estimates each aircraft's progress
-    along the path from measurements and references alone (on L1 the east
-    position y, on T1 the course chi_ref, on L2 dead reckoning of ground
-    speed, on D1 gamma_ref, on G1 h_ref) and returns the path's turn and
-    pitch rates ``lead`` seconds ahead.
+    A thin convenience over the contract: ``info.flight_plan.at(r["s"] + d)``
+    is the path ``d`` metres ahead (rcam_bench.flightplan), and this turns a
+    look-ahead time into that distance at the current ground speed. A
+    controller may anticipate the turn and the pitch-over this way, as a
+    flight-management system anticipates the turns of its flight plan.
 
-    Off the standard path (the straight-line references of the manoeuvres
-    and margins: segment 0 on a course other than 090) the preview is the
-    current reference itself.
+    Parameters
+    ----------
+    flight_plan: ``info.flight_plan`` (a BatchPlan), or None for a flight
+        without a path (every rate ahead is then the current reference's).
     """
 
-    def __init__(self, path=None):
-        from rcam_bench.evaluation.path import ApproachPath
+    def __init__(self, flight_plan=None):
+        self.plan = flight_plan
 
-        self.path = path or ApproachPath()
-        self._s2 = None
+    @property
+    def turn_radius(self) -> np.ndarray:
+        """Radius of the first turn in each aircraft's plan (inf without one). [m]"""
+        if self.plan is None:
+            return np.array([np.inf])
+        return np.array([next((seg.radius for seg in p.segments if seg.kind == "turn"), np.inf)
+                         for p in self.plan.plans])
 
-    def reset(self, n: int) -> None:
-        self._s2 = np.full(n, np.nan)
-
-    def progress(self, m, r, dt: float, v_ground=None) -> tuple[np.ndarray, np.ndarray]:
-        """(progress [m], on the standard path [bool]) of each aircraft."""
-        p, st = self.path, self.path.starts
-        seg = np.rint(r["segment"]).astype(int)
-        v_ground = ground_speed(m) if v_ground is None else v_ground
-        s = np.zeros(seg.size)
-        on = np.ones(seg.size, dtype=bool)
-        l1 = seg == 0
-        on[l1] = np.abs(r["chi_ref"][l1] - np.pi / 2) < 1e-6
-        s[l1] = m["y"][l1]
-        t1 = seg == 1
-        s[t1] = st[1] + (np.pi / 2 - r["chi_ref"][t1]) * p.turn_radius
-        l2 = seg == 2
-        self._s2 = np.where(l2 & np.isnan(self._s2), st[2], self._s2)
-        self._s2 = np.where(l2, self._s2 + v_ground * dt, self._s2)
-        s[l2] = self._s2[l2]
-        d1 = seg == 3
-        s[d1] = st[3] + p.pitch_radius * np.sin(np.clip(-r["gamma_ref"][d1], 0.0, 1.0))
-        g1 = seg >= 4
-        h_g1 = float(p.altitude(st[4])[0])  # the path's own altitude where G1 starts
-        s[g1] = st[4] + (h_g1 - r["h_ref"][g1]) / np.tan(-p.glide)
-        return s, on
-
-    def ahead(self, m, r, dt: float, lead: float) -> tuple[np.ndarray, np.ndarray]:
-        """(chi_dot, gamma_dot) of the path ``lead`` seconds ahead. [rad/s]"""
+    def ahead(self, m, r, lead) -> tuple[np.ndarray, np.ndarray]:
+        """(chi_dot, gamma_dot) of the path ``lead`` seconds ahead at the
+        current ground speed. [rad/s]"""
+        if self.plan is None:
+            return r["chi_dot_ref"], r["gamma_dot_ref"]
         v_ground = ground_speed(m)
-        s, on = self.progress(m, r, dt, v_ground)
-        kh, kv = self.path.curvature(s + v_ground * lead)
-        chi_dot = np.where(on, kh * v_ground, r["chi_dot_ref"])
-        gamma_dot = np.where(on, kv * v_ground / np.cos(r["gamma_ref"]), r["gamma_dot_ref"])
-        return chi_dot, gamma_dot
+        at = self.plan.at(r["s"] + v_ground * lead)
+        return at["curvature_h"] * v_ground, at["curvature_v"] * v_ground / np.cos(r["gamma_ref"])
 
 
 class ShearSpeedTarget:

@@ -18,6 +18,23 @@ A file holds a header and one ``[[criterion]]`` table per criterion::
     unit = "m"                  # m, m/s, deg, g, s, %, -
     provenance = "evaluation.md section 5 (rcam-bench's own number)"
 
+A population criterion scores the Monte-Carlo aircraft as a population
+(docs/evaluation.md, "Monte Carlo")::
+
+    [[criterion]]
+    id = "mc.safety"
+    metric = "population"       # the one-sided Clopper-Pearson lower bound
+    signal = "aircraft"
+    members = ["safety.*"]      # the criteria each aircraft must meet (id patterns)
+    confidence = 0.90
+    scenarios = ["monte-carlo"]
+    bound = "lower"
+    limit = 0.99                # fraction of aircraft
+    unit = "-"
+
+``evaluation`` names the evaluation version the file is written for; a
+file for another version is refused.
+
 Limits are in the criterion's unit; values are reported in it too (degrees
 for angles, percent for fractions), SI inside. Every rejection names the
 file, the line and the reason.
@@ -26,6 +43,7 @@ file, the line and the reason.
 from __future__ import annotations
 
 import difflib
+import fnmatch
 import hashlib
 import re
 import tomllib
@@ -35,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rcam_bench.controller import EVALUATION_VERSION
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
 from rcam_bench.evaluation.path import SEGMENTS
@@ -57,14 +76,18 @@ SIGNALS = (
     "rate_limited", "position_limited", "rate_ratio_dA", "rate_ratio_dT", "rate_ratio_dR",
     "rate_ratio_TH1", "rate_ratio_TH2", "altitude_response", "airspeed_response", "lateral_response",
     "run", "delay_margin", "gain_low_elevator", "gain_high_elevator", "gain_low_throttles", "gain_high_throttles",
-    "gain_low_aileron", "gain_high_aileron", "gain_low_rudder", "gain_high_rudder",
+    "gain_low_aileron", "gain_high_aileron", "gain_low_rudder", "gain_high_rudder", "aircraft",
 )
+POPULATION = "population"
+"""The metric of a population criterion (not in METRICS: it scores aircraft, not samples)."""
+PASS_FAIL_METRICS = frozenset({"completed"})
+"""Metrics whose value is only pass or fail: they have no margin to rank by."""
 UNITS = {"m": 1.0, "m/s": 1.0, "deg": 180.0 / np.pi, "g": 1.0, "s": 1.0, "%": 100.0, "-": 1.0}
 """Unit -> factor from the SI value to the value in that unit."""
 WINDOWS = ("all", "before-failure", "after-failure")
 BOUNDS = ("upper", "lower")
 _REQUIRED = ("id", "description", "metric", "signal", "scenarios", "limit", "unit", "provenance")
-_OPTIONAL = ("segments", "window", "bound")
+_OPTIONAL = ("segments", "window", "bound", "members", "confidence")
 
 
 class CriteriaError(RcamBenchError):
@@ -90,6 +113,13 @@ class Criterion:
     unit: str
     provenance: str
     line: int = 0
+    members: tuple[str, ...] = ()
+    confidence: float | None = None
+
+    @property
+    def graded(self) -> bool:
+        """Whether its value has a margin worth ranking by (not pass/fail only)."""
+        return self.metric not in PASS_FAIL_METRICS
 
     def to_unit(self, value_si):
         return None if value_si is None else float(value_si) * UNITS[self.unit]
@@ -108,8 +138,11 @@ class Criterion:
         return m is not None and m >= 0.0
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("id", "description", "metric", "signal", "scenarios", "segments",
-                                              "window", "bound", "limit", "unit", "provenance")}
+        d = {k: getattr(self, k) for k in ("id", "description", "metric", "signal", "scenarios", "segments",
+                                           "window", "bound", "limit", "unit", "provenance")}
+        if self.metric == POPULATION:
+            d.update(members=list(self.members), confidence=self.confidence)
+        return d
 
 
 @dataclass(frozen=True)
@@ -121,8 +154,10 @@ class CriteriaSet:
     sha256: str
     evaluation: str
 
-    def for_scenario(self, scenario: str) -> list[Criterion]:
-        return [c for c in self.criteria if scenario in c.scenarios]
+    def members(self, population: Criterion) -> list[Criterion]:
+        """The criteria each Monte-Carlo aircraft must meet for ``population``."""
+        return [c for c in self.criteria if c.metric != POPULATION and "monte-carlo" in c.scenarios
+                and any(fnmatch.fnmatchcase(c.id, pat) for pat in population.members)]
 
     @property
     def scenarios(self) -> tuple[str, ...]:
@@ -197,8 +232,18 @@ def parse_criteria(text: str, where: str = "criteria") -> CriteriaSet:
             raise CriteriaError(f"{here} (criterion {out[-1].id!r}): duplicate criterion id {out[-1].id!r} "
                                 f"(first at line {seen[out[-1].id]})")
         seen[out[-1].id] = line
-    return CriteriaSet(tuple(out), where, hashlib.sha256(text.encode("utf-8")).hexdigest(),
-                       str(doc.get("evaluation", "")))
+    version = doc.get("evaluation", EVALUATION_VERSION)
+    if version != EVALUATION_VERSION:
+        raise CriteriaError(f"{where}: written for evaluation {version!r}, but this is {EVALUATION_VERSION!r}; "
+                            f"set evaluation = {EVALUATION_VERSION!r} after checking the file against "
+                            "docs/evaluation.md (its last section lists the changes)")
+    crit = CriteriaSet(tuple(out), where, hashlib.sha256(text.encode("utf-8")).hexdigest(), str(version))
+    for c in crit.criteria:
+        if c.metric == POPULATION and not crit.members(c):
+            line, keys = _key_lines(text, [x.id for x in crit.criteria].index(c.id))
+            raise CriteriaError(f"{where}, line {keys.get('members', line)} (criterion {c.id!r}): members "
+                                f"{list(c.members)} match no criterion that applies to monte-carlo")
+    return crit
 
 
 def _suggest(value, choices):
@@ -225,8 +270,8 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
     for key in ("id", "description", "metric", "signal", "unit", "provenance"):
         if not isinstance(entry[key], str) or not entry[key].strip():
             raise CriteriaError(f"{here(key)}: {key} must be a non-empty string, received {entry[key]!r}")
-    if entry["metric"] not in METRICS:
-        raise CriteriaError(f"{here('metric')}: unknown metric {entry['metric']!r}{_suggest(entry['metric'], METRICS)}")
+    if entry["metric"] not in METRICS and entry["metric"] != POPULATION:
+        raise CriteriaError(f"{here('metric')}: unknown metric {entry['metric']!r}{_suggest(entry['metric'], (*METRICS, POPULATION))}")
     if entry["signal"] not in SIGNALS:
         raise CriteriaError(f"{here('signal')}: unknown signal {entry['signal']!r}{_suggest(entry['signal'], SIGNALS)}")
     if entry["unit"] not in UNITS:
@@ -259,8 +304,30 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
         raise CriteriaError(f"{here('bound')}: bound must be 'upper' or 'lower', received {bound!r}")
     if entry["metric"] in STEP_METRICS and not set(expanded) <= set(MANOEUVRES):
         raise CriteriaError(f"{here('metric')}: metric {entry['metric']!r} applies to the manoeuvres only")
+    members, confidence = (), None
+    if entry["metric"] == POPULATION:
+        members = entry.get("members")
+        if not isinstance(members, list) or not members or not all(isinstance(m, str) for m in members):
+            raise CriteriaError(f"{here('members')}: a population criterion needs members, a non-empty list of "
+                                f"criterion ids or patterns such as \"safety.*\", received {members!r}")
+        confidence = entry.get("confidence")
+        if isinstance(confidence, bool) or not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
+            raise CriteriaError(f"{here('confidence')}: confidence must be a number between 0 and 1 "
+                                f"(0.90 for 90 %), received {confidence!r}")
+        if expanded != ["monte-carlo"]:
+            raise CriteriaError(f"{here('scenarios')}: a population criterion applies to [\"monte-carlo\"] only")
+        if bound != "lower" or not 0 < limit <= 1 or entry["unit"] != "-":
+            raise CriteriaError(f"{here('limit')}: a population criterion is a lower bound on a fraction: "
+                                f'bound = "lower", unit = "-", 0 < limit <= 1 (received {bound}, {limit!r})')
+        members = tuple(members)
+    else:
+        for key in ("members", "confidence"):
+            if key in entry:
+                raise CriteriaError(f"{here(key)}: {key} belongs to population criteria only "
+                                    f'(metric = "{POPULATION}")')
     return Criterion(
         id=entry["id"], description=entry["description"], metric=entry["metric"], signal=entry["signal"],
         scenarios=tuple(dict.fromkeys(expanded)), segments=tuple(segs), window=window, bound=bound,
-        limit=float(limit), unit=entry["unit"], provenance=entry["provenance"], line=line,
+        limit=float(limit), unit=entry["unit"], provenance=entry["provenance"], line=line, members=members,
+        confidence=None if confidence is None else float(confidence),
     )

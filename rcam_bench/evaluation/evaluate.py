@@ -20,8 +20,8 @@ import numpy as np
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REFERENCES
 from rcam_bench.errors import ControllerError, PluginLoadError
 from rcam_bench.evaluation import scenarios as S
-from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, CriteriaSet, Criterion, load_criteria
-from rcam_bench.evaluation.metrics import METRICS, Samples
+from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
+from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
 from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import FlightRecord, fly
@@ -29,7 +29,7 @@ from rcam_bench.model import parameters as P
 from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import stall_speed, trim
 
-RESULTS_SCHEMA = "rcam-bench-results/1"
+RESULTS_SCHEMA = "rcam-bench-results/2"
 _R = {k: i for i, k in enumerate(REFERENCES)}
 RECORD_EVERY = 2  # record at 50 Hz, the controllers' rate
 
@@ -60,6 +60,7 @@ class Results:
     wall_time: float = 0.0
     path: ApproachPath = field(default_factory=ApproachPath)
     isolation: dict = field(default_factory=lambda: {"mode": "in-process"})
+    monte_carlo: dict | None = None
 
     @property
     def complete(self) -> bool:
@@ -82,7 +83,8 @@ class Results:
                 by_crit[r["criterion"]] = {k: r[k] for k in ("scenario", "value", "limit", "margin", "passed", "unit")}
         for cid, worst in by_crit.items():
             worst["passed"] = all(r["passed"] for r in self.records if r["criterion"] == cid)
-        margins = [r for r in self.records if r["margin"] is not None]
+        # The smallest margin ranks runs: pass/fail-only criteria (safety.completes) have none to give.
+        margins = [r for r in self.records if r["margin"] is not None and r.get("graded", True)]
         smallest = min(margins, key=lambda r: r["margin"]) if margins else None
         return {
             "passed": self.passed,
@@ -120,6 +122,7 @@ class Results:
             "records": self.records,
             "errors": self.errors,
             "summary": self.summary(),
+            "monte_carlo": self.monte_carlo,
             "isolation": self.isolation,
             "timing": {"wall_time_s": round(self.wall_time, 3)},
         }
@@ -168,24 +171,12 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     return t, sig
 
 
-def _samples(t, sig, criterion: Criterion, completed: bool, at_gate, extra) -> Samples:
-    mask = np.ones(t.size, dtype=bool)
-    if criterion.segments != SEGMENTS:
-        mask &= np.isin(sig["segment"], [SEGMENTS.index(s) for s in criterion.segments])
-    if criterion.window == "before-failure":
-        mask &= ~sig["failed"]
-    elif criterion.window == "after-failure":
-        mask &= sig["failed"]
-    return Samples(t=t[mask], signals={k: v[mask] for k, v in sig.items() if np.ndim(v) == 1},
-                   completed=completed, at_gate=at_gate, extra=extra)
-
-
 # --- the evaluation -------------------------------------------------------------
 
-def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0, criteria=None,
+def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, seed: int = 0, criteria=None,
              params: dict | None = None, isolate: bool = False, progress: bool = False,
              command_line: str = "", step_timeout: float | None = None, limits=None,
-             strict: bool = False) -> Results:
+             strict: bool = False, monte_carlo_aircraft: int | None = None) -> Results:
     """Fly and score a controller.
 
     Parameters
@@ -194,8 +185,11 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
         an entry point name), or a controller object (in process only).
     scenarios: names to fly (default: every scenario of the criteria, the
         monte-carlo one only when ``monte_carlo`` > 0).
-    monte_carlo: number of Monte-Carlo aircraft.
+    monte_carlo: number N of Monte-Carlo aircraft (300 by default; 0 leaves
+        the scenario out).
     seed: Monte-Carlo seed.
+    monte_carlo_aircraft: fly only aircraft K of the campaign of N (its
+        values equal those it has in the whole campaign).
     criteria: a :class:`CriteriaSet`, a path to a criteria file, or None for
         the default set.
     params: constructor arguments for a spec.
@@ -222,10 +216,15 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
     protect_scorer()
     run_tick = now_ticks()
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
+    if isinstance(monte_carlo, bool) or not isinstance(monte_carlo, int) or monte_carlo < 0:
+        raise S.ScenarioError(f"--monte-carlo {monte_carlo}: the number of Monte-Carlo aircraft must be a whole "
+                              "number >= 0 (0 leaves the scenario out)")
     if scenarios:
         wanted = S.check_scenarios(scenarios)
     else:
         wanted = [s for s in crit.scenarios if s != "monte-carlo" or monte_carlo > 0]
+    if monte_carlo_aircraft is not None:
+        wanted = ["monte-carlo"]
     if "monte-carlo" in wanted and monte_carlo <= 0:
         raise S.ScenarioError("the monte-carlo scenario needs --monte-carlo N with N > 0")
     limit = STEP_TIMEOUT if step_timeout is None else step_timeout
@@ -239,7 +238,7 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
     plans = []
     path_names = [s for s in wanted if s in PATH_SCENARIOS]
     if path_names:
-        plans.append(("path", S.path_batch(path_names, path, monte_carlo, seed)))
+        plans.append(("path", S.path_batch(path_names, path, monte_carlo, seed, monte_carlo_aircraft)))
     man = [s for s in wanted if s in MANOEUVRES]
     if man:
         plans.append(("manoeuvres", S.manoeuvre_specs(man)))
@@ -285,13 +284,13 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = 0, seed: int = 0,
         for problem in problems:
             errors.append({"flight": name, "phase": "sandbox", "message": f"sandbox: {problem}"})
 
-    records = score(flights, crit, wanted, path)
-    seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if monte_carlo else None,
-             "monte_carlo_turbulence": [s.turbulence_seed for f in flights for s in f.specs
-                                        if s.scenario == "monte-carlo"]}
+    records, mc = score(flights, crit, wanted, path)
+    seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if "monte-carlo" in wanted else None,
+             "monte_carlo_n": monte_carlo if "monte-carlo" in wanted else 0,
+             "monte_carlo_aircraft": monte_carlo_aircraft}
     return Results(controller=identity or {}, criteria=crit, scenarios=wanted, records=records, flights=flights,
                    errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
-                   wall_time=time.perf_counter() - start, path=path, isolation=isolation)
+                   wall_time=time.perf_counter() - start, path=path, isolation=isolation, monte_carlo=mc)
 
 
 def _merge_isolation(so_far: dict, flight: dict, name: str) -> dict:
@@ -338,14 +337,98 @@ def _fly(name, specs, runner, path, progress) -> FlightRecord:
 
 # --- scoring ------------------------------------------------------------------
 
-def _stable(rec: FlightRecord, i: int) -> bool:
+@dataclass
+class AircraftView:
+    """One aircraft's named signals, computed once for every criterion."""
+
+    t: np.ndarray
+    signals: dict
+    kind: str            # "path" or "time" (manoeuvres, margins: scored over a fixed time)
+    done: bool           # flew its whole window: reached the gate, or the time limit
+    reason: str
+    end_t: float
+    completed: frozenset  # path: indices of the segments flown to their end
+    at_gate: dict | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def aircraft_view(f: Flight, i: int, spec) -> AircraftView:
+    rec = f.record
+    t, sig = aircraft_signals(rec, i)
+    reason = rec.end_reason[i]
+    end_t = float(t[-1]) if t.size else 0.0
+    if f.name == "path":
+        done = reason == "finished"
+        reached = int(sig["segment"].max()) if sig["segment"].size else -1
+        completed = frozenset(range(len(SEGMENTS))) if done else frozenset(range(max(reached, 0)))
+        at_gate = {k: v[-1] for k, v in sig.items() if np.ndim(v) == 1} if done else None
+        return AircraftView(t, sig, "path", done, reason, end_t, completed, at_gate)
+    extra = {}
+    if f.name == "manoeuvres":
+        step = spec.extra["step"]
+        extra = {"step_time": S.MANOEUVRE_STEP_TIME}
+        h0 = -rec.trim.state[11, i]
+        y = rec.outputs[: rec.end_index[i] + 1, :, i]
+        if "dh" in step:
+            sig["altitude_response"], extra["target"] = -y[:, Y["z"]] - h0, step["dh"]
+        elif "dVA" in step:
+            sig["airspeed_response"], extra["target"] = y[:, Y["VA"]] - S.VA_REF, step["dVA"]
+        else:
+            after = t >= S.MANOEUVRE_STEP_TIME
+            sig["lateral_response"], extra["target"] = sig["e_lat"] + np.where(after, step["dlateral"], 0.0), \
+                step["dlateral"]
+        for key in ("altitude_response", "airspeed_response", "lateral_response"):
+            sig.setdefault(key, np.full(t.size, np.nan))
+    return AircraftView(t, sig, "time", reason == "time limit", reason, end_t, frozenset(), None, extra)
+
+
+def criterion_value(c: Criterion, view: AircraftView) -> tuple[float | None, str, bool]:
+    """(value in SI or None, note, window complete) of one criterion for one aircraft.
+
+    A run that ended early is scored on what it flew: the value covers the
+    samples flown inside the criterion's window; the window is complete only
+    when every segment of it (or the whole time) was flown to its end. A
+    gate or step-response criterion whose window was not reached has no value.
+    """
+    if c.metric == "completed":
+        return (1.0 if view.done else 0.0), "", True
+    samples = _samples(view.t, view.signals, c, view.done, view.at_gate, view.extra)
+    if c.signal not in samples.signals and c.metric not in ("gate_abs", "margin"):
+        return None, f"signal {c.signal} not recorded", True
+    if view.done:
+        return METRICS[c.metric](samples, c.signal), "", True
+    ended = f"the flight ended at t = {view.end_t:.1f} s: {view.reason}"
+    if c.metric == "gate_abs" or c.metric in STEP_METRICS or samples.t.size == 0:
+        return None, f"not reached ({ended})", False
+    value = METRICS[c.metric](samples, c.signal)
+    if view.kind == "path":
+        missing = [s for s in c.segments if SEGMENTS.index(s) not in view.completed]
+        if c.window == "after-failure" or not missing:
+            return value, f"window not flown to its end ({ended})", False
+        return value, f"value over what was flown; not reached: {', '.join(missing)} ({ended})", False
+    return value, f"window not flown to its end ({ended})", False
+
+
+def _samples(t, sig, criterion: Criterion, completed: bool, at_gate, extra) -> Samples:
+    mask = np.ones(t.size, dtype=bool)
+    if criterion.segments != SEGMENTS:
+        mask &= np.isin(sig["segment"], [SEGMENTS.index(s) for s in criterion.segments])
+    if criterion.window == "before-failure":
+        mask &= ~sig["failed"]
+    elif criterion.window == "after-failure":
+        mask &= sig["failed"]
+    return Samples(t=t[mask], signals={k: v[mask] for k, v in sig.items() if np.ndim(v) == 1},
+                   completed=completed, at_gate=at_gate, extra=extra)
+
+
+def _stable(view: AircraftView) -> bool:
     """Completed, and no oscillation growing over the last minute: the peak
     of the normalised deviations (e_lat and e_vert over 5 m, phi over 2 deg,
     dVA over 1 m/s) in the last 30 s must not exceed 1.2 times that of the
     30 s before (a response to the 5 m start offset decays)."""
-    if rec.end_reason[i] != "time limit":
+    if view.reason != "time limit":
         return False
-    t, sig = aircraft_signals(rec, i)
+    t, sig = view.t, view.signals
     x = np.stack((sig["e_lat"] / 5.0, sig["e_vert"] / 5.0, sig["phi"] / (2 * P.DEG), sig["dVA"] / 1.0))
     amp = np.abs(x).max(axis=0)
     w1 = (t >= 60.0) & (t < 90.0)
@@ -356,9 +439,32 @@ def _stable(rec: FlightRecord, i: int) -> bool:
     return not (p2 > 1.2 * p1 and p2 > 0.01)
 
 
-def margins(rec: FlightRecord, specs) -> dict:
-    """Delay margin and per-group gain ranges from the margins flight."""
-    stable = {(s.extra["grid"], s.extra["value"]): _stable(rec, i) for i, s in enumerate(specs)}
+REGULATION_TIME = 60.0
+"""The unperturbed margin aircraft must have both offsets below REGULATION_BAND by then. [s]"""
+REGULATION_BAND = 1.0
+"""[m]"""
+
+
+def regulation(view: AircraftView) -> tuple[bool, str]:
+    """Whether the unperturbed margin aircraft regulates: from REGULATION_TIME
+    to the end, |e_lat| and |e_vert| stay below REGULATION_BAND (the 5 m
+    start offsets brought in and kept in)."""
+    late = view.t >= REGULATION_TIME
+    if view.reason != "time limit" or not late.any():
+        return False, f"the unperturbed margin aircraft did not complete its flight ({view.reason})"
+    e_lat = float(np.abs(view.signals["e_lat"][late]).max())
+    e_vert = float(np.abs(view.signals["e_vert"][late]).max())
+    ok = e_lat < REGULATION_BAND and e_vert < REGULATION_BAND
+    return ok, ("" if ok else
+                f"the controller does not regulate the 5 m start offsets (after {REGULATION_TIME:g} s |e_lat| "
+                f"reaches {e_lat:.2f} m and |e_vert| {e_vert:.2f} m, limit {REGULATION_BAND:g} m): a margin means "
+                "something only for a loop that regulates")
+
+
+def margins(views: dict, specs) -> dict:
+    """Delay margin and per-group gain ranges from the margins flight
+    (``views``: aircraft index -> :class:`AircraftView`)."""
+    stable = {(s.extra["grid"], s.extra["value"]): _stable(views[i]) for i, s in enumerate(specs)}
     out = {}
     delays = sorted(v for g, v in stable if g == "delay")
     dm = None
@@ -383,101 +489,176 @@ def margins(rec: FlightRecord, specs) -> dict:
             hi = k
         out[f"gain_low_{group}"], out[f"gain_high_{group}"] = lo, hi
     out["stable"] = {f"{g} {v:g}": bool(b) for (g, v), b in stable.items()}
+    unperturbed = next(i for i, s in enumerate(specs) if s.extra["grid"] == "delay" and s.extra["value"] == 0.0)
+    out["regulates"], out["regulation_note"] = regulation(views[unperturbed])
     return out
 
 
-def score(flights, crit: CriteriaSet, wanted, path) -> list[dict]:
-    """One record per criterion and scenario flown."""
-    records = []
-    per_aircraft: dict[str, list] = {}
+def clopper_pearson_lower(passed: int, n: int, confidence: float) -> float:
+    """One-sided lower confidence bound on a fraction (Clopper-Pearson, exact),
+    from scipy.stats.binomtest."""
+    from scipy.stats import binomtest
+
+    if n == 0:
+        return 0.0
+    return float(binomtest(passed, n, alternative="greater").proportion_ci(confidence_level=confidence,
+                                                                          method="exact").low)
+
+
+def _worst_side(c: Criterion, values: np.ndarray, q: float) -> float:
+    """The q-th percentile on the criterion's worst side (for a lower bound,
+    the value that q % of the aircraft are above)."""
+    return float(np.percentile(values, q if c.bound == "upper" else 100.0 - q))
+
+
+def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[dict], dict]:
+    """The Monte-Carlo aircraft scored as a population.
+
+    Returns the records of the population criteria (mc.safety, mc.tracking)
+    and the ``monte_carlo`` section of results.json: per aircraft its draws,
+    values and verdicts; per criterion the fraction passed and its bound,
+    the 50th, 95th and 99th percentiles and the worst value (on the
+    criterion's worst side), with the worst aircraft and its draws.
+    """
+    pops = [c for c in crit.criteria if c.metric == POPULATION]
+    member_ids = list(dict.fromkeys(m.id for c in pops for m in crit.members(c)))
+    members = {c.id: c for c in crit.criteria if c.id in member_ids}
+    aircraft = []
+    for view, spec in entries:
+        values, notes, passed = {}, {}, {}
+        for cid, c in members.items():
+            if view is None:
+                v, note, complete = None, "not flown", False
+            else:
+                v, note, complete = criterion_value(c, view)
+            v = c.to_unit(v)
+            values[cid] = v
+            passed[cid] = bool(c.passed(v) and complete)
+            if note:
+                notes[cid] = note
+        verdict = {p.id: all(passed[m.id] for m in crit.members(p)) for p in pops}
+        aircraft.append({"index": spec.extra["mc_index"], "label": spec.label, "draws": spec.extra["draws"],
+                         "end_reason": None if view is None else view.reason, "values": values,
+                         "passed": passed, "verdict": verdict, "notes": notes})
+    n = len(aircraft)
+    per_criterion = {}
+    for cid, c in members.items():
+        vals = [(a["values"][cid], a) for a in aircraft if a["values"][cid] is not None]
+        k = sum(a["passed"][cid] for a in aircraft)
+        entry = {"unit": c.unit, "bound": c.bound, "limit": c.limit, "N": n, "passed": k,
+                 "fraction": k / n if n else None, "no_value": n - len(vals)}
+        if vals:
+            arr = np.array([v for v, _ in vals])
+            pick = max if c.bound == "upper" else min
+            worst_v, worst_a = pick(vals, key=lambda p: p[0])
+            entry.update(p50=_worst_side(c, arr, 50), p95=_worst_side(c, arr, 95), p99=_worst_side(c, arr, 99),
+                         worst=worst_v, worst_aircraft={"index": worst_a["index"], "label": worst_a["label"],
+                                                        "draws": worst_a["draws"]})
+        per_criterion[cid] = entry
+    records, pop_section = [], {}
+    for p in pops:
+        k = sum(a["verdict"][p.id] for a in aircraft)
+        bound = clopper_pearson_lower(k, n, p.confidence)
+        failed = [a for a in aircraft if not a["verdict"][p.id]]
+        first = failed[0] if failed else None
+        why = ""
+        if first is not None:
+            bad = [m.id for m in crit.members(p) if not first["passed"][m.id]]
+            why = f"; first failing aircraft {first['label']} ({', '.join(bad)})"
+        note = (f"N = {n}, {len(failed)} failed, fraction {k / n if n else 0:.4f}, one-sided "
+                f"{p.confidence:.0%} Clopper-Pearson lower bound {bound:.5f}{why}")
+        pop_section[p.id] = {"N": n, "passed": k, "failures": len(failed), "fraction": k / n if n else None,
+                             "lower_bound": bound, "confidence": p.confidence, "limit": p.limit,
+                             "members": [m.id for m in crit.members(p)],
+                             "failed_aircraft": [a["index"] for a in failed]}
+        records.append({
+            "criterion": p.id, "scenario": "monte-carlo", "value": bound, "limit": p.limit,
+            "margin": p.margin(bound), "passed": p.passed(bound), "unit": p.unit, "bound": p.bound,
+            "worst_aircraft": None if first is None else first["label"], "aircraft": n, "note": note,
+            "per_aircraft": None, "graded": p.graded, "N": n, "failures": len(failed),
+            "fraction": k / n if n else None,
+        })
+    return records, {"N": n, "populations": pop_section, "criteria": per_criterion, "aircraft": aircraft}
+
+
+def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | None]:
+    """The records, one per criterion and scenario flown (the Monte-Carlo
+    aircraft as a population), and the ``monte_carlo`` section."""
+    views: dict[str, list] = {}
     margin_values = None
     for f in flights:
         if f.record is None:
             for s in f.specs:
-                per_aircraft.setdefault(s.scenario, []).append(None)
+                views.setdefault(s.scenario, []).append((None, s))
             continue
+        own = {i: aircraft_view(f, i, s) for i, s in enumerate(f.specs)}
         if f.name == "margins":
-            margin_values = margins(f.record, f.specs)
+            margin_values = margins(own, f.specs)
         for i, s in enumerate(f.specs):
-            per_aircraft.setdefault(s.scenario, []).append((f, i, s))
+            views.setdefault(s.scenario, []).append((own[i], s))
+    records = []
     for c in crit.criteria:
         for scen in c.scenarios:
-            if scen not in wanted:
+            if scen not in wanted or scen == "monte-carlo" or c.metric == POPULATION:
                 continue
-            values, worst_label, note = [], None, ""
-            note = ""
             if scen == "margins":
-                v = None if margin_values is None else margin_values.get(c.signal)
-                values = [(v, "margins flight")]
-                edges = (S.DELAY_GRID[-1], S.GAIN_GRID[0], S.GAIN_GRID[-1])
-                if v is not None and any(abs(v - e) < 1e-12 for e in edges):
-                    note = "at the edge of the searched grid: the true margin is at least this"
-            else:
-                for entry in per_aircraft.get(scen, []):
-                    if entry is None:
-                        values.append((None, "not flown"))
-                        continue
-                    f, i, spec = entry
-                    values.append((_value(c, f, i, spec, path), spec.label))
-            value, worst_label = _worst(c, values)
-            if value is None and scen != "margins":
-                note = (f"no value for {worst_label}: the flight ended (or the event never came) before this "
-                        "criterion could be computed")
-            v_unit = c.to_unit(value)
-            records.append({
-                "criterion": c.id, "scenario": scen, "value": v_unit, "limit": c.limit,
-                "margin": c.margin(v_unit), "passed": c.passed(v_unit), "unit": c.unit, "bound": c.bound,
-                "worst_aircraft": worst_label, "aircraft": len(values), "note": note,
-                "per_aircraft": [c.to_unit(v) for v, _ in values] if len(values) > 1 else None,
-            })
-    return records
+                records.append(_margin_record(c, margin_values))
+                continue
+            values = []
+            for view, spec in views.get(scen, []):
+                if view is None:
+                    values.append((None, spec.label, "not flown: the controller could not be started", False))
+                else:
+                    values.append((*_labelled(criterion_value(c, view), spec.label),))
+            records.append(_record(c, scen, values))
+    mc = None
+    if "monte-carlo" in wanted:
+        mc_records, mc = population(crit, views.get("monte-carlo", []))
+        records += mc_records
+    return records, mc
 
 
-def _worst(c: Criterion, values):
-    if not values or any(v is None for v, _ in values):
-        bad = next((lbl for v, lbl in values if v is None), None)
-        return None, bad
+def _labelled(result, label):
+    v, note, complete = result
+    return v, label, note, complete
+
+
+def _record(c: Criterion, scen: str, values) -> dict:
+    """A scenario's record: the worst aircraft's value; passed only when every
+    aircraft has a value within the limit over its complete window."""
+    numeric = [(c.to_unit(v), lbl) for v, lbl, _, _ in values if v is not None]
     pick = max if c.bound == "upper" else min
-    v, lbl = pick(values, key=lambda p: p[0])
-    return v, lbl
+    value, worst = pick(numeric, key=lambda p: p[0]) if numeric else (None, None)
+    lacking = [(lbl, note) for v, lbl, note, complete in values if v is None or not complete]
+    note = ""
+    if lacking:
+        lbl, why = lacking[0]
+        worst = worst if value is not None and not any(v is None for v, *_ in values) else lbl
+        note = f"{lbl}: {why}" + (f" (and {len(lacking) - 1} more aircraft)" if len(lacking) > 1 else "")
+    passed = c.passed(value) and not lacking
+    return {
+        "criterion": c.id, "scenario": scen, "value": value, "limit": c.limit,
+        "margin": c.margin(value), "passed": passed, "unit": c.unit, "bound": c.bound,
+        "worst_aircraft": worst, "aircraft": len(values), "note": note,
+        "per_aircraft": [c.to_unit(v) for v, *_ in values] if len(values) > 1 else None, "graded": c.graded,
+    }
 
 
-def _value(c: Criterion, f: Flight, i: int, spec, path):
-    rec = f.record
-    t, sig = aircraft_signals(rec, i)
-    reason = rec.end_reason[i]
-    if f.name == "path":
-        done = reason == "finished"
-    else:
-        done = reason == "time limit"
-    at_gate = None
-    if f.name == "path" and reason == "finished":
-        at_gate = {k: v[-1] for k, v in sig.items() if np.ndim(v) == 1}
-    extra = {}
-    if f.name == "manoeuvres":
-        step = spec.extra["step"]
-        extra = {"step_time": S.MANOEUVRE_STEP_TIME}
-        h0 = -rec.trim.state[11, i]
-        y = rec.outputs[: rec.end_index[i] + 1, :, i]
-        if "dh" in step:
-            sig["altitude_response"], extra["target"] = -y[:, Y["z"]] - h0, step["dh"]
-        elif "dVA" in step:
-            sig["airspeed_response"], extra["target"] = y[:, Y["VA"]] - S.VA_REF, step["dVA"]
-        else:
-            after = t >= S.MANOEUVRE_STEP_TIME
-            sig["lateral_response"], extra["target"] = sig["e_lat"] + np.where(after, step["dlateral"], 0.0), \
-                step["dlateral"]
-        for key in ("altitude_response", "airspeed_response", "lateral_response"):
-            sig.setdefault(key, np.full(t.size, np.nan))
-    samples = _samples(t, sig, c, done, at_gate, extra)
-    if c.signal not in samples.signals and c.metric not in ("completed", "gate_abs", "margin"):
-        return None
-    if not done and c.metric != "completed":
-        if c.metric in ("gate_abs", "rise_time", "settling_time", "overshoot"):
-            return None
-        # A path flight that ended early cannot be scored on segments it never reached.
-        if f.name == "path":
-            reached = int(sig["segment"].max()) if sig["segment"].size else -1
-            if max(SEGMENTS.index(s) for s in c.segments) > reached:
-                return None
-    return METRICS[c.metric](samples, c.signal)
+def _margin_record(c: Criterion, margin_values: dict | None) -> dict:
+    v = None if margin_values is None else margin_values.get(c.signal)
+    value = c.to_unit(v)
+    note, passed, margin = "", c.passed(value), c.margin(value)
+    edges = (S.DELAY_GRID[-1], S.GAIN_GRID[0], S.GAIN_GRID[-1])
+    if margin_values is None:
+        note, passed = "the margins flight did not fly", False
+    elif not margin_values["regulates"]:
+        note, passed, margin = margin_values["regulation_note"], False, None
+    elif v is None:
+        note = "the unperturbed loop (k = 1, no extra delay) is not stable"
+    elif any(abs(v - e) < 1e-12 for e in edges):
+        note = "at the edge of the searched grid: the true margin is at least this"
+    return {
+        "criterion": c.id, "scenario": "margins", "value": value, "limit": c.limit, "margin": margin,
+        "passed": passed, "unit": c.unit, "bound": c.bound, "worst_aircraft": "margins flight", "aircraft": 1,
+        "note": note, "per_aircraft": None, "graded": c.graded,
+    }

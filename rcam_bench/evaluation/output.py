@@ -1,11 +1,12 @@
 """Writing an evaluation's results: results.json, junit.xml and the summary table.
 
-results.json (schema "rcam-bench-results/1"):
+results.json (schema "rcam-bench-results/2", for evaluation rcam-bench-v2):
 
 - ``schema``, ``evaluation_version``, ``package_version``, ``created_utc``,
   ``command_line``;
 - ``controller``: spec, name, version, source, sha256, qualname, params,
-  sample_time, doc;
+  sample_time, doc, and ``claimed``: the fields the plugin stated about
+  itself (under --isolate the source and sha256 are the scorer's own);
 - ``criteria``: source, sha256, count and the definitions as loaded;
 - ``scenarios``: the scenarios flown; ``seeds``: turbulence and Monte-Carlo
   seeds;
@@ -14,12 +15,21 @@ results.json (schema "rcam-bench-results/1"):
 - ``records``: one per criterion and scenario: ``criterion``, ``scenario``,
   ``value`` and ``limit`` (in ``unit``), ``margin`` ((limit - value)/limit,
   or (value - limit)/limit for a ``bound`` of "lower"; negative fails),
-  ``passed``, ``worst_aircraft``, ``aircraft`` (how many), ``note`` and
-  ``per_aircraft`` values when the scenario has several;
+  ``passed``, ``worst_aircraft``, ``aircraft`` (how many), ``note``,
+  ``per_aircraft`` values when the scenario has several, and ``graded``
+  (false for pass/fail-only criteria); the population records (mc.safety,
+  mc.tracking) add ``N``, ``failures`` and ``fraction``;
+- ``monte_carlo`` (null without the scenario): per aircraft its index,
+  draws, values, per-criterion pass and verdicts; per population its N,
+  failures, fraction and Clopper-Pearson lower bound; per member criterion
+  the fraction passed and the 50th, 95th and 99th percentiles and the worst
+  value on the criterion's worst side, with the worst aircraft and its draws;
+- ``isolation``: in process, or the sandbox's protections (docs/ci-gating.md);
 - ``errors``: what stopped a flight (phase, time, message, traceback);
 - ``summary``: ``passed`` (every record passed and the run completed),
   ``complete``, criteria and records passed out of total, the smallest
-  margin and where, and the worst scenario of every criterion.
+  margin among the graded records and where, and the worst scenario of
+  every criterion.
 
 histories.npz beside it holds key channels of every aircraft at 2 Hz
 (keys "<scenario>/<index>/<channel>"), which ``rcam-bench compare`` overlays.
@@ -221,6 +231,7 @@ def failed_start_data(message: str, command_line: str, controller_spec: str, pha
         "records": [], "errors": [{"phase": phase, "message": message}],
         "summary": {"passed": False, "complete": False, "criteria_passed": 0, "criteria_total": 0,
                     "records_passed": 0, "records_total": 0, "smallest_margin": None, "worst_by_criterion": {}},
+        "monte_carlo": None, "isolation": {"mode": "not started"},
     }
 
 

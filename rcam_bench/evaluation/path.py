@@ -16,10 +16,12 @@ references of evaluation.md section 4.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from rcam_bench.controller import REFERENCES
+from rcam_bench.flightplan import BatchPlan, FlightPlan, chain
 from rcam_bench.model.parameters import DEG, G
 from rcam_bench.model.signals import Y
 
@@ -85,55 +87,39 @@ class ApproachPath:
         return float(s[2] + self.l2 + d1 + g1)
 
     # --- the path as functions of progress --------------------------------
+    @cached_property
+    def plan(self) -> FlightPlan:
+        """The path as a flight plan (what a controller is given at reset); its
+        ``s`` is this path's progress, and it is the one source of the path's
+        geometry."""
+        return chain([
+            {"id": "L1", "kind": "straight", "length": self.l1},
+            {"id": "T1", "kind": "turn", "radius": self.turn_radius, "turn": -1, "angle": np.pi / 2},
+            {"id": "L2", "kind": "straight", "length": self.l2},
+            {"id": "D1", "kind": "pitch-over", "radius": self.pitch_radius, "gamma": 0.0, "gamma_end": self.glide},
+            {"id": "G1", "kind": "straight", "gamma": self.glide,
+             "length": (self.h0 - self.pitch_radius * (1 - np.cos(self.glide)) - self.gate_h) / np.tan(-self.glide)},
+        ], start=(0.0, 0.0, self.h0), course=np.pi / 2, VA_ref=80.0)
+
     def segment(self, progress) -> np.ndarray:
         """Segment index (0 = L1 ... 4 = G1) at each progress."""
-        return np.clip(np.searchsorted(self.starts[1:5], np.asarray(progress, float), side="right"), 0, 4)
+        return self.plan.segment_index(progress)
 
     def ground(self, progress):
         """(x, y, course) of the ground track at each progress."""
-        s = np.asarray(progress, dtype=float)
-        st = self.starts
-        x = np.empty_like(s)
-        y = np.empty_like(s)
-        chi = np.empty_like(s)
-        seg_l1 = s < st[1]
-        seg_t1 = (s >= st[1]) & (s < st[2])
-        north = s >= st[2]
-        x[seg_l1], y[seg_l1], chi[seg_l1] = 0.0, s[seg_l1], np.pi / 2
-        ang = (s[seg_t1] - st[1]) / self.turn_radius  # turned so far
-        c = self.turn_centre
-        x[seg_t1] = c[0] - self.turn_radius * np.cos(ang)
-        y[seg_t1] = c[1] + self.turn_radius * np.sin(ang)
-        chi[seg_t1] = np.pi / 2 - ang
-        f = self.final_start
-        x[north], y[north], chi[north] = f[0] + (s[north] - st[2]), f[1], 0.0
-        return x, y, chi
+        at = self.plan.at(progress)
+        return at["x"], at["y"], at["course"]
 
     def altitude(self, progress):
         """(h, gamma) of the path at each progress."""
-        s = np.asarray(progress, dtype=float)
-        st = self.starts
-        h = np.full_like(s, self.h0)
-        gamma = np.zeros_like(s)
-        d1 = (s >= st[3]) & (s < st[4])
-        u = s[d1] - st[3]
-        R = self.pitch_radius
-        h[d1] = self.h0 - (R - np.sqrt(R * R - u * u))
-        gamma[d1] = -np.arcsin(u / R)
-        g1 = s >= st[4]
-        h_g1 = self.h0 - R * (1 - np.cos(self.glide))
-        h[g1] = h_g1 + np.tan(self.glide) * (s[g1] - st[4])
-        gamma[g1] = self.glide
-        return h, gamma
+        at = self.plan.at(progress)
+        return at["h"], at["gamma"]
 
     def curvature(self, progress):
         """(horizontal, vertical) curvature: d(course)/d(progress) and
         d(gamma)/d(arc length). [1/m]"""
-        s = np.asarray(progress, dtype=float)
-        st = self.starts
-        kh = np.where((s >= st[1]) & (s < st[2]), -1.0 / self.turn_radius, 0.0)
-        kv = np.where((s >= st[3]) & (s < st[4]), -1.0 / self.pitch_radius, 0.0)
-        return kh, kv
+        at = self.plan.at(progress)
+        return at["curvature_h"], at["curvature_v"]
 
     def position(self, progress) -> np.ndarray:
         """Path points (x, y, h) at each progress, shape (3, ...)."""
@@ -179,7 +165,6 @@ class PathReferences:
     VA_ref: airspeed reference. [m/s]
     start_progress: progress of each aircraft at the start, (n,). [m]
     failure_progress: (2, n) progress at which engines 1 and 2 fail (inf never).
-    time_limit: per aircraft; the run ends there (recorded as "time limit").
     divergence: |e_lat| or |e_vert| beyond which an aircraft has diverged. [m]
 
     ``status`` ends an aircraft when its progress reaches the gate.
@@ -207,9 +192,9 @@ class PathReferences:
         s = self.path.project(np.where(finite, x, 0.0), np.where(finite, y, 0.0), self.progress)
         self.progress = np.where(finite, s, self.progress)
         s = self.progress
-        px, py, chi = self.path.ground(s)
-        h_ref, gamma = self.path.altitude(s)
-        kh, kv = self.path.curvature(s)
+        at = self.path.plan.at(s)
+        px, py, chi, h_ref, gamma = at["x"], at["y"], at["course"], at["h"], at["gamma"]
+        kh, kv = at["curvature_h"], at["curvature_v"]
         v_ground = np.hypot(outputs[Y["uV"]], outputs[Y["vV"]])
         refs = np.empty((len(REFERENCES), x.size))
         refs[_R["VA_ref"]] = self.VA_ref
@@ -221,7 +206,12 @@ class PathReferences:
         refs[_R["chi_dot_ref"]] = kh * v_ground
         refs[_R["gamma_dot_ref"]] = kv * v_ground / np.cos(gamma)
         refs[_R["segment"]] = self.path.segment(s)
+        refs[_R["s"]] = s
         return refs
+
+    def flight_plan(self, n: int) -> BatchPlan:
+        """Every aircraft's flight plan: the approach path."""
+        return BatchPlan([self.path.plan] * n)
 
     def status(self, t, outputs, refs):
         finished = self.progress >= self.path.gate

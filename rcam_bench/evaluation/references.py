@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from rcam_bench.controller import REFERENCES
+from rcam_bench.flightplan import BatchPlan, FlightPlan, Segment, Step
 from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import TrimResult
 
@@ -75,4 +76,24 @@ class StraightLine:
         refs[_R["e_vert"]] = h - h_ref
         refs[_R["chi_ref"]] = self.course
         refs[_R["gamma_ref"]] = self.gamma
+        refs[_R["s"]] = along
         return refs
+
+    LENGTH = 50000.0
+    """Length of the straight line in the flight plan (the line goes on beyond). [m]"""
+
+    def flight_plan(self, n: int) -> BatchPlan:
+        """Each aircraft's plan: its straight line (segment "L1") and its step."""
+        plans, cache = [], {}
+        for i in range(n):
+            step = None
+            if np.isfinite(self.step_time):
+                step = Step(self.step_time, *(float(v[i]) for v in self.steps))
+            key = (tuple(self.origin[:, i]), self.course[i], self.gamma[i], self.va[i], step)
+            if key not in cache:
+                seg = Segment("L1", "straight", tuple(float(v) for v in self.origin[:, i]), float(self.course[i]),
+                              self.LENGTH, gamma_start=float(self.gamma[i]), gamma_end=float(self.gamma[i]),
+                              s_start=0.0, s_end=self.LENGTH)
+                cache[key] = FlightPlan((seg,), float(self.va[i]), step)
+            plans.append(cache[key])
+        return BatchPlan(plans)

@@ -77,7 +77,8 @@ def check_scenarios(names) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def path_batch(scenarios, path: ApproachPath, monte_carlo: int = 0, seed: int = 0) -> list[AircraftSpec]:
+def path_batch(scenarios, path: ApproachPath, monte_carlo: int = 0, seed: int = 0,
+               monte_carlo_aircraft: int | None = None) -> list[AircraftSpec]:
     """The aircraft of the path scenarios requested (monte-carlo needs N > 0)."""
     specs: list[AircraftSpec] = []
     fail_at = path.starts[2] + FAILURE_INTO_L2
@@ -102,32 +103,80 @@ def path_batch(scenarios, path: ApproachPath, monte_carlo: int = 0, seed: int = 
                                 name, f"{mass / 1000:.0f} t, xcg {xcg} c, zcg {zcg} c, delay {delay} s",
                                 mass=mass, xcg=xcg, zcg=zcg, delay=delay, wind=CROSSWIND))
         elif name == "monte-carlo":
-            specs += monte_carlo_batch(monte_carlo, seed)
+            specs += monte_carlo_batch(monte_carlo, seed, only=monte_carlo_aircraft)
     return specs
 
 
-def monte_carlo_batch(n: int, seed: int) -> list[AircraftSpec]:
-    """N aircraft: uniform mass, xcg, zcg, delay; wind 10-20 m/s from a uniform
-    direction among those leaving at most 5 m/s of tailwind on G1 (course 000)."""
+MONTE_CARLO_N = 300
+"""Monte-Carlo aircraft in the default evaluation (evaluation.md section 2)."""
+MC_TAILWIND_MAX = 5.0
+"""Most tailwind a Monte-Carlo wind may give on any course the path flies. [m/s]"""
+MC_COURSES = (0.0, np.pi / 2)
+"""The courses the path flies lie between these (000 to 090, the turn included). [rad]"""
+MC_WIND_SPEED = (10.0, 20.0)
+MC_MASS = (100000.0, 150000.0)
+MC_XCG = (0.15, 0.31)
+MC_ZCG = (0.0, 0.21)
+MC_DELAY = (0.0, 0.1)
+
+
+def allowed_wind_directions(speed: float) -> tuple[float, float]:
+    """(lowest, highest) direction a wind of ``speed`` may blow from so that
+    its tailwind on every course from 000 to 090 is at most 5 m/s. [rad]
+
+    The tailwind of a wind from direction d on course c is -W cos(d - c);
+    it stays at most T on every c in [c0, c1] when cos(d - c) >= -T/W there,
+    i.e. d in [c1 - a, c0 + a] with a = acos(-T/W).
+    """
+    if speed <= MC_TAILWIND_MAX:
+        return -np.pi, np.pi
+    a = float(np.arccos(-MC_TAILWIND_MAX / speed))
+    return MC_COURSES[1] - a, MC_COURSES[0] + a
+
+
+def monte_carlo_draws(seed: int, index: int) -> dict:
+    """The draws of Monte-Carlo aircraft ``index`` of the campaign ``seed``.
+
+    Each aircraft has its own generator, ``SeedSequence(seed).spawn(N)[index]``
+    (built directly from its spawn key, so it does not depend on N), drawn
+    in a fixed order: mass, xcg, zcg, delay, wind speed, wind direction,
+    turbulence seed. Its draws are thus the same whatever the size of the
+    campaign or the batch it flies in.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
+    mass = float(rng.uniform(*MC_MASS))
+    xcg = float(rng.uniform(*MC_XCG))
+    zcg = float(rng.uniform(*MC_ZCG))
+    delay = round(float(rng.uniform(*MC_DELAY)), 2)  # the plant step: delays are multiples of 0.01 s
+    speed = float(rng.uniform(*MC_WIND_SPEED))
+    lo, hi = allowed_wind_directions(speed)
+    frm = float(rng.uniform(lo, hi))
+    tseed = int(rng.integers(0, 2**62))
+    return {"mass": mass, "xcg": xcg, "zcg": zcg, "delay": delay, "wind_speed": speed,
+            "wind_from_deg": float(np.degrees(frm)) % 360.0, "turbulence_seed": tseed,
+            "wind_e": (-speed * np.cos(frm), -speed * np.sin(frm), 0.0)}
+
+
+def monte_carlo_batch(n: int, seed: int, only: int | None = None) -> list[AircraftSpec]:
+    """The N aircraft of a campaign (or only aircraft ``only`` of it): uniform
+    mass, xcg, zcg and delay in table 2.1's ranges, a steady wind of 10-20 m/s
+    from a uniform direction among those that leave at most 5 m/s of
+    tailwind on every course the path flies, Dryden turbulence with the
+    aircraft's own seed."""
     if n <= 0:
         raise ScenarioError("the monte-carlo scenario needs --monte-carlo N with N > 0")
-    rng = np.random.default_rng(seed)
+    if only is not None and not 0 <= only < n:
+        raise ScenarioError(f"--monte-carlo-aircraft {only}: the campaign has aircraft 0 to {n - 1}; "
+                            "give an index in that range")
     specs = []
-    for i in range(n):
-        mass = rng.uniform(100000.0, 150000.0)
-        xcg, zcg = rng.uniform(0.15, 0.31), rng.uniform(0.0, 0.21)
-        delay = round(float(rng.uniform(0.0, 0.1)), 2)
-        speed = rng.uniform(10.0, 20.0)
-        while True:
-            frm = rng.uniform(0.0, 2 * np.pi)  # direction the wind blows from
-            tail = -speed * np.cos(frm)        # wind component along course 000
-            if tail <= 5.0:
-                break
-        wind = (-speed * np.cos(frm), -speed * np.sin(frm), 0.0)
-        tseed = int(seed * 100003 + i + 1)
-        specs.append(AircraftSpec("monte-carlo", f"MC {i}: {mass / 1000:.1f} t, {speed:.1f} m/s from "
-                                  f"{np.degrees(frm):.0f} deg", mass=mass, xcg=xcg, zcg=zcg, delay=delay,
-                                  wind=wind, turbulence_seed=tseed))
+    for i in range(n) if only is None else (only,):
+        d = monte_carlo_draws(seed, i)
+        specs.append(AircraftSpec(
+            "monte-carlo", f"MC {i}: {d['mass'] / 1000:.1f} t, xcg {d['xcg']:.3f}, zcg {d['zcg']:.3f}, "
+            f"delay {d['delay']:.2f} s, {d['wind_speed']:.1f} m/s from {d['wind_from_deg']:03.0f}",
+            mass=d["mass"], xcg=d["xcg"], zcg=d["zcg"], delay=d["delay"], wind=d["wind_e"],
+            turbulence_seed=d["turbulence_seed"],
+            extra={"mc_index": i, "draws": {k: v for k, v in d.items() if k != "wind_e"}}))
     return specs
 
 

@@ -315,7 +315,9 @@ def fly(
         active = active & ~mask
 
     refsrc.reset(trim)
-    info = ControllerInfo(n=n, sample_time=ts, trim_controls=trim_controls.copy(), evaluation_version=EVALUATION_VERSION)
+    plan = refsrc.flight_plan(n) if hasattr(refsrc, "flight_plan") else None
+    info = ControllerInfo(n=n, sample_time=ts, trim_controls=trim_controls.copy(), evaluation_version=EVALUATION_VERSION,
+                          flight_plan=plan)
     bar = _Progress(progress, steps * dt, label)
     try:
         runner.reset(n, info)

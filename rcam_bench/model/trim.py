@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
-import scipy.sparse
 
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import parameters as P
@@ -258,23 +257,40 @@ def trim(
 
 
 def _solve(z0, args):
-    """Least-squares solve of the batch, aircraft by aircraft blocks."""
+    """Least-squares solve of each aircraft on its own.
+
+    One solve per aircraft, never one of the whole batch: a batched solve
+    shares its trust region and its iterations across aircraft, so an
+    aircraft's trim would change in its last bits with the batch it is in,
+    and every flight after it with that. Aircraft by aircraft, a trim (and
+    so an evaluation) is bit-identical whatever the batch.
+    """
     n = z0.shape[1]
-    sparsity = scipy.sparse.block_diag([np.ones((_NZ, _NZ))] * n) if n > 1 else None
+    if n > 1:
+        return np.column_stack([_solve(z0[:, i:i + 1], _take(args, i))[:, 0] for i in range(n)])
     sol = scipy.optimize.least_squares(
-        # Unknowns and residuals ordered aircraft by aircraft, so that the
-        # Jacobian is block diagonal.
-        lambda z: _residual(z.reshape(n, _NZ).T, *args).T.ravel(),
+        lambda z: _residual(z.reshape(1, _NZ).T, *args).T.ravel(),
         z0.T.ravel(),
-        jac_sparsity=sparsity,
         method="trf",
         xtol=1e-15,
         ftol=1e-15,
         gtol=1e-15,
         max_nfev=200,
-        tr_options={"atol": 1e-14, "btol": 1e-14} if n > 1 else {},
     )
-    return sol.x.reshape(n, _NZ).T
+    return sol.x.reshape(1, _NZ).T
+
+
+def _take(args, i: int):
+    """The solver arguments of aircraft i alone."""
+    out = []
+    for a in args:
+        if isinstance(a, P.Aircraft):
+            out.append(a.take([i]))
+        elif isinstance(a, np.ndarray):
+            out.append(a[..., i:i + 1])
+        else:
+            out.append(a)
+    return tuple(out)
 
 
 def _wrap(angle):

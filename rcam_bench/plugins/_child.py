@@ -49,6 +49,7 @@ def main(fd: int) -> None:
 
     from rcam_bench.controller import INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
     from rcam_bench.errors import ControllerError, InvalidControllerOutput, PluginLoadError
+    from rcam_bench.flightplan import BatchPlan
     from rcam_bench.plugins.loader import _plugin_traceback, load_controller
     from rcam_bench.plugins.runner import validate_increments
     from rcam_bench.plugins.sandbox import Limits, confine
@@ -116,9 +117,11 @@ def main(fd: int) -> None:
                 offset += 8 * k * n
             meas, refs, out, trim_controls = views
             try:
+                plan = None if msg.get("flight_plan") is None else BatchPlan.from_dict(msg["flight_plan"])
                 controller.reset(n, ControllerInfo(n=n, sample_time=msg["sample_time"],
                                                    trim_controls=trim_controls.copy(),
-                                                   evaluation_version=msg["evaluation_version"]))
+                                                   evaluation_version=msg["evaluation_version"],
+                                                   flight_plan=plan))
             except BaseException as exc:
                 _error(sock, "ControllerError", f"controller reset raised {type(exc).__name__}: {exc}{hint(exc)}",
                        _plugin_traceback(exc), "reset")

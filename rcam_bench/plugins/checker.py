@@ -17,6 +17,7 @@ from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, 
 from rcam_bench.errors import ControllerError, PluginLoadError, RcamBenchError
 from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import fly
+from rcam_bench.flightplan import BatchPlan
 from rcam_bench.model.signals import OUTPUTS
 from rcam_bench.model.trim import trim
 from rcam_bench.plugins.loader import load_controller
@@ -106,7 +107,9 @@ def check_controller(spec: str, params: dict | None = None, isolate: bool = Fals
     # 2. Independence of the aircraft in a batch: replay aircraft 0's inputs
     # alone, and beside a changed aircraft 1; aircraft 0's increments must
     # not move.
-    leak = _independence(spec, params, record, point, ts)
+    lines = StraightLine()
+    lines.reset(point)
+    leak = _independence(spec, params, record, point, ts, lines.flight_plan(point.n))
     if leak:
         report.problems.append(leak)
     return report
@@ -135,21 +138,22 @@ class _Timed:
         pass
 
 
-def _independence(spec, params, record, point, ts) -> str | None:
+def _independence(spec, params, record, point, ts, plan) -> str | None:
     every = max(int(round(ts / record.dt)), 1)
     idx = np.arange(0, min(len(record.t), record.end_index.min() + 1), every)
     if idx.size < 3:
         return None
     rows = [OUTPUTS.index(k) for k in MEASUREMENTS]
     meas = record.outputs[idx][:, rows]           # (k, 15, 3)
-    refs = record.references[idx]                 # (k, 9, 3)
+    refs = record.references[idx]                 # (k, 10, 3)
     rng = np.random.default_rng(0)
     outs = []
     for n, cols, perturb in ((1, [0], False), (2, [0, 1], True)):
         try:
             controller, _ = load_controller(spec, params)
             info = ControllerInfo(n=n, sample_time=ts, trim_controls=point.controls[:, cols],
-                                  evaluation_version=EVALUATION_VERSION)
+                                  evaluation_version=EVALUATION_VERSION,
+                                  flight_plan=BatchPlan([plan[c] for c in cols]))
             controller.reset(n, info)
             got = []
             for k in range(idx.size):

@@ -483,9 +483,10 @@ class IsolatedRunner(_Budget):
                 offset += 8 * k * n
             self._meas, self._refs, self._out, trim_view = views
             trim_view[:] = np.asarray(info.trim_controls, dtype=np.float64)
+            plan = None if info.flight_plan is None else info.flight_plan.to_dict()
             socket.send_fds(self._conn, [json.dumps({
                 "op": "reset", "n": n, "sample_time": float(info.sample_time),
-                "evaluation_version": info.evaluation_version}).encode()], [fd])
+                "evaluation_version": info.evaluation_version, "flight_plan": plan}).encode()], [fd])
         finally:
             os.close(fd)
         self._receive(self.call_limit("reset"), "reset", None)

@@ -27,7 +27,7 @@ def load_results(items) -> list[dict]:
             data = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
             raise RcamBenchError(f"{str(p)!r} is not valid JSON: {exc}") from None
-        if data.get("schema") != "rcam-bench-results/1":
+        if not str(data.get("schema", "")).startswith("rcam-bench-results/"):
             raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {data.get('schema')!r})")
         data["_source"] = str(p)
         hist = p.parent / "histories.npz"
@@ -36,6 +36,26 @@ def load_results(items) -> list[dict]:
     if not runs:
         raise RcamBenchError("nothing to compare")
     return runs
+
+
+def comparable(runs: list[dict]) -> str | None:
+    """Why these runs cannot be ranked against each other, or None: they must
+    share the evaluation version and the criteria file (by its sha256)."""
+    def criteria_of(r):
+        c = r.get("criteria") or {}
+        return c.get("sha256")
+
+    first = runs[0]
+    for r in runs[1:]:
+        if r.get("evaluation_version") != first.get("evaluation_version"):
+            return (f"cannot rank runs of different evaluation versions: {first['_source']} is "
+                    f"{first.get('evaluation_version')}, {r['_source']} is {r.get('evaluation_version')}")
+        a, b = criteria_of(first), criteria_of(r)
+        if a and b and a != b:
+            return (f"cannot rank runs of different criteria files: {first['_source']} used "
+                    f"{(first.get('criteria') or {}).get('source')} (sha256 {a[:12]}), {r['_source']} used "
+                    f"{(r.get('criteria') or {}).get('source')} (sha256 {b[:12]})")
+    return None
 
 
 def rank(runs: list[dict]) -> list[dict]:

@@ -202,10 +202,10 @@ def build_report(results, data: dict, with_analysis: bool = True) -> str:
 
 
 def _margin_rows(results):
-    from rcam_bench.evaluation.evaluate import margins
+    from rcam_bench.evaluation.evaluate import aircraft_view, margins
 
     flight = next(f for f in results.flights if f.name == "margins")
-    m = margins(flight.record, flight.specs)
+    m = margins({i: aircraft_view(flight, i, s) for i, s in enumerate(flight.specs)}, flight.specs)
     return [{"case": k, "stable": v} for k, v in m["stable"].items()]
 
 

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import jinja2
 
-from rcam_bench.analysis import Analysis
-from rcam_bench.analysis import plots
+from rcam_bench.analysis import Analysis, plots
 
 DEG = 180.0 / math.pi
 

@@ -91,19 +91,27 @@ def _channels(n, **values):
     return Channels(MEASUREMENTS, arr), Channels(REFERENCES, refs)
 
 
-def test_path_preview_sees_the_turn_ahead_on_l1_only():
-    preview = D.PathPreview()
-    preview.reset(3)
+def test_path_preview_sees_the_turn_ahead_from_the_flight_plan():
+    from rcam_bench.evaluation.path import ApproachPath
+    from rcam_bench.evaluation.references import StraightLine
+    from rcam_bench.flightplan import BatchPlan
+    from rcam_bench.model.trim import trim
+
+    line = StraightLine()
+    line.reset(trim(80.0, 0.0))
+    path = ApproachPath()
+    preview = D.PathPreview(BatchPlan([path.plan, path.plan, line.flight_plan(1)[0]]))
     # Aircraft 0: on L1 240 m before the turn; 1: 400 m before; 2: a straight
-    # manoeuvre path (course 000) at the same y.
+    # manoeuvre path at the same s.
     m, r = _channels(3, uV=np.array([0.0, 0.0, 80.0]), vV=np.array([80.0, 80.0, 0.0]),
-                     y=np.array([1760.0, 1600.0, 1760.0]), chi_ref=np.array([np.pi / 2, np.pi / 2, 0.0]),
+                     s=np.array([1760.0, 1600.0, 1760.0]), chi_ref=np.array([np.pi / 2, np.pi / 2, 0.0]),
                      segment=np.zeros(3), VA_ref=80.0)
-    chi_dot, gamma_dot = preview.ahead(m, r, 0.02, lead=3.0)
-    rate_one = -80.0 / preview.path.turn_radius
+    chi_dot, gamma_dot = preview.ahead(m, r, lead=3.0)
+    rate_one = -80.0 / path.turn_radius
     assert chi_dot[0] == pytest.approx(rate_one)
     assert chi_dot[1] == 0.0 and chi_dot[2] == 0.0
     assert np.all(gamma_dot == 0.0)
+    assert preview.turn_radius.tolist() == [path.turn_radius, path.turn_radius, np.inf]
 
 
 @pytest.mark.parametrize("name", ["classical", "lqi"])

@@ -7,7 +7,7 @@ import pytest
 from rcam_bench.evaluation.criteria import CriteriaError, load_criteria, parse_criteria
 
 GOOD = '''schema = "rcam-bench-criteria/1"
-evaluation = "rcam-bench-v1"
+evaluation = "rcam-bench-v2"
 
 [[criterion]]
 id = "a"
@@ -23,7 +23,7 @@ provenance = "test"
 
 def test_default_set_loads():
     crit = load_criteria()
-    assert len(crit.criteria) == 61
+    assert len(crit.criteria) == 63
     assert len(crit.sha256) == 64
     ids = [c.id for c in crit.criteria]
     assert len(ids) == len(set(ids))

@@ -26,7 +26,8 @@ def schema():
 @pytest.fixture(scope="module")
 def template_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("template")
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--out", str(out), "--quiet", "--no-report", "--no-rerun"])
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--out", str(out), "--quiet", "--no-report",
+                              "--no-rerun", "--monte-carlo", "8"])
     return res, out, json.loads((out / "results.json").read_text())
 
 
@@ -37,7 +38,7 @@ def test_template_runs_the_whole_evaluation_and_fails(template_run):
     assert data["summary"]["complete"] and not data["summary"]["passed"]
     assert set(data["scenarios"]) == {"nominal", "crosswind", "turbulence", "engine-failure", "windshear",
                                       "windshear-severe", "corners", "altitude-step", "airspeed-step",
-                                      "lateral-step", "margins"}
+                                      "lateral-step", "margins", "monte-carlo"}
     worst = data["summary"]["worst_by_criterion"]
     # It holds the wings level: it cannot turn, nor follow a step.
     assert not worst["track.e_lat.turn"]["passed"]
@@ -45,10 +46,11 @@ def test_template_runs_the_whole_evaluation_and_fails(template_run):
         assert not worst[cid]["passed"], cid
     assert not worst["safety.completes"]["passed"]
     path = next(f for f in data["flights"] if f["name"] == "path")
-    assert len(path["aircraft"]) == 6 + 16
+    assert len(path["aircraft"]) == 6 + 16 + 8
     assert all(a["end_reason"].startswith("diverged: |e_lat| > 500 m") for a in path["aircraft"])
     assert data["controller"]["name"] == "template-wings-level" and len(data["controller"]["sha256"]) == 64
-    assert data["criteria"]["count"] == 61 and len(data["criteria"]["sha256"]) == 64
+    assert data["criteria"]["count"] == 63 and len(data["criteria"]["sha256"]) == 64
+    assert data["evaluation_version"] == "rcam-bench-v2" and data["monte_carlo"]["N"] == 8
     assert data["seeds"]["turbulence"] == 1
     assert data["command_line"].startswith("rcam-bench evaluate controllers/template.py")
 
@@ -59,10 +61,13 @@ def test_records_one_per_criterion_and_scenario(template_run):
     assert len(keys) == len(data["records"])
     for r in data["records"]:
         assert set(r) >= {"criterion", "scenario", "value", "limit", "margin", "passed"}
-        if r["value"] is not None:
+        if r["value"] is not None and r["margin"] is not None:
             sign = 1 if r["bound"] == "upper" else -1
             assert r["margin"] == pytest.approx(sign * (r["limit"] - r["value"]) / abs(r["limit"]))
-            assert r["passed"] == (r["margin"] >= 0)
+            if r["margin"] < 0:
+                assert not r["passed"]
+            elif not r["passed"]:  # within its limit but scored on a window it did not finish
+                assert "not reached" in r["note"] or "not flown to its end" in r["note"], r
         else:
             assert not r["passed"] and r["note"]
     corners = next(r for r in data["records"] if r["criterion"] == "track.e_lat.turn" and r["scenario"] == "corners")
@@ -108,8 +113,14 @@ def test_bad_plugin_and_bad_criteria_exit_2_and_still_write_results(tmp_path):
     assert res.exit_code == 2 and "missing key(s)" in res.output
     res = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominall", "--out", str(out)])
     assert res.exit_code == 2 and "unknown scenario 'nominall'; did you mean 'nominal'?" in res.output
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "monte-carlo", "--out", str(out)])
-    assert res.exit_code == 2 and "needs --monte-carlo N" in res.output
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--monte-carlo", "-3", "--out", str(out)])
+    assert res.exit_code == 2 and "--monte-carlo -3: N must be 0" in res.output
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--monte-carlo", "8", "--scenario", "nominal",
+                              "--out", str(out)])
+    assert res.exit_code == 2 and "--monte-carlo 8 has no effect" in res.output
+    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--monte-carlo", "8",
+                              "--monte-carlo-aircraft", "8", "--out", str(out)])
+    assert res.exit_code == 2 and "the campaign's aircraft are 0 to 7" in res.output
 
 
 def test_library_api_with_a_user_criteria_file(tmp_path):
@@ -151,7 +162,8 @@ def test_cascade_flies_the_whole_evaluation(tmp_path):
     """The bundled cascade autopilot completes every scenario; the figures
     are those quoted in the README (it is a baseline, not a passing design)."""
     out = tmp_path / "cascade"
-    res = runner.invoke(app, ["evaluate", "controllers/cascade.py", "--out", str(out), "--quiet", "--no-report", "--no-rerun"])
+    res = runner.invoke(app, ["evaluate", "controllers/cascade.py", "--out", str(out), "--quiet", "--no-report",
+                              "--no-rerun", "--monte-carlo", "16"])
     data = json.loads((out / "results.json").read_text())
     jsonschema.validate(data, schema())
     assert res.exit_code == 1 and data["summary"]["complete"]

@@ -235,8 +235,8 @@ def test_reference_controllers_fly_bit_identically_isolated(name):
     from rcam_bench import evaluate
 
     spec = str(TEMPLATE.with_name(f"{name}.py"))
-    free = evaluate(spec, scenarios=["nominal", "altitude-step"])
-    boxed = evaluate(spec, scenarios=["nominal", "altitude-step"], isolate=True)
+    free = evaluate(spec, scenarios=["altitude-step", "lateral-step"])
+    boxed = evaluate(spec, scenarios=["altitude-step", "lateral-step"], isolate=True)
     assert boxed.isolation["mode"] == "isolated" and free.isolation["mode"] == "in-process"
     assert [r["value"] for r in boxed.records] == [r["value"] for r in free.records]
     assert boxed.passed and free.passed

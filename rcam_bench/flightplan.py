@@ -1,0 +1,245 @@
+"""The flight plan: the path a controller is asked to fly, as data (evaluation.md section 4).
+
+A flight-management system knows its flight plan; so does a controller
+here. At reset it is given one :class:`FlightPlan` per aircraft (the path
+scenarios share the approach's; each manoeuvre and margin aircraft has its
+straight line, and a manoeuvre its step) in ``info.flight_plan``, a
+:class:`BatchPlan`. Among its references it gets ``s``: the distance along
+the plan's ground track of the path point nearest it. The plan gives the
+path's references at any distance, so the path ahead is
+``info.flight_plan.at(r["s"] + distance)``.
+
+Geometry: positions in FE (x north, y east) and altitude h up, in m;
+courses from north, positive clockwise (090 = east); flight-path angles
+positive up; all angles in rad. ``s`` is measured along the ground track
+(the horizontal distance flown), from the plan's start.
+
+Segment kinds:
+
+- ``straight``: a straight ground track at constant flight-path angle
+  ``gamma_start`` (0: level; negative: a descent such as the glide path);
+- ``turn``: a circular arc of ``radius``, to the left (``turn = -1``,
+  course decreasing) or right (+1), level;
+- ``pitch-over``: a straight ground track along which the flight-path
+  angle changes from ``gamma_start`` to ``gamma_end`` on a vertical circle
+  of ``radius`` (arc length per radian of gamma).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+KINDS = ("straight", "turn", "pitch-over")
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment of a flight plan.
+
+    Attributes
+    ----------
+    id: its name ("L1", "T1", ...).
+    kind: "straight", "turn" or "pitch-over".
+    start: (x, y, h) where it starts. [m]
+    course: ground course at its start. [rad]
+    length: ground distance along it. [m]
+    radius: turn radius (turn) or vertical radius (pitch-over); 0 otherwise. [m]
+    turn: -1 left, +1 right (turn only), else 0.
+    gamma_start, gamma_end: flight-path angle at its start and end. [rad]
+    s_start, s_end: its start and end along the plan's ground track. [m]
+    """
+
+    id: str
+    kind: str
+    start: tuple[float, float, float]
+    course: float
+    length: float
+    radius: float = 0.0
+    turn: int = 0
+    gamma_start: float = 0.0
+    gamma_end: float = 0.0
+    s_start: float = 0.0
+    s_end: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self) | {"start": list(self.start)}
+
+
+@dataclass(frozen=True)
+class Step:
+    """A manoeuvre's reference step (evaluation.md section 3): at ``time``,
+    the airspeed reference moves by ``dVA`` [m/s], the altitude reference by
+    ``dh`` [m], the path by ``dlateral`` to the right [m]."""
+
+    time: float
+    dVA: float = 0.0
+    dh: float = 0.0
+    dlateral: float = 0.0
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """A path as segments, end to end, and optionally a manoeuvre's step.
+
+    ``at(s)`` evaluates it at distances ``s`` (any shape), extending the
+    first segment backward and the last one forward.
+    """
+
+    segments: tuple[Segment, ...]
+    VA_ref: float = 80.0
+    step: Step | None = None
+
+    @property
+    def length(self) -> float:
+        """Ground length of the whole plan. [m]"""
+        return self.segments[-1].s_end
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(seg.id for seg in self.segments)
+
+    def segment_index(self, s) -> np.ndarray:
+        """Index of the segment holding each s (clipped to the first and last)."""
+        ends = np.array([seg.s_start for seg in self.segments[1:]])
+        return np.searchsorted(ends, np.asarray(s, float), side="right")
+
+    def at(self, s) -> dict[str, np.ndarray]:
+        """The plan at distances ``s`` along its ground track.
+
+        Returns
+        -------
+        dict of arrays shaped like ``s``: ``x``, ``y``, ``h`` [m], ``course``,
+        ``gamma`` [rad], ``curvature_h`` (d course / d s, negative in a left
+        turn) and ``curvature_v`` (d gamma / d arc length, negative pitching
+        down) [1/m], ``segment`` (index). The references of the path there at
+        ground speed V: chi_dot_ref = curvature_h V, gamma_dot_ref =
+        curvature_v V / cos(gamma).
+        """
+        s = np.asarray(s, dtype=float)
+        k = self.segment_index(s)
+        out = {name: np.zeros(s.shape) for name in ("x", "y", "h", "course", "gamma", "curvature_h", "curvature_v")}
+        for i, seg in enumerate(self.segments):
+            m = k == i
+            if not m.any():
+                continue
+            u = s[m] - seg.s_start
+            for name, value in _evaluate(seg, u).items():
+                out[name][m] = value
+        out["segment"] = k
+        return out
+
+    def to_dict(self) -> dict:
+        return {"segments": [seg.to_dict() for seg in self.segments], "VA_ref": self.VA_ref,
+                "step": None if self.step is None else asdict(self.step)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FlightPlan:
+        segs = tuple(Segment(**{**seg, "start": tuple(float(v) for v in seg["start"])}) for seg in d["segments"])
+        step = None if d.get("step") is None else Step(**d["step"])
+        return cls(segs, float(d.get("VA_ref", 80.0)), step)
+
+
+def _evaluate(seg: Segment, u: np.ndarray) -> dict[str, np.ndarray]:
+    """One segment at ground distances u from its start."""
+    x0, y0, h0 = seg.start
+    chi0 = seg.course
+    zero = np.zeros_like(u)
+    if seg.kind == "turn":
+        d, R = seg.turn, seg.radius
+        chi = chi0 + d * u / R
+        cx, cy = x0 - d * R * math.sin(chi0), y0 + d * R * math.cos(chi0)
+        return {"x": cx + d * R * np.sin(chi), "y": cy - d * R * np.cos(chi), "h": h0 + u * math.tan(seg.gamma_start),
+                "course": chi, "gamma": zero + seg.gamma_start, "curvature_h": zero + d / R, "curvature_v": zero}
+    x, y = x0 + u * math.cos(chi0), y0 + u * math.sin(chi0)
+    if seg.kind == "pitch-over":
+        R, g0 = seg.radius, seg.gamma_start
+        d = 1.0 if seg.gamma_end > g0 else -1.0
+        lo, hi = sorted((seg.gamma_start, seg.gamma_end))
+        gamma = np.clip(np.arcsin(np.clip(math.sin(g0) + d * u / R, -1.0, 1.0)), lo, hi)
+        h = h0 + d * R * (math.cos(g0) - np.cos(gamma))
+        inside = (u >= 0) & (u <= seg.length)
+        return {"x": x, "y": y, "h": h, "course": zero + chi0, "gamma": gamma,
+                "curvature_h": zero, "curvature_v": np.where(inside, d / R, 0.0)}
+    return {"x": x, "y": y, "h": h0 + u * math.tan(seg.gamma_start), "course": zero + chi0,
+            "gamma": zero + seg.gamma_start, "curvature_h": zero, "curvature_v": zero}
+
+
+def chain(specs, start=(0.0, 0.0, 0.0), course: float = 0.0, VA_ref: float = 80.0, step: Step | None = None
+          ) -> FlightPlan:
+    """Segments laid end to end: ``specs`` are dicts of id, kind, length (or,
+    for a pitch-over, gamma_end and radius) and radius/turn/gamma; each one
+    starts where the previous one ends."""
+    segs, s, pos, chi, gamma = [], 0.0, tuple(float(v) for v in start), float(course), 0.0
+    for spec in specs:
+        kind = spec["kind"]
+        if kind not in KINDS:
+            raise ValueError(f"segment kind {kind!r}: expected one of {KINDS}")
+        radius, turn = float(spec.get("radius", 0.0)), int(spec.get("turn", 0))
+        g0 = float(spec.get("gamma", gamma))
+        g1 = float(spec.get("gamma_end", g0))
+        if kind == "pitch-over":
+            length = radius * abs(math.sin(g1) - math.sin(g0))
+        else:
+            length = float(spec["length"]) if "length" in spec else radius * float(spec["angle"])
+        seg = Segment(spec["id"], kind, pos, chi, length, radius, turn, g0, g1, s, s + length)
+        end = _evaluate(seg, np.array([length]))
+        segs.append(seg)
+        pos = (float(end["x"][0]), float(end["y"][0]), float(end["h"][0]))
+        chi, gamma, s = float(end["course"][0]), g1, s + length
+    return FlightPlan(tuple(segs), VA_ref, step)
+
+
+class BatchPlan:
+    """The flight plans of a batch: ``plans[i]`` is aircraft i's.
+
+    ``at(s)`` with ``s`` of shape (n,) evaluates each aircraft's plan at its
+    own distance, e.g. ``info.flight_plan.at(r["s"] + 400.0)`` is the path
+    400 m ahead of every aircraft.
+    """
+
+    def __init__(self, plans):
+        self.plans = tuple(plans)
+        self._groups: dict[int, tuple[FlightPlan, np.ndarray]] = {}
+        for i, p in enumerate(self.plans):
+            key = id(p)
+            plan, idx = self._groups.get(key, (p, []))
+            idx.append(i)
+            self._groups[key] = (plan, idx)
+        self._groups = {k: (p, np.array(idx)) for k, (p, idx) in self._groups.items()}
+
+    def __len__(self) -> int:
+        return len(self.plans)
+
+    def __getitem__(self, i: int) -> FlightPlan:
+        return self.plans[i]
+
+    def distinct(self) -> list[tuple[FlightPlan, np.ndarray]]:
+        """(plan, aircraft indices) for each distinct plan."""
+        return list(self._groups.values())
+
+    def at(self, s) -> dict[str, np.ndarray]:
+        s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
+        out: dict[str, np.ndarray] = {}
+        for plan, idx in self._groups.values():
+            part = plan.at(s[idx])
+            for k, v in part.items():
+                out.setdefault(k, np.zeros(len(self.plans), dtype=v.dtype))[idx] = v
+        return out
+
+    def to_dict(self) -> dict:
+        """Distinct plans and each aircraft's index into them (JSON)."""
+        plans, index, seen = [], [], {}
+        for p in self.plans:
+            if id(p) not in seen:
+                seen[id(p)] = len(plans)
+                plans.append(p.to_dict())
+            index.append(seen[id(p)])
+        return {"plans": plans, "index": index}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> BatchPlan:
+        plans = [FlightPlan.from_dict(p) for p in d["plans"]]
+        return cls([plans[int(i)] for i in d["index"]])
