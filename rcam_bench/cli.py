@@ -67,10 +67,10 @@ ZCG_OPT = Annotated[float, typer.Option("--zcg", help="cg z in FM [fraction of c
 WIND_OPT = Annotated[str, typer.Option("--wind", help="Steady wind WX,WY,WZ in FE (north, east, down) [m/s].")]
 TRACK_OPT = Annotated[float, typer.Option("--track", help="Ground track from north [deg].")]
 TURN_OPT = Annotated[float, typer.Option("--turn-rate", help="Heading rate, positive right [deg/s].")]
-ALT_OPT = Annotated[float, typer.Option("--altitude", help="Altitude [m].")]
+ALT_OPT = Annotated[float, typer.Option("--altitude", help="Altitude [m], 0 or more.", min=0.0)]
 FAIL_OPT = Annotated[int, typer.Option("--engine-failed", help="Failed engine: 0 none, 1 left, 2 right.")]
 LAT_OPT = Annotated[Lateral, typer.Option("--lateral", help="Lateral trim condition.")]
-JSON_OPT = Annotated[bool, typer.Option("--json", help="Print JSON (SI units, radians) instead of a table.")]
+JSON_OPT = Annotated[bool, typer.Option("--json", metavar="", help="Print JSON (SI units, radians) instead of a table.")]
 METHOD_OPT = Annotated[
     Method, typer.Option("--method", help="central: accurate; report: the report's one-sided 0.1 step (tables C.3, 4.1).")
 ]
@@ -101,7 +101,7 @@ def _command(func):
         try:
             return func(*args, **kwargs)
         except RcamBenchError as exc:
-            typer.echo(f"error: {exc}", err=True)
+            typer.echo(f"error: {exc.cli_message or exc}", err=True)
             raise typer.Exit(2) from None
 
     return app.command()(wrapper)
@@ -237,7 +237,7 @@ def modes(
 def check(
     controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class or an entry point name.")],
     param: Annotated[list[str] | None, typer.Option("--param", help="Constructor argument key=value (repeatable).")] = None,
-    isolate: Annotated[bool, typer.Option("--isolate", help="Run the controller in its own process.")] = False,
+    isolate: Annotated[bool, typer.Option("--isolate", metavar="", help="Run the controller in its own process.")] = False,
     duration: Annotated[float, typer.Option("--duration", help="Length of the calm check flight [s].")] = 10.0,
 ):
     """Check a controller against the contract: fly it briefly, report every violation (exit 0 or 1)."""
@@ -261,7 +261,20 @@ def analyze(
     from pathlib import Path
 
     from rcam_bench.analysis import analyze as run_analysis
+    from rcam_bench.evaluation.output import OutputError
 
+    if out:  # checked before the analysis runs
+        target = Path(out)
+        if target.exists() and not target.is_dir():
+            raise OutputError(f"--out {out!r} is a file, not a folder; give a folder path (it is created if missing)")
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+            probe = target / ".rcam-bench-write-test"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            raise OutputError(f"cannot write the output folder {out!r}: {exc.strerror or exc}; choose a writable "
+                              "--out") from None
     result = run_analysis(va, mass)
     data = result.to_dict()
     if as_json:
@@ -313,21 +326,19 @@ def evaluate(
         "values equal those it has in the whole campaign.", show_default=False)] = None,
     seed: Annotated[int, typer.Option("--seed", help="Monte-Carlo seed.")] = 0,
     criteria: Annotated[str | None, typer.Option("--criteria", help="Criteria file (TOML); default set if omitted.")] = None,
-    out: Annotated[str | None, typer.Option("--out", help="Output folder (default reports/<controller>-<UTC time>).")] = None,
+    out: Annotated[str | None, typer.Option("--out", help="Output folder (default `reports/<controller>-<UTC time>`).")] = None,
     param: Annotated[list[str] | None, typer.Option("--param", help="Constructor argument key=value (repeatable).")] = None,
-    isolate: Annotated[bool, typer.Option(
-        "--isolate", help="Run the controller in its own confined process (Landlock, limits, no pickle): for "
+    isolate: Annotated[bool, typer.Option("--isolate", metavar="", help="Run the controller in its own confined process (Landlock, limits, no pickle): for "
         "untrusted submissions. Without it the controller runs inside rcam-bench: trusted code only. "
         "See docs/ci-gating.md.")] = False,
-    isolate_strict: Annotated[bool, typer.Option(
-        "--isolate-strict", help="As --isolate, but refuse to run (exit 2) where the kernel cannot confine the "
+    isolate_strict: Annotated[bool, typer.Option("--isolate-strict", metavar="", help="As --isolate, but refuse to run (exit 2) where the kernel cannot confine the "
         "controller (no Landlock).")] = False,
     isolate_memory: Annotated[float, typer.Option(
         "--isolate-memory", help="Address-space limit of the isolated controller [GiB].", min=0.25)] = 4.0,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar, no table.")] = False,
-    no_report: Annotated[bool, typer.Option("--no-report", help="Skip report.html (faster CI gating).")] = False,
-    no_rerun: Annotated[bool, typer.Option("--no-rerun", help="Skip the rerun recording.")] = False,
-    rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", help="Open a rerun viewer if one is installed.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", metavar="", help="No progress bar, no table.")] = False,
+    no_report: Annotated[bool, typer.Option("--no-report", metavar="", help="Skip report.html (faster CI gating).")] = False,
+    no_rerun: Annotated[bool, typer.Option("--no-rerun", metavar="", help="Skip the rerun recording.")] = False,
+    rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", metavar="", help="Open a rerun viewer if one is installed.")] = False,
 ):
     """Fly the evaluation (version rcam-bench-v2, defined in docs/evaluation.md), score it, write
     results.json, junit.xml, report.html and recording.rrd.
@@ -336,11 +347,13 @@ def evaluate(
     import shlex
     from pathlib import Path
 
+    from rcam_bench import interrupts
     from rcam_bench.evaluation.evaluate import evaluate as run_evaluation
     from rcam_bench.evaluation.output import (
         OutputError,
         OutputFolder,
         default_out_dir,
+        error_lines,
         failed_start_data,
         sha256_file,
         summary_lines,
@@ -390,61 +403,82 @@ def evaluate(
             typer.echo("warning: this kernel offers no Landlock: --isolate runs the controller in its own process "
                        "with resource limits, but cannot stop it from writing files or using the network "
                        "(recorded in results.json; --isolate-strict refuses to run)", err=True)
-    try:
-        folder.begin(failed_start_data("run in progress (a run that stops here was interrupted or killed)",
-                                       command_line, controller, phase="in progress"))
+    replaced = (out_dir / "results.json").is_file()
+    with interrupts.installed():
         try:
-            results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=n_mc, seed=seed,
-                                     monte_carlo_aircraft=monte_carlo_aircraft,
-                                     criteria=criteria, params=parse_params(param), isolate=isolated,
-                                     progress=not quiet, command_line=command_line, limits=limits,
-                                     strict=isolate_strict)
-        except RcamBenchError as exc:
-            write_failed_start(folder.staging, str(exc), command_line, controller)
-            folder.commit()
+            folder.begin(failed_start_data("run in progress (a run that stops here was interrupted or killed)",
+                                           command_line, controller, phase="in progress"))
+            try:
+                results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=n_mc, seed=seed,
+                                         monte_carlo_aircraft=monte_carlo_aircraft,
+                                         criteria=criteria, params=parse_params(param), isolate=isolated,
+                                         progress=not quiet, command_line=command_line, limits=limits,
+                                         strict=isolate_strict)
+            except RcamBenchError as exc:
+                write_failed_start(folder.staging, str(exc), command_line, controller)
+                folder.commit()
+                typer.echo(f"error: {exc}", err=True)
+                typer.echo(f"results (no records): {out_dir / 'results.json'}", err=True)
+                raise typer.Exit(2) from None
+            data = write_results(results, folder.staging)
+            digest = sha256_file(folder.staging / "results.json")
+            written, stopped = [], False
+            try:
+                with interrupts.writing():
+                    if not no_report:
+                        from rcam_bench.report.evaluation import write_report
+
+                        if not quiet:
+                            typer.echo("drawing the report ...", err=True)
+                        written.append(("report", write_report(results, data, folder.staging).name))
+                    if not no_rerun:
+                        from rcam_bench.report.recording import write_recording
+
+                        written.append(("recording", write_recording(
+                            results, data, folder.staging / "recording.rrd", spawn=rerun_spawn).name))
+            except KeyboardInterrupt:
+                stopped = True  # a signal while writing: keep results.json, drop what was half written
+                for name in ("report.html", "recording.rrd"):
+                    if name not in {w[1] for w in written}:
+                        (folder.staging / name).unlink(missing_ok=True)
+            finally:
+                folder.commit()
+        except OutputError as exc:
+            folder.discard()
             typer.echo(f"error: {exc}", err=True)
-            typer.echo(f"results (no records): {out_dir / 'results.json'}", err=True)
             raise typer.Exit(2) from None
-        data = write_results(results, folder.staging)
-        digest = sha256_file(folder.staging / "results.json")
-        written = []
-        try:
-            if not no_report:
-                from rcam_bench.report.evaluation import write_report
-
-                written.append(("report", write_report(results, data, folder.staging).name))
-            if not no_rerun:
-                from rcam_bench.report.recording import write_recording
-
-                written.append(("recording", write_recording(results, data, folder.staging / "recording.rrd",
-                                                             spawn=rerun_spawn).name))
-        finally:
-            folder.commit()
-    except OutputError as exc:
-        folder.discard()
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
-    except OSError as exc:
-        folder.discard()
-        typer.echo(f"error: cannot write {exc.filename or out_dir}: {exc.strerror or exc}; choose a writable --out",
-                   err=True)
-        raise typer.Exit(2) from None
+        except OSError as exc:
+            folder.discard()
+            typer.echo(f"error: cannot write {exc.filename or out_dir}: {exc.strerror or exc}; choose a writable "
+                       "--out", err=True)
+            raise typer.Exit(2) from None
     if quiet:  # progress and the table go; the verdict, why a run ended early and each failure stay
         for line in verdict_lines(data):
             typer.echo(line, err=True)
     else:
         for line in summary_lines(data):
             typer.echo(line)
+    for line in error_lines(data):  # why the run ended early, on stderr in every mode
+        typer.echo(line, err=True)
+    if replaced:
+        typer.echo(f"replaced the earlier run in {out_dir}", err=True)
     typer.echo(f"results: {out_dir / 'results.json'} (sha256 {digest})  junit: {out_dir / 'junit.xml'}")
     for label, name in written:
         typer.echo(f"{label}: {out_dir / name}")
+    if interrupts.requested():
+        t_int = next((e.get("t") for e in data["errors"] if e.get("phase") == "interrupted" and e.get("t") is not None),
+                     None)
+        where = f"at t = {t_int:.1f} s" if t_int is not None else ("while writing the report" if stopped
+                                                                   else "between flights")
+        typer.echo(f"interrupted {where} ({interrupts.signal_name()}); partial results in {out_dir}", err=True)
+        raise typer.Exit(interrupts.exit_code())
     raise typer.Exit(results.exit_code)
 
 
 @app.command()
 def compare(
     results: Annotated[list[str], typer.Argument(help="Evaluation folders or results.json files.")],
-    out: Annotated[str | None, typer.Option("--out", help="Folder for compare.html (default reports/compare-<UTC time>).")] = None,
+    out: Annotated[str | None, typer.Option("--out", help="Folder for compare.html (default `reports/compare-<UTC time>`).")] = None,
 ):
     """Leaderboard of several evaluations: ranked by criteria passed, then by smallest margin."""
     from pathlib import Path
@@ -473,8 +507,25 @@ def compare(
 
 
 def main() -> None:
-    """Entry point of the ``rcam-bench`` console script."""
-    app()
+    """Entry point of the ``rcam-bench`` console script.
+
+    Threads a plugin left running never keep rcam-bench alive once its
+    results are written: with any non-daemon thread left, it exits at once."""
+    import os
+    import sys
+    import threading
+
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    left = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon and t.is_alive()]
+    if left:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

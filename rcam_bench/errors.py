@@ -9,7 +9,13 @@ from __future__ import annotations
 
 
 class RcamBenchError(Exception):
-    """Base class of every error rcam-bench raises on bad input."""
+    """Base class of every error rcam-bench raises on bad input.
+
+    ``cli_message``, where set, is the message for the command line: it
+    names command-line options rather than Python arguments.
+    """
+
+    cli_message: str | None = None
 
 
 class ParameterError(RcamBenchError, ValueError):

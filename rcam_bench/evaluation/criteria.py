@@ -187,7 +187,14 @@ def load_criteria(path: str | Path | None = None) -> CriteriaSet:
         p = Path(path)
         if not p.is_file():
             raise CriteriaError(f"criteria file {str(p)!r} not found")
-        text, where = p.read_text(encoding="utf-8"), f"criteria file {str(p)!r}"
+        where = f"criteria file {str(p)!r}"
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise CriteriaError(f"{where} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                                f"{exc.start}); save it as UTF-8") from None
+        except OSError as exc:
+            raise CriteriaError(f"{where} cannot be read: {exc.strerror or exc}") from None
     return parse_criteria(text, where)
 
 
@@ -246,6 +253,22 @@ def parse_criteria(text: str, where: str = "criteria") -> CriteriaSet:
     return crit
 
 
+NONNEGATIVE_METRICS = frozenset({"max_abs", "rms", "gate_abs", "fraction", "rise_time", "settling_time",
+                                 "overshoot", "completed"})
+"""Metrics whose value is never negative (magnitudes, fractions, times)."""
+
+
+def _never_passes(metric: str, bound: str, limit: float, unit: str) -> str | None:
+    """Why a limit can never be met, or None."""
+    if metric in NONNEGATIVE_METRICS and bound == "upper" and limit < 0:
+        return f"the {metric} value is never negative, so it is never <= {limit:g}"
+    if metric in ("fraction", "completed", POPULATION) and bound == "lower":
+        top = 100.0 if unit == "%" else 1.0
+        if limit > top:
+            return f"the {metric} value is at most {top:g} {unit}, so it is never >= {limit:g}"
+    return None
+
+
 def _suggest(value, choices):
     close = difflib.get_close_matches(str(value), list(choices), n=1)
     return f"; did you mean {close[0]!r}?" if close else f"; known: {', '.join(choices)}"
@@ -302,6 +325,9 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
     bound = entry.get("bound", "upper")
     if bound not in BOUNDS:
         raise CriteriaError(f"{here('bound')}: bound must be 'upper' or 'lower', received {bound!r}")
+    never = _never_passes(entry["metric"], bound, float(limit), entry["unit"])
+    if never:
+        raise CriteriaError(f"{here('limit')}: limit {limit!r} can never pass: {never}; check its sign and bound")
     if entry["metric"] in STEP_METRICS and not set(expanded) <= set(MANOEUVRES):
         raise CriteriaError(f"{here('metric')}: metric {entry['metric']!r} applies to the manoeuvres only")
     members, confidence = (), None

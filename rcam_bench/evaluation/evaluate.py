@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REFERENCES
 from rcam_bench.errors import ControllerError, PluginLoadError
 from rcam_bench.evaluation import scenarios as S
@@ -251,6 +252,10 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     for name, specs in plans:
         flight = Flight(name, specs)
         flights.append(flight)
+        if interrupts.requested():
+            flight.error = {"phase": "interrupted", "message": f"not flown: the run was interrupted "
+                                                               f"({interrupts.signal_name()})", "detail": ""}
+            continue
         t0 = time.perf_counter()
         try:
             runner = new_runner()
@@ -274,6 +279,11 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
         err = flight.record.error
         if err is not None:
             flight.error = {"phase": err.phase, "t": err.t, "message": str(err), "detail": err.detail}
+            errors.append(dict(flight.error, flight=name))
+        elif flight.record.interrupted_at is not None:
+            t_int = flight.record.interrupted_at
+            flight.error = {"phase": "interrupted", "t": t_int, "detail": "",
+                            "message": f"interrupted ({interrupts.signal_name()}) at t = {t_int:.2f} s"}
             errors.append(dict(flight.error, flight=name))
         if isolate:
             isolation = _merge_isolation(isolation, runner.record(), name)
@@ -588,7 +598,9 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
     margin_values = None
     for f in flights:
         if f.record is None:
+            why = (f.error or {}).get("message", "the controller could not be started")
             for s in f.specs:
+                s.extra.setdefault("not_flown", f"not flown: {why}")
                 views.setdefault(s.scenario, []).append((None, s))
             continue
         own = {i: aircraft_view(f, i, s) for i, s in enumerate(f.specs)}
@@ -607,7 +619,7 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
             values = []
             for view, spec in views.get(scen, []):
                 if view is None:
-                    values.append((None, spec.label, "not flown: the controller could not be started", False))
+                    values.append((None, spec.label, spec.extra.get("not_flown", "not flown"), False))
                 else:
                     values.append((*_labelled(criterion_value(c, view), spec.label),))
             records.append(_record(c, scen, values))

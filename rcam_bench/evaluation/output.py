@@ -290,7 +290,6 @@ def verdict_lines(data: dict) -> list[str]:
     """What --quiet still prints: the controller, why the run ended early,
     one line per failing record, and the verdict."""
     out = [controller_line(data)]
-    out += [f"error ({e.get('flight', e.get('phase'))}): {e['message']}" for e in data.get("errors", [])]
     for r in data.get("records", []):
         if not r["passed"]:
             value = "-" if r["value"] is None else f"{r['value']:.4g}"
@@ -314,7 +313,10 @@ def summary_lines(data: dict, width: int = 100) -> list[str]:
             margin = "-" if w["margin"] is None else f"{w['margin']:+.2f}"
             out.append(f"{cid:<30} {w['scenario']:<18} {value:>10} {op}{w['limit']:>8g} {w['unit']:<5} {margin:>8}  "
                        f"{'pass' if w['passed'] else 'FAIL'}")
-    for e in data.get("errors", []):
-        out.append(f"error ({e.get('flight', e.get('phase'))}): {e['message']}")
     out.append(_verdict(data))
     return out
+
+
+def error_lines(data: dict) -> list[str]:
+    """Why the run ended early, one line per error (the CLI prints them on stderr)."""
+    return [f"error ({e.get('flight', e.get('phase'))}): {e['message']}" for e in data.get("errors", [])]

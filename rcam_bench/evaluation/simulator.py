@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, REFERENCES, ControllerInfo
+from rcam_bench import interrupts
 from rcam_bench.errors import ControllerError, StateError
 from rcam_bench.model import parameters as P
 from rcam_bench.model.equations import check_finite, evaluate_split
@@ -79,6 +80,8 @@ class FlightRecord:
     events: engine failures, ends and other events, in time order.
     error: the controller error that stopped the run, or None.
     dt: plant step; record_every: recording interval in plant steps.
+    wall_time, controller_time: the flight's wall time and the controller's share. [s]
+    interrupted_at: time at which a SIGINT/SIGTERM stopped the flight, or None. [s]
     outputs: the 21 outputs of table 2.6, (k, 21, n), computed on first use.
     """
 
@@ -97,6 +100,9 @@ class FlightRecord:
     error: ControllerError | None = None
     dt: float = 0.01
     record_every: int = 1
+    wall_time: float = 0.0
+    controller_time: float | None = None
+    interrupted_at: float | None = None
     _outputs: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -327,6 +333,7 @@ def fly(
     # An open-loop schedule with no reference source needs no outputs.
     needs_outputs = references is not None or getattr(getattr(runner, "controller", None), "uses_measurements", True)
     wall0 = time.perf_counter()
+    interrupted_at = None
     with np.errstate(all="ignore"):
         for i in range(steps + 1):
             if not active.any():
@@ -339,6 +346,10 @@ def fly(
                 xdot, y = evaluate_split(X[:N_AC], pos, w, aircraft, outputs=True)
             else:
                 xdot = evaluate_split(X[:N_AC], pos, w, aircraft)
+            if sample and interrupts.requested():
+                end(active.copy(), f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
+                interrupted_at = t
+                break
             if sample:
                 if needs_outputs:
                     refs = refsrc(t, y)
@@ -428,6 +439,7 @@ def fly(
     )
     record.wall_time = time.perf_counter() - wall0
     record.controller_time = runner_elapsed
+    record.interrupted_at = interrupted_at
     return record
 
 

@@ -246,10 +246,11 @@ def _check_range(name, arr, bounds, unit, fmt):
     bad = np.flatnonzero((arr < lo - tol) | (arr > hi + tol))
     if bad.size:
         i = int(bad[0])
-        raise ParameterError(
-            f"{name} of aircraft {i} is {fmt % arr[i]} {unit}, outside table 2.1's range "
-            f"{fmt % lo} to {fmt % hi} {unit}; pass check_ranges=False to study it anyway"
-        )
+        base = (f"{name} of aircraft {i} is {fmt % arr[i]} {unit}, outside table 2.1's range "
+                f"{fmt % lo} to {fmt % hi} {unit}")
+        exc = ParameterError(f"{base}; pass check_ranges=False to study it anyway")
+        exc.cli_message = f"{base}; give a value in that range"
+        raise exc
 
 
 @dataclass(frozen=True)

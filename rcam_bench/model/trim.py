@@ -230,6 +230,10 @@ def trim(
         z = _solve(z, args[:6] + ("zero_sideslip", aircraft, th_fixed))
     z = _solve(z, args)
     res = np.abs(_residual(z, *args)).max(axis=0)
+    if th_fixed is None and np.any(res > 1e-8):
+        # No equilibrium: where even the least drag beats full thrust, say so
+        # (the solver alone can only report its residual).
+        _check_thrust(c["VA"], gamma_a, failed, aircraft)
     state, controls = _state_and_controls(z, *args)[:2]
     state[9], state[10], state[11] = c["x_e"], c["y_e"], -c["altitude"]
     problems = _check_limits(z, controls, res, c, failed, lateral, strict)
@@ -327,6 +331,27 @@ def _check_lift(VA, gamma_a, turn_rate, aircraft):
             f"aircraft {i}: lift limit: VA {VA[i]:.1f} m/s needs CL {cl_req[i]:.2f} > CLmax {P.CL_MAX}; "
             f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {v_stall:.1f} m/s",
             ("CLmax",),
+        )
+
+
+def _check_thrust(VA, gamma_a, failed, aircraft):
+    """Reject requests whose drag at its least (CD0) exceeds full thrust,
+    before solving (the solver would only report a residual)."""
+    th_max = next(a.max for a in P.ACTUATORS if a.name == "TH1")
+    engines = np.where(failed > 0, 1.0, 2.0)
+    thrust = engines * th_max * P.M_THRUST_SCALE * P.G
+    need = 0.5 * P.RHO * VA**2 * P.S_WING * P.CD0 + aircraft.mass * P.G * np.sin(gamma_a)
+    bad = need > thrust
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        v_max = np.sqrt(max(thrust[i] - aircraft.mass[i] * P.G * np.sin(gamma_a[i]), 0.0)
+                        / (0.5 * P.RHO * P.S_WING * P.CD0))
+        raise TrimInfeasibleError(
+            f"aircraft {i}: thrust limit: VA {VA[i]:.1f} m/s needs at least {need[i] / 1e3:.0f} kN (drag at CD0 "
+            f"{P.CD0} alone) > full thrust {thrust[i] / 1e3:.0f} kN (TH1 and TH2 max "
+            f"{np.degrees(th_max):.0f} deg): beyond what full thrust can hold; at this flight-path angle it holds "
+            f"at most about {v_max:.0f} m/s",
+            ("TH1 max", "TH2 max"),
         )
 
 

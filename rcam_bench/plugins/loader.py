@@ -176,13 +176,23 @@ def _import_file(path: Path):
             f"syntax error in controller file {str(path)!r}, line {exc.lineno}: {exc.msg}"
             + (f"\n    {exc.text.rstrip()}" if exc.text else "")
         ) from None
-    except Exception as exc:
+    except BaseException as exc:  # SystemExit and KeyboardInterrupt raised by the plugin are its errors too
+        if _real_interrupt(exc):
+            raise
         sys.modules.pop(name, None)
         raise PluginLoadError(
             f"importing controller file {str(path)!r} failed: {type(exc).__name__}: {exc}\n"
             + _plugin_traceback(exc)
         ) from None
     return module
+
+
+def _real_interrupt(exc: BaseException) -> bool:
+    """A KeyboardInterrupt from rcam-bench's own signal handler (the user's
+    Ctrl-C), not one the plugin raised itself."""
+    from rcam_bench import interrupts
+
+    return isinstance(exc, KeyboardInterrupt) and interrupts.requested()
 
 
 def _plugin_traceback(exc: BaseException) -> str:
@@ -197,7 +207,9 @@ def _import_module(modname: str):
         return importlib.import_module(modname)
     except ModuleNotFoundError as exc:
         raise PluginLoadError(f"cannot import controller module {modname!r}: {exc}") from None
-    except Exception as exc:
+    except BaseException as exc:
+        if _real_interrupt(exc):
+            raise
         raise PluginLoadError(
             f"importing controller module {modname!r} failed: {type(exc).__name__}: {exc}\n" + _plugin_traceback(exc)
         ) from None
@@ -262,7 +274,9 @@ def _resolve(spec: str):
         ep = by_name[text]
         try:
             obj = ep.load()
-        except Exception as exc:
+        except BaseException as exc:
+            if _real_interrupt(exc):
+                raise
             raise PluginLoadError(
                 f"loading entry point {text!r} ({ep.value}) failed: {type(exc).__name__}: {exc}"
             ) from None
@@ -294,7 +308,9 @@ def load_controller(spec: str, params: dict | None = None):
     factory, source, dist_version = _resolve(spec)
     try:
         controller = factory(**params)
-    except Exception as exc:
+    except BaseException as exc:
+        if _real_interrupt(exc):
+            raise
         raise ControllerError(
             f"controller constructor {getattr(factory, '__qualname__', factory)!r} raised "
             f"{type(exc).__name__}: {exc}",

@@ -47,6 +47,7 @@ from rcam_bench.errors import (
     PluginLoadError,
     SandboxUnavailable,
 )
+from rcam_bench import interrupts
 from rcam_bench.plugins import landlock
 from rcam_bench.plugins._child import MAX_PACKET, OK, STEP
 from rcam_bench.plugins.loader import (
@@ -93,19 +94,28 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
             f"step returned a {kind} at t = {t:.2f} s; expected {expected} (convert with np.asarray(x, dtype=float))",
             "step", t,
         )
-    if value.shape != (len(INCREMENTS), n):
+    # A fresh float64 array of the plugin's data, checked from here on: an
+    # ndarray subclass may report any shape or dtype it likes.
+    try:
+        kind = np.asarray(value).dtype
+        fresh = np.array(np.asarray(value), dtype=np.float64, copy=True, subok=False)
+    except Exception as exc:  # a subclass whose conversion raises
         raise InvalidControllerOutput(
-            f"step returned an array of shape {value.shape} at t = {t:.2f} s; expected shape (5, {n}): "
+            f"step returned an array that cannot be converted to float64 at t = {t:.2f} s "
+            f"({type(exc).__name__}: {exc}); expected {expected}", "step", t) from None
+    if type(fresh) is not np.ndarray or fresh.shape != (len(INCREMENTS), n):
+        raise InvalidControllerOutput(
+            f"step returned an array of shape {fresh.shape} at t = {t:.2f} s; expected shape (5, {n}): "
             f"rows {', '.join(INCREMENTS)}, one column per aircraft",
             "step", t,
         )
-    if not np.issubdtype(value.dtype, np.floating):
+    if not np.issubdtype(kind, np.floating):
         raise InvalidControllerOutput(
-            f"step returned an array of dtype {value.dtype} at t = {t:.2f} s; expected a floating-point dtype "
+            f"step returned an array of dtype {kind} at t = {t:.2f} s; expected a floating-point dtype "
             "(float64), increments in radians",
             "step", t,
         )
-    return np.asarray(value, dtype=np.float64)
+    return fresh
 
 
 class _Alarm:
@@ -197,7 +207,9 @@ class InProcessRunner(_Budget):
                 return func(*args)
         except ControllerError:
             raise
-        except Exception as exc:
+        except BaseException as exc:  # SystemExit, KeyboardInterrupt, GeneratorExit raised by the plugin too
+            if isinstance(exc, KeyboardInterrupt) and interrupts.requested():
+                raise  # a real Ctrl-C (rcam-bench's own handler ran): the run is being interrupted
             when = f" at t = {t:.2f} s" if t is not None else ""
             raise ControllerError(
                 f"controller {what} raised {type(exc).__name__}: {exc}{when}", what, t, _plugin_traceback(exc)

@@ -1,0 +1,189 @@
+"""Every bad input and interruption gets one clear line, and nothing is lost.
+
+Table-driven: each row runs the command line as a user would (a fresh
+process), then checks the exit code, the one error line (no traceback)
+and what is on disk afterwards.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+ROOT = Path(__file__).parents[1]
+HOSTILE = ROOT / "tests" / "plugins" / "hostile"
+TEMPLATE = str(ROOT / "controllers" / "template.py")
+QUICK = ["--scenario", "altitude-step", "--no-report", "--no-rerun"]
+
+
+def cli(*args, timeout=180, **kw):
+    return subprocess.run([sys.executable, "-m", "rcam_bench.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, check=False, **kw)
+
+
+def schema():
+    return json.loads(resources.files("rcam_bench.evaluation").joinpath("results.schema.json").read_text())
+
+
+def one_error_line(run) -> str:
+    assert "Traceback" not in run.stderr + run.stdout, run.stderr[-3000:]
+    errors = [ln for ln in run.stderr.splitlines() if ln.startswith("error")]
+    assert len(errors) >= 1, run.stderr[-2000:]
+    return errors[0]
+
+
+def _criteria(path: Path, replace=None, raw: bytes | None = None) -> Path:
+    if raw is not None:
+        path.write_bytes(raw)
+        return path
+    text = (ROOT / "criteria" / "default.toml").read_text()
+    for a, b in (replace or {}).items():
+        assert a in text
+        text = text.replace(a, b, 1)
+    path.write_text(text)
+    return path
+
+
+# (id, arguments (with {tmp} for the test's folder), exit code, what the error line says)
+ROWS = [
+    ("out-is-a-file", ["evaluate", TEMPLATE, *QUICK, "--out", "{tmp}/afile"], 2, "is a file, not a folder"),
+    ("out-unwritable", ["evaluate", TEMPLATE, *QUICK, "--out", "/proc/rcam-bench/out"], 2,
+     "cannot write the output folder"),
+    ("out-foreign-folder", ["evaluate", TEMPLATE, *QUICK, "--out", "{tmp}/foreign"], 2,
+     "holds other files and no results.json"),
+    ("criteria-not-utf8", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{latin1}", "--out", "{tmp}/o"], 2,
+     "is not UTF-8 text"),
+    ("criteria-never-passes", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{negative}", "--out", "{tmp}/o"], 2,
+     "can never pass"),
+    ("criteria-other-version", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{v1}", "--out", "{tmp}/o"], 2,
+     "written for evaluation 'rcam-bench-v1'"),
+    ("criteria-malformed", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{malformed}", "--out", "{tmp}/o"], 2,
+     "line 7"),
+    ("monte-carlo-negative", ["evaluate", TEMPLATE, "--monte-carlo", "-1", "--out", "{tmp}/o"], 2,
+     "--monte-carlo -1: N must be 0"),
+    ("monte-carlo-dropped", ["evaluate", TEMPLATE, "--monte-carlo", "8", "--scenario", "nominal", "--out", "{tmp}/o"],
+     2, "--monte-carlo 8 has no effect"),
+    ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
+    ("unknown-scenario", ["evaluate", TEMPLATE, "--scenario", "nominall", "--out", "{tmp}/o"], 2,
+     "did you mean 'nominal'"),
+    ("system-exit-at-import", ["evaluate", HOSTILE / "exit_at_import.py", *QUICK, "--out", "{tmp}/o"], 2,
+     "SystemExit"),
+    ("system-exit-in-reset", ["evaluate", HOSTILE / "system_exit.py", "--param", "where=reset", *QUICK,
+                              "--out", "{tmp}/o"], 2, "controller reset raised SystemExit"),
+    ("system-exit-in-step", ["evaluate", HOSTILE / "system_exit.py", "--param", "where=step", *QUICK,
+                             "--out", "{tmp}/o"], 2, "controller step raised SystemExit"),
+    ("keyboard-interrupt-in-step", ["evaluate", HOSTILE / "system_exit.py", "--param", "where=interrupt", *QUICK,
+                                    "--out", "{tmp}/o"], 2, "controller step raised KeyboardInterrupt"),
+    ("generator-exit-in-step", ["evaluate", HOSTILE / "system_exit.py", "--param", "where=generator", *QUICK,
+                                "--out", "{tmp}/o"], 2, "controller step raised GeneratorExit"),
+    ("lying-array", ["evaluate", HOSTILE / "lying_array.py", *QUICK, "--out", "{tmp}/o"], 2,
+     "step returned an array of shape (3, 3)"),
+    ("check-system-exit", ["check", HOSTILE / "system_exit.py", "--param", "where=reset", "--duration", "1"], 1,
+     None),
+    ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),
+    ("trim-huge-airspeed", ["trim", "--va", "1e6"], 2, "thrust limit"),
+    ("trim-mass-out-of-range", ["trim", "--mass", "200000"], 2, "outside table 2.1's range"),
+]
+
+
+@pytest.mark.parametrize("case, args, code, says", ROWS, ids=[r[0] for r in ROWS])
+def test_bad_input_row(tmp_path, case, args, code, says):
+    (tmp_path / "afile").write_text("not a folder")
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "thesis.tex").write_text("precious")
+    (tmp_path / "x.py").mkdir()
+    files = {
+        "latin1": _criteria(tmp_path / "latin1.toml",
+                            raw='schema = "rcam-bench-criteria/1"\n# caf\u00e9\n'.encode("latin-1")),
+        "negative": _criteria(tmp_path / "negative.toml", {"limit = 10.0": "limit = -1.0"}),
+        "v1": _criteria(tmp_path / "v1.toml", {'evaluation = "rcam-bench-v2"': 'evaluation = "rcam-bench-v1"'}),
+    }
+    malformed = tmp_path / "malformed.toml"
+    malformed.write_text('schema = "rcam-bench-criteria/1"\nevaluation = "rcam-bench-v2"\n\n[[criterion]]\n'
+                         'id = "x"\ndescription = "d"\nmetric = "maxx"\nsignal = "e_lat"\nscenarios = ["nominal"]\n'
+                         'limit = 1.0\nunit = "m"\nprovenance = "p"\n')
+    files["malformed"] = malformed
+    words = [str(a).format(tmp=tmp_path, **files) for a in args]
+    run = cli(*words)
+    assert run.returncode == code, (run.stdout[-2000:], run.stderr[-2000:])
+    if says is not None:
+        line = one_error_line(run) if code == 2 else run.stdout + run.stderr
+        assert says in line, run.stderr[-2000:]
+        if args[0] == "trim":
+            assert "check_ranges" not in line and "=False" not in line
+    # On disk: nothing was flown for input checked up front; a controller error keeps its partial results.
+    assert (tmp_path / "afile").read_text() == "not a folder"
+    assert sorted(p.name for p in (tmp_path / "foreign").iterdir()) == ["thesis.tex"]
+    out = tmp_path / "o" / "results.json"
+    if case.startswith(("system-exit-in", "keyboard", "generator", "lying")):
+        data = json.loads(out.read_text())
+        jsonschema.validate(data, schema())
+        assert data["summary"]["complete"] is False and data["errors"]
+    if case.startswith(("monte-carlo", "out-")):
+        assert not out.exists()
+
+
+def test_threads_left_by_the_plugin_do_not_keep_rcam_bench_alive(tmp_path):
+    run = cli("evaluate", HOSTILE / "threads_left.py", *QUICK, "--out", tmp_path / "o", timeout=120)
+    assert run.returncode == 1  # it flies (badly) and fails; and the process ended
+    assert json.loads((tmp_path / "o" / "results.json").read_text())["summary"]["complete"]
+
+
+def test_quiet_keeps_the_verdict_and_the_reason(tmp_path):
+    run = cli("evaluate", HOSTILE / "raises.py", "--param", "at=5.0", *QUICK, "--quiet", "--out", tmp_path / "o")
+    assert run.returncode == 2
+    assert "error (manoeuvres): controller step raised ZeroDivisionError" in run.stderr
+    assert "FAIL step.altitude.rise [altitude-step]" in run.stderr
+    assert "INCOMPLETE:" in run.stderr
+    assert "criterion   " not in run.stdout  # no table
+
+
+def test_a_rerun_replaces_the_whole_folder(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    for name in ("results.json", "junit.xml", "report.html", "recording.rrd"):
+        (out / name).write_text("an earlier run of another controller")
+    run = cli("evaluate", TEMPLATE, *QUICK, "--out", out)
+    assert run.returncode == 1  # the template cannot follow the step
+    assert sorted(p.name for p in out.iterdir()) == ["histories.npz", "junit.xml", "results.json"]
+    assert "replaced the earlier run" in run.stderr
+    assert not list(tmp_path.glob(".o.*"))  # no staging folder left behind
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interruption_keeps_what_was_flown(tmp_path, sig, code):
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "rcam_bench.cli", "evaluate", TEMPLATE, "--scenario", "nominal",
+                             "--scenario", "margins", "--no-report", "--no-rerun", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (out / "results.json").exists():
+        time.sleep(0.1)
+    time.sleep(2.0)  # into the flight
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == code, stderr[-2000:]
+    assert "Traceback" not in stderr
+    assert f"; partial results in {out}" in stderr and "interrupted" in stderr
+    data = json.loads((out / "results.json").read_text())
+    jsonschema.validate(data, schema())
+    assert data["summary"]["complete"] is False
+    assert any(e["phase"] == "interrupted" for e in data["errors"])
+    path = next(f for f in data["flights"] if f["name"] == "path")
+    assert path["aircraft"][0]["end_reason"].startswith(("interrupted", "diverged"))
+
+
+def test_help_shows_flags_as_flags_and_real_defaults():
+    run = cli("evaluate", "--help")
+    assert run.returncode == 0
+    flags = [ln for ln in run.stdout.splitlines() if any(f in ln for f in ("--isolate ", "--quiet", "--no-report"))]
+    assert len(flags) == 3 and not any("<bool>" in ln for ln in flags)
+    assert "reports/<controller>-<" in run.stdout
