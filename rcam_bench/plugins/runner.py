@@ -64,8 +64,10 @@ from rcam_bench.plugins.sandbox import (
     child_environment,
     descendants,
     kill_descendants,
+    own_limits,
     process_table,
     protect_scorer,
+    restore_limits,
     start_time,
     thread_count,
 )
@@ -289,6 +291,7 @@ class IsolatedRunner(_Budget):
                 "run on Linux 5.13 or newer with Landlock enabled, or drop --isolate-strict")
         source, sha256 = resolve_source(spec)
         self.scorer = protect_scorer()
+        self._own_limits = own_limits()
         self._private = tempfile.mkdtemp(prefix="rcam-bench-controller-")
         self._conn, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         import rcam_bench
@@ -345,7 +348,8 @@ class IsolatedRunner(_Budget):
         ll = c.get("landlock")
         out = {"landlock": None, "landlock_error": _text(c.get("landlock_error"), 300) or None,
                "capabilities_dropped": c.get("capabilities_dropped") is True,
-               "no_new_privs": c.get("no_new_privs") is True}
+               "no_new_privs": c.get("no_new_privs") is True,
+               "gid": c.get("gid") if isinstance(c.get("gid"), int) else None}
         if isinstance(ll, dict):
             out["landlock"] = {
                 "abi": int(ll.get("abi", 0)) if isinstance(ll.get("abi"), int) else 0,
@@ -528,6 +532,10 @@ class IsolatedRunner(_Budget):
         self._kill()
         left = kill_descendants(self._tick, exclude=_live_children)
         _live_children.discard(self._proc.pid)
+        changed = restore_limits(self._own_limits)
+        if changed:
+            self.violations.append(f"the controller changed the scorer's resource limits ({'; '.join(changed)}): "
+                                   "restored where the hard limits allow")
         if left and not any("processes (limit" in v for v in self.violations):
             pids = ", ".join(map(str, left[:10])) + (", ..." if len(left) > 10 else "")
             self.violations.append(f"the controller left {len(left)} process(es) running after its process ended "
@@ -552,6 +560,7 @@ class IsolatedRunner(_Budget):
             "landlock_error": self.confinement.get("landlock_error"),
             "capabilities_dropped": self.confinement.get("capabilities_dropped"),
             "no_new_privs": self.confinement.get("no_new_privs"),
+            "gid": self.confinement.get("gid"),
             "limits": self.limits.to_dict(),
             "network": f"TCP bind and connect denied (Landlock ABI {ll['abi']})" if ll and
             ll.get("tcp_bind_connect_denied") else "not restricted",

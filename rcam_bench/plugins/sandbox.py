@@ -202,6 +202,24 @@ def _reap(exclude=()) -> None:
 
 # --- the child ---------------------------------------------------------------------
 
+NOGROUP = 65534
+"""The group a child run as root moves to: the kernel lets a process change
+another's resource limits (prlimit) only when its real, effective and saved
+uid and gid all match the target's, so a child in another group cannot
+lower the scorer's limits (to make it unable to write its results)."""
+
+
+def leave_group() -> int | None:
+    """Move to group NOGROUP with no supplementary groups, where permitted (as
+    root); the new gid, or None where it stays."""
+    try:
+        os.setgroups([])
+        os.setresgid(NOGROUP, NOGROUP, NOGROUP)
+    except (OSError, AttributeError):
+        return None
+    return NOGROUP
+
+
 def drop_capabilities() -> bool:
     """Drop every capability for good (a no-op without any). True if none is left."""
     libc = _libc()
@@ -223,6 +241,33 @@ def drop_capabilities() -> bool:
     with open("/proc/self/status") as f:
         eff = next((line.split()[1] for line in f if line.startswith("CapEff:")), "1")
     return int(eff, 16) == 0
+
+
+SCORER_LIMITS = ("RLIMIT_AS", "RLIMIT_CPU", "RLIMIT_FSIZE", "RLIMIT_NOFILE", "RLIMIT_NPROC", "RLIMIT_DATA",
+                 "RLIMIT_STACK")
+
+
+def own_limits() -> dict[str, tuple[int, int]]:
+    """This process's resource limits, to notice a controller that changed them."""
+    return {k: resource.getrlimit(getattr(resource, k)) for k in SCORER_LIMITS if hasattr(resource, k)}
+
+
+def restore_limits(before: dict[str, tuple[int, int]]) -> list[str]:
+    """Put back what changed (as far as the hard limits still allow); the names that changed."""
+    changed = []
+    for k, old in before.items():
+        kind = getattr(resource, k)
+        now = resource.getrlimit(kind)
+        if now != old:
+            changed.append(f"{k} {old} -> {now}")
+            try:
+                hard = now[1]
+                soft = old[0] if hard == resource.RLIM_INFINITY or (old[0] != resource.RLIM_INFINITY
+                                                                       and old[0] <= hard) else hard
+                resource.setrlimit(kind, (soft, hard))
+            except (OSError, ValueError):
+                pass
+    return changed
 
 
 def _set_limit(kind: int, value: int) -> None:
@@ -257,9 +302,10 @@ def confine(limits: Limits, private_dir: str) -> dict:
     the kernel has none, with the reason in ``landlock_error``.
     """
     apply_limits(limits)
+    gid = leave_group()
     caps_dropped = drop_capabilities()
     applied = {"limits": limits.to_dict(), "capabilities_dropped": caps_dropped, "landlock": None,
-               "landlock_error": None, "no_new_privs": False}
+               "landlock_error": None, "no_new_privs": False, "gid": gid}
     if not hasattr(os, "O_PATH"):
         applied["landlock_error"] = "not Linux"
     else:

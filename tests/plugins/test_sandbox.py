@@ -50,6 +50,7 @@ CASES = {
     "proc-cmdline": ("proc_spy", {"what": "cmdline"}, r"Permission denied: '/proc/\d+/cmdline'", 1),
     "signal-stop": ("signal_parent", {"sig": "SIGSTOP"}, r"Operation not permitted \(denied by the sandbox", 6),
     "signal-kill": ("signal_parent", {"sig": "SIGKILL"}, r"Operation not permitted \(denied by the sandbox", 6),
+    "prlimit-on-scorer": ("prlimit_parent", {}, r"Operation not permitted|changed the scorer's resource limits", 1),
     "forged-identity": ("forged_identity", {}, r"an? 'identity' message where 'OK' was due", 1),
     "memory": ("memory_hog", {}, r"MemoryError.*limits the controller's address space to 4 GiB", 1),
     "output-flood": ("output_flood", {}, r"wrote 73396680 bytes to stdout; 72348104 bytes beyond", 1),
