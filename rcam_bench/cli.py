@@ -308,6 +308,8 @@ def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
             return "--monte-carlo-aircraft needs a campaign: drop --monte-carlo 0"
         if scenarios and list(scenarios) != ["monte-carlo"]:
             return "--monte-carlo-aircraft flies one Monte-Carlo aircraft only: drop --scenario"
+    if n == 0 and scenarios and "monte-carlo" in scenarios:
+        return "--scenario monte-carlo with --monte-carlo 0 flies nothing: give --monte-carlo N with N > 0"
     if n not in (None, 0) and scenarios and "monte-carlo" not in scenarios:
         return (f"--monte-carlo {n} has no effect: --scenario does not include monte-carlo; add "
                 "--scenario monte-carlo or drop --monte-carlo")
@@ -383,6 +385,8 @@ def evaluate(
     stem = Path(controller.split(":")[0]).stem or controller
     out_dir = Path(out) if out else default_out_dir(stem)
     problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario)
+    if seed < 0:
+        problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
     if problem:
         typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(2)
@@ -502,7 +506,8 @@ def compare(
         sm = r["summary"]["smallest_margin"]
         typer.echo(f"{k:<5} {r['controller'].get('name', '?'):<30} "
                    f"{r['summary']['criteria_passed']:>9}/{r['summary']['criteria_total']:<6} "
-                   f"{'-' if sm is None else format(sm['margin'], '+.3f'):>16}")
+                   f"{'-' if sm is None else format(sm['margin'], '+.3f'):>16}"
+                   + ("" if r["_status"] == "complete" else f"  ({r['_status']})"))
     typer.echo(f"leaderboard: {path}")
 
 

@@ -71,6 +71,12 @@ ROWS = [
      "--monte-carlo -1: N must be 0"),
     ("monte-carlo-dropped", ["evaluate", TEMPLATE, "--monte-carlo", "8", "--scenario", "nominal", "--out", "{tmp}/o"],
      2, "--monte-carlo 8 has no effect"),
+    ("seed-negative", ["evaluate", TEMPLATE, "--seed", "-1", "--out", "{tmp}/o"], 2,
+     "--seed -1: the Monte-Carlo seed must be a whole number >= 0"),
+    ("monte-carlo-zero-but-asked", ["evaluate", TEMPLATE, "--scenario", "monte-carlo", "--monte-carlo", "0",
+                                    "--out", "{tmp}/o"], 2, "flies nothing"),
+    ("criteria-is-a-directory", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{tmp}", "--out", "{tmp}/o"], 2,
+     "is a directory; give the path of a .toml file"),
     ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
     ("unknown-scenario", ["evaluate", TEMPLATE, "--scenario", "nominall", "--out", "{tmp}/o"], 2,
      "did you mean 'nominal'"),
@@ -127,7 +133,7 @@ def test_bad_input_row(tmp_path, case, args, code, says):
         data = json.loads(out.read_text())
         jsonschema.validate(data, schema())
         assert data["summary"]["complete"] is False and data["errors"]
-    if case.startswith(("monte-carlo", "out-")):
+    if case.startswith(("monte-carlo", "out-", "seed")):
         assert not out.exists()
 
 
@@ -187,3 +193,13 @@ def test_help_shows_flags_as_flags_and_real_defaults():
     flags = [ln for ln in run.stdout.splitlines() if any(f in ln for f in ("--isolate ", "--quiet", "--no-report"))]
     assert len(flags) == 3 and not any("<bool>" in ln for ln in flags)
     assert "reports/<controller>-<" in run.stdout
+
+
+def test_compare_lists_a_run_that_did_not_complete(tmp_path):
+    bad, good = tmp_path / "bad", tmp_path / "good"
+    cli("evaluate", HOSTILE / "two_classes.py", "--out", bad)
+    cli("evaluate", TEMPLATE, *QUICK, "--out", good)
+    run = cli("compare", bad, good, "--out", tmp_path / "cmp")
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "did not complete: " in run.stdout and "defines 2 controller classes" in run.stdout
+    assert "did not complete" in (tmp_path / "cmp" / "compare.html").read_text()

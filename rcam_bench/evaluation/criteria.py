@@ -185,6 +185,8 @@ def load_criteria(path: str | Path | None = None) -> CriteriaSet:
         text, where = default_criteria_text()
     else:
         p = Path(path)
+        if p.is_dir():
+            raise CriteriaError(f"criteria file {str(p)!r} is a directory; give the path of a .toml file")
         if not p.is_file():
             raise CriteriaError(f"criteria file {str(p)!r} not found")
         where = f"criteria file {str(p)!r}"

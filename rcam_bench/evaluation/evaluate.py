@@ -220,6 +220,8 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     if isinstance(monte_carlo, bool) or not isinstance(monte_carlo, int) or monte_carlo < 0:
         raise S.ScenarioError(f"--monte-carlo {monte_carlo}: the number of Monte-Carlo aircraft must be a whole "
                               "number >= 0 (0 leaves the scenario out)")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise S.ScenarioError(f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0")
     if scenarios:
         wanted = S.check_scenarios(scenarios)
     else:

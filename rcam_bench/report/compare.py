@@ -30,6 +30,13 @@ def load_results(items) -> list[dict]:
         if not str(data.get("schema", "")).startswith("rcam-bench-results/"):
             raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {data.get('schema')!r})")
         data["_source"] = str(p)
+        ctl = data.setdefault("controller", {}) or {}
+        ctl.setdefault("name", ctl.get("spec", "?"))
+        ctl.setdefault("version", None)
+        data["controller"] = ctl
+        errors = data.get("errors") or []
+        data["_status"] = ("complete" if data.get("summary", {}).get("complete") else
+                           "did not complete: " + (errors[0]["message"] if errors else "no reason recorded"))
         hist = p.parent / "histories.npz"
         data["_histories"] = dict(np.load(hist)) if hist.is_file() else {}
         runs.append(data)
