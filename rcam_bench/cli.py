@@ -525,6 +525,12 @@ def main() -> None:
         code = 0
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except KeyboardInterrupt:
+        code = 130
+    from rcam_bench import interrupts
+
+    if code == 130 and not interrupts.requested():  # Ctrl-C outside an evaluation: one line, no traceback
+        sys.stderr.write("rcam-bench: interrupted\n")
     left = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon and t.is_alive()]
     if left:
         sys.stdout.flush()
