@@ -6,6 +6,12 @@ path), ``aircraft`` (its position and attitude over time), ``series/...``
 (the key channels and the controls), ``events`` (engine failure, windshear
 zone, gate or end as text log entries) and ``/criteria`` (every record).
 The 3D frame is east, north, up. Time series go in with columnar sends.
+
+Of the Monte-Carlo population (300 aircraft by default, about 1 MB each in
+full) only the aircraft that failed, and the worst aircraft of each
+criterion, are recorded in full; every other one keeps its 3D path, so the
+population still shows as a bundle of tracks (results.json has every
+aircraft's values, and ``--monte-carlo-aircraft K`` re-flies any one).
 """
 
 from __future__ import annotations
@@ -47,6 +53,13 @@ def write_recording(results, data: dict, path: Path, spawn: bool = False) -> Pat
     h, _ = ref.altitude(s)
     rec.log("reference", rr.LineStrips3D([np.stack((py, px, h), axis=1)], colors=[[120, 120, 120]]), static=True)
     views = []
+    mc = results.monte_carlo or {}
+    detailed = set()
+    for pop in mc.get("populations", {}).values():
+        detailed.update(pop.get("failed_aircraft", []))
+    for entry in mc.get("criteria", {}).values():
+        if entry.get("worst_aircraft"):
+            detailed.add(entry["worst_aircraft"]["index"])
     for flight in results.flights:
         fr = flight.record
         if fr is None:
@@ -62,6 +75,8 @@ def write_recording(results, data: dict, path: Path, spawn: bool = False) -> Pat
             enu = np.stack((y, x, -z), axis=1)
             time = [rr.TimeColumn("time", duration=t)]
             rec.log(f"{base}/path", rr.LineStrips3D([enu]), static=True)
+            if spec.scenario == "monte-carlo" and spec.extra.get("mc_index") not in detailed:
+                continue
             quat = _quaternions(fr.channel("phi", i)[k], fr.channel("theta", i)[k], fr.channel("psi", i)[k])
             rec.send_columns(f"{base}/aircraft", indexes=time,
                              columns=rr.Transform3D.columns(translation=enu, quaternion=quat))
