@@ -324,8 +324,8 @@ def evaluate(
         "--monte-carlo", help="Number N of Monte-Carlo aircraft (default 300; 0 leaves the scenario out).",
         show_default=False)] = None,
     monte_carlo_aircraft: Annotated[int | None, typer.Option(
-        "--monte-carlo-aircraft", help="Re-fly aircraft K of the Monte-Carlo campaign (N, --seed) alone; its "
-        "values equal those it has in the whole campaign.", show_default=False)] = None,
+        "--monte-carlo-aircraft", help="Re-fly aircraft K of the Monte-Carlo campaign (N, --seed) alone, with "
+        "the draws it has in the campaign.", show_default=False)] = None,
     seed: Annotated[int, typer.Option("--seed", help="Monte-Carlo seed.")] = 0,
     criteria: Annotated[str | None, typer.Option("--criteria", help="Criteria file (TOML); default set if omitted.")] = None,
     out: Annotated[str | None, typer.Option("--out", help="Output folder (default `reports/<controller>-<UTC time>`).")] = None,
