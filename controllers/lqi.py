@@ -164,6 +164,15 @@ def _point(VA, mass, turn_rate):
     return plant, np.asarray(K), A, B, C, np.asarray(L), np.asarray(poles)
 
 
+def _per_aircraft(M, x):
+    """M[:, :, k] @ x[:, k] for every aircraft k, as a running sum over the
+    inner index: the same operations in the same order whatever the batch.
+    einsum picks its kernel by shape and contiguity, and an aircraft flown
+    alone came out different in the last bit from the same aircraft in a
+    batch."""
+    return np.add.accumulate(M * x[None, :, :], axis=1)[:, -1]
+
+
 @functools.cache
 def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     """The gains at level flight and in the rate-one turn, and the reference trims."""
@@ -266,7 +275,7 @@ class LQI(BaseController):
                 z[j] = np.clip(z[j], -ERROR_CLIP[k], ERROR_CLIP[k])
         n = d.A.shape[0]
         K, A, B, C, L = d.scheduled(np.clip(np.abs(self.turn), 0.0, 1.5))
-        u = u_ref - np.einsum("ijn,jn->in", K[:, :n], e) - np.einsum("ijn,jn->in", K[:, n:], self.xi)
+        u = u_ref - _per_aircraft(K[:, :n], e) - _per_aircraft(K[:, n:], self.xi)
         # Throttles inside their authority; integrate only where no input is saturated there.
         lo, hi = TH_MIN - self.trim_th, TH_MAX - self.trim_th
         th = np.clip(u[3], lo, hi)
@@ -278,9 +287,8 @@ class LQI(BaseController):
         near = np.vstack([np.abs(z[j]) < INTEGRATE_WITHIN.get(k, np.inf) for j, k in enumerate(INTEGRATED)])
         self.xi = self.xi + DT * np.where(saturated | ~near, 0.0, z)
         # Filter update (predictor form) with the inputs actually sent.
-        innovation = y - np.einsum("ijn,jn->in", C, self.x_hat)
-        self.x_hat = (np.einsum("ijn,jn->in", A, self.x_hat) + np.einsum("ijn,jn->in", B, u)
-                      + np.einsum("ijn,jn->in", L, innovation))
+        innovation = y - _per_aircraft(C, self.x_hat)
+        self.x_hat = _per_aircraft(A, self.x_hat) + _per_aircraft(B, u) + _per_aircraft(L, innovation)
         inc = np.empty((5, m.n))
         inc[0], inc[1], inc[2], inc[3], inc[4] = u[0], u[1], u[2], u[3], u[3]
         return inc

@@ -189,9 +189,9 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     monte_carlo: number N of Monte-Carlo aircraft (300 by default; 0 leaves
         the scenario out).
     seed: Monte-Carlo seed.
-    monte_carlo_aircraft: fly only aircraft K of the campaign of N, with
-        the draws it has in the campaign (docs/evaluation.md says how far
-        its values agree with the campaign's).
+    monte_carlo_aircraft: fly only aircraft K of the campaign of N: its
+        draws and values are those it has in the whole campaign, bit for
+        bit (for a controller that computes each aircraft on its own).
     criteria: a :class:`CriteriaSet`, a path to a criteria file, or None for
         the default set.
     params: constructor arguments for a spec.

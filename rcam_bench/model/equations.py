@@ -87,6 +87,22 @@ def rotation_body_from_vertical(cph, sph, cth, sth, cps, sps):
     return R
 
 
+def rotate(R, v):
+    """R v for every aircraft: R of shape (3, 3, n), v of shape (3, n).
+
+    Written out term by term, in a fixed order: einsum picks its kernel by
+    the arrays' shapes and contiguity, and an aircraft alone (n = 1) came
+    out different in the last bit from the same aircraft in a batch, which
+    then grew through the flight.
+    """
+    return np.stack([R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2] for i in range(3)])
+
+
+def rotate_back(R, v):
+    """R^T v for every aircraft (the inverse of :func:`rotate` for a rotation)."""
+    return np.stack([R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2] for i in range(3)])
+
+
 def air_velocity_body(v_body, R, wind):
     """Airspeed vector in FB: inertial velocity minus wind (eq. 2.26, NOTES.md).
 
@@ -96,7 +112,7 @@ def air_velocity_body(v_body, R, wind):
     R: R_BV, shape (3, 3, n).
     wind: [W_E, W_B], shape (6, n). [m/s]
     """
-    return v_body - np.einsum("ij...,j...->i...", R, wind[:3]) - wind[3:]
+    return v_body - rotate(R, wind[:3]) - wind[3:]
 
 
 def airspeed(x, wind):
@@ -104,7 +120,7 @@ def airspeed(x, wind):
     euler = x[3:6]
     c, s = np.cos(euler), np.sin(euler)
     v = air_velocity_body(x[6:9], rotation_body_from_vertical(c[0], s[0], c[1], s[1], c[2], s[2]), wind)
-    return np.sqrt(np.einsum("i...,i...->...", v, v))
+    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
 def evaluate(x, u, aircraft, outputs: bool = False):
@@ -211,7 +227,7 @@ def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None)
     xdot[5] = sq_cr / cth
 
     # Position in FE (eq. 2.22): R_VB V_B with R_VB = R_BV^T.
-    np.einsum("ji...,j...->i...", R, v_body, out=xdot[9:12])
+    xdot[9:12] = rotate_back(R, v_body)
     if not outputs:
         return xdot
 

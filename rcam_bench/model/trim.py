@@ -27,7 +27,7 @@ import scipy.optimize
 
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import evaluate, rotation_body_from_vertical
+from rcam_bench.model.equations import evaluate, rotate, rotate_back, rotation_body_from_vertical
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
 LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
@@ -376,7 +376,7 @@ def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral,
     cps, sps = np.cos(psi), np.sin(psi)
     va_b = VA * np.stack((np.cos(alpha) * np.cos(beta), np.sin(beta), np.sin(alpha) * np.cos(beta)))
     R = rotation_body_from_vertical(cph, sph, cth, sth, cps, sps)
-    w_b = np.einsum("ijn,jn->in", R, wind)
+    w_b = rotate(R, wind)
     state = np.zeros((len(STATES), n))
     state[0:3] = turn_rate * np.stack((-sth, sph * cth, cph * cth))
     state[3], state[4], state[5] = phi, theta, psi
@@ -394,7 +394,7 @@ def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft,
     p, q, r = state[0:3]
     # Air-relative acceleration in FB: d(va_B)/dt = dV_B/dt + omega x (R_BV W_E).
     acc = xdot[6:9] + np.stack((q * wb[2] - r * wb[1], r * wb[0] - p * wb[2], p * wb[1] - q * wb[0]))
-    va_e = np.einsum("jin,jn->in", R, va_b)
+    va_e = rotate_back(R, va_b)
     res = np.empty((_NZ, n))
     res[0:3] = xdot[0:3] * 10.0
     res[3:6] = acc

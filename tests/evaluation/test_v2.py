@@ -86,6 +86,20 @@ def test_monte_carlo_aircraft_is_reproduced_alone_whatever_the_batch():
     np.testing.assert_array_equal(a.flights[0].record.states[:, :, 4], b.flights[0].record.states[:, :, i])
 
 
+@pytest.mark.slow
+def test_a_reference_controller_reproduces_a_monte_carlo_aircraft_alone_bit_for_bit():
+    """lqi.py closes its loops through per-aircraft matrix products: aircraft 4
+    flown in its campaign and alone gives every value to the last bit."""
+    lqi = str(ROOT / "controllers" / "lqi.py")
+    a = rcam_bench.evaluate(lqi, monte_carlo=5, scenarios=["monte-carlo"])
+    c = rcam_bench.evaluate(lqi, monte_carlo=5, monte_carlo_aircraft=4)
+    assert a.monte_carlo["aircraft"][4]["values"] == c.monte_carlo["aircraft"][0]["values"]
+    ra, rc = a.flights[0].record, c.flights[0].record
+    k = rc.end_index[0] + 1
+    assert ra.end_index[4] + 1 == k
+    np.testing.assert_array_equal(ra.states[:k, :, 4], rc.states[:k, :, 0])
+
+
 def test_population_records_and_percentiles():
     res = rcam_bench.evaluate(TEMPLATE, monte_carlo=6, scenarios=["monte-carlo"])
     recs = {r["criterion"]: r for r in res.records}
