@@ -40,8 +40,6 @@ still writes results.json, with the error and no records.
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import datetime as _dt
 import hashlib
 import json
@@ -56,6 +54,7 @@ from xml.sax.saxutils import escape, quoteattr
 from rcam_bench.controller import EVALUATION_VERSION
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.evaluate import RESULTS_SCHEMA, Results
+from rcam_bench.plugins.landlock import load_libc
 
 
 class OutputError(RcamBenchError):
@@ -69,8 +68,7 @@ _AT_FDCWD = -100
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        fn = libc.renameat2
+        fn = load_libc().renameat2
     except (OSError, AttributeError):
         return False
     return fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0

@@ -85,7 +85,8 @@ class _PathBeneathAttr(ctypes.Structure):
     _fields_ = [("allowed_access", ctypes.c_uint64), ("parent_fd", ctypes.c_int32)]
 
 
-def _libc():
+def load_libc():
+    """The C library, with errno kept for the calls here and in the sandbox."""
     return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
 
 
@@ -93,7 +94,7 @@ def abi_version() -> int:
     """Landlock ABI of the running kernel: 0 where there is none (or not Linux)."""
     if platform.system() != "Linux" or platform.machine().lower() not in _ARCHES:
         return 0
-    libc = _libc()
+    libc = load_libc()
     libc.syscall.restype = ctypes.c_long
     version = libc.syscall(ctypes.c_long(SYS_LANDLOCK_CREATE_RULESET), None, ctypes.c_size_t(0),
                            ctypes.c_uint32(CREATE_RULESET_VERSION))
@@ -149,7 +150,7 @@ def restrict_self(read_paths, write_paths) -> Confinement:
     abi = abi_version()
     if abi < 1:
         raise LandlockError(0, "this kernel offers no Landlock")
-    libc = _libc()
+    libc = load_libc()
     libc.syscall.restype = ctypes.c_long
     handled = _fs_rights(abi)
     attr = _RulesetAttr(handled_access_fs=handled)

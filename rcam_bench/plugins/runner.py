@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rcam_bench import interrupts
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME, INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
 from rcam_bench.errors import (
     ControllerError,
@@ -47,7 +48,6 @@ from rcam_bench.errors import (
     PluginLoadError,
     SandboxUnavailable,
 )
-from rcam_bench import interrupts
 from rcam_bench.plugins import landlock
 from rcam_bench.plugins._child import MAX_PACKET, OK, STEP
 from rcam_bench.plugins.loader import (
@@ -65,6 +65,7 @@ from rcam_bench.plugins.sandbox import (
     descendants,
     kill_descendants,
     own_limits,
+    printable,
     process_table,
     protect_scorer,
     restore_limits,
@@ -254,8 +255,7 @@ def _text(value, limit: int, lines: bool = False) -> str:
     if value is None:
         return ""
     text = str(value) if isinstance(value, (str, int, float)) else ""
-    keep = "\n\t" if lines else ""
-    return "".join(ch if ch.isprintable() or ch in keep else "?" for ch in text[:limit])
+    return printable(text[:limit], "\n\t" if lines else "")
 
 
 class IsolatedRunner(_Budget):

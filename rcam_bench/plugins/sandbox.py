@@ -28,7 +28,6 @@ found and killed (:func:`kill_descendants`) before anything is written.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import os
 import resource
 import signal
@@ -82,8 +81,13 @@ class Limits:
                 "output_bytes_per_stream": self.output, "core_dumps": False}
 
 
-def _libc():
-    return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+_libc = landlock.load_libc
+
+
+def printable(text: str, keep: str = "\t") -> str:
+    """``text`` with every control character but those in ``keep`` shown as
+    "?": nothing a controller says can move the cursor or forge a line."""
+    return "".join(ch if ch.isprintable() or ch in keep else "?" for ch in text)
 
 
 # --- the scorer ------------------------------------------------------------------
@@ -351,7 +355,7 @@ class OutputRelay(threading.Thread):
 
     def _emit(self, raw: bytes) -> None:
         text = raw.decode("utf-8", "replace")
-        clean = "".join(ch if ch.isprintable() or ch == "\t" else "?" for ch in text)
+        clean = printable(text)
         sink = self.sink or sys.stderr
         try:
             sink.write(f"  [controller {self.label}] {clean}\n")
