@@ -218,14 +218,13 @@ class PathPreview:
 
     def __init__(self, flight_plan=None):
         self.plan = flight_plan
+        self._radius = np.array([np.inf]) if flight_plan is None else np.array(
+            [next((seg.radius for seg in p.segments if seg.kind == "turn"), np.inf) for p in flight_plan.plans])
 
     @property
     def turn_radius(self) -> np.ndarray:
         """Radius of the first turn in each aircraft's plan (inf without one). [m]"""
-        if self.plan is None:
-            return np.array([np.inf])
-        return np.array([next((seg.radius for seg in p.segments if seg.kind == "turn"), np.inf)
-                         for p in self.plan.plans])
+        return self._radius.copy()
 
     def ahead(self, m, r, lead) -> tuple[np.ndarray, np.ndarray]:
         """(chi_dot, gamma_dot) of the path ``lead`` seconds ahead at the

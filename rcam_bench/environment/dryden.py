@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from rcam_bench.errors import ParameterError
+from rcam_bench.model.backend import kernel, select
 
 W20_MODERATE = 15.4
 """Wind at 20 ft for 'moderate' turbulence (30 kts). [m/s]"""
@@ -49,11 +50,18 @@ def intensities(h, W20=W20_MODERATE):
     -------
     (sigma_u, sigma_v, sigma_w), each of h's shape. [m/s]
     """
-    h = np.clip(np.asarray(h, dtype=float), H_MIN, None)
-    sigma_w = 0.1 * np.asarray(W20, dtype=float) * np.ones_like(h)
-    low = sigma_w / (0.177 + 0.0027 * h) ** 0.4
-    sigma_uv = np.where(h < H_TRANSITION, low, sigma_w)
-    return sigma_uv, sigma_uv.copy(), sigma_w
+    h = np.asarray(h, dtype=float)
+    su, sv, sw = intensities_kernel(h, np.asarray(W20, dtype=float))
+    return su * np.ones_like(h), sv * np.ones_like(h), sw * np.ones_like(h)
+
+
+@kernel
+def intensities_kernel(h, W20):
+    """The kernel of :func:`intensities`."""
+    h = np.maximum(h, H_MIN)
+    sigma_w = 0.1 * W20
+    sigma_uv = select(h < H_TRANSITION, sigma_w / (0.177 + 0.0027 * h) ** 0.4, sigma_w)
+    return sigma_uv, sigma_uv, sigma_w
 
 
 def scale_lengths(h):
@@ -63,11 +71,67 @@ def scale_lengths(h):
     -------
     (L_u, L_v, L_w), each of h's shape. [m]
     """
-    h = np.clip(np.asarray(h, dtype=float), H_MIN, None)
-    low_uv = h / (0.177 + 0.0027 * h) ** 1.2
-    L_uv = np.where(h < H_TRANSITION, low_uv, H_TRANSITION)
-    L_w = np.where(h < H_TRANSITION, h, H_TRANSITION)
+    L_uv, _, L_w = scale_lengths_kernel(np.asarray(h, dtype=float))
     return L_uv, L_uv.copy(), L_w
+
+
+@kernel
+def scale_lengths_kernel(h):
+    """The kernel of :func:`scale_lengths`."""
+    h = np.maximum(h, H_MIN)
+    low = h < H_TRANSITION
+    L_uv = select(low, h / (0.177 + 0.0027 * h) ** 1.2, H_TRANSITION)
+    L_w = select(low, h, H_TRANSITION)
+    return L_uv, L_uv, L_w
+
+
+@kernel
+def dryden_gusts(s, VA, h, W20):
+    """Body-axis gusts (WxB, WyB, WzB) from the filter states ``s`` (5 rows) at
+    airspeed VA and altitude h. [m/s]"""
+    su, sv, sw = intensities_kernel(h, W20)
+    L_uv, _, L_w = scale_lengths_kernel(h)
+    inv_v = 1.0 / np.maximum(VA, 1.0)
+    T_uv, T_w = L_uv * inv_v, L_w * inv_v
+    return (su * np.sqrt(2.0 * T_uv) * s[0],
+            sv * np.sqrt(T_uv) * (_SQRT3 * s[1] + (1.0 - _SQRT3) * s[2]),
+            sw * np.sqrt(T_w) * (_SQRT3 * s[3] + (1.0 - _SQRT3) * s[4]))
+
+
+@kernel
+def _cascade(z1, z2, e1, e2, T, dt):
+    """One exact step of the white-noise-driven cascade of two unit lags
+    1/(1 + T s) (the v and w filters), with unit normals e1, e2."""
+    ck = dt / T
+    d = np.exp(-ck)
+    ak = 1.0 / T
+    one_minus = -np.expm1(-2.0 * ck)  # 1 - d^2
+    d2 = d * d
+    # Process-noise covariance Q = P - Phi P Phi^T of the cascade,
+    # P = a [[1/2, 1/4], [1/4, 1/4]], Phi = d [[1, 0], [c, 1]].
+    q11 = ak * 0.5 * one_minus
+    q12 = ak * (0.25 * one_minus - 0.5 * d2 * ck)
+    q22 = ak * (0.25 * one_minus - d2 * (0.5 * ck * ck + 0.5 * ck))
+    l11 = np.sqrt(q11)
+    l21 = q12 / l11
+    l22 = np.sqrt(np.maximum(q22 - l21 * l21, 0.0))
+    return d * z1 + l11 * e1, d * (ck * z1 + z2) + l21 * e1 + l22 * e2
+
+
+@kernel
+def dryden_step(s, e, VA, h, dt):
+    """The filter states (5) after one step of dt from ``s`` with unit normals
+    ``e`` (5), time constants at airspeed VA and altitude h: the exact discrete
+    equivalent of the white-noise-driven lags for that step."""
+    L_uv, _, L_w = scale_lengths_kernel(h)
+    inv_v = 1.0 / np.maximum(VA, 1.0)
+    T_uv, T_w = L_uv * inv_v, L_w * inv_v
+    c = dt / T_uv
+    # First-order lag: x' = decay x + sqrt(var) e, var = a/2 (1 - decay^2).
+    s0 = np.exp(-c) * s[0] + np.sqrt(-0.5 * (1.0 / T_uv) * np.expm1(-2.0 * c)) * e[0]
+    s1, s2 = _cascade(s[1], s[2], e[1], e[2], T_uv, dt)
+    s3, s4 = _cascade(s[3], s[4], e[3], e[4], T_w, dt)
+    return s0, s1, s2, s3, s4
 
 
 def spectra(omega, V, h, W20=W20_MODERATE):
@@ -145,22 +209,27 @@ class DrydenTurbulence:
         self._next += 1
         return e
 
-    def _time_constants(self, VA, h):
-        L = np.stack(scale_lengths(h))
-        return L / np.maximum(VA, 1.0), L
+    def noise(self, steps: int) -> np.ndarray:
+        """Unit normals (steps, 5, n) for the next ``steps`` steps, each
+        aircraft from its own stream (the same sequence whatever ``steps``)."""
+        out = np.empty((steps, _N_NOISE, self.n))
+        for k in range(steps):
+            out[k] = self._noise()
+        return out
 
     def start(self, VA, h):
         """Draw the filter states from their stationary distribution at
         airspeed VA and altitude h (arrays of shape (n,))."""
-        T, _ = self._time_constants(VA, h)
+        L_uv, _, L_w = scale_lengths_kernel(np.asarray(h, dtype=float))
+        inv_v = 1.0 / np.maximum(VA, 1.0)
+        a_uv, a_w = 1.0 / (L_uv * inv_v), 1.0 / (L_w * inv_v)
         e = self._noise()
-        a = 1.0 / T
         s = self.state
-        s[0] = np.sqrt(a[0] / 2.0) * e[0]
-        for k, (i1, i2) in ((1, (1, 2)), (2, (3, 4))):
-            z1 = np.sqrt(a[k] / 2.0) * e[i1]
+        s[0] = np.sqrt(a_uv / 2.0) * e[0]
+        for a, (i1, i2) in ((a_uv, (1, 2)), (a_w, (3, 4))):
+            z1 = np.sqrt(a / 2.0) * e[i1]
             s[i1] = z1
-            s[i2] = 0.5 * z1 + np.sqrt(a[k] / 8.0) * e[i2]
+            s[i2] = 0.5 * z1 + np.sqrt(a / 8.0) * e[i2]
         s[:, ~self.enabled] = 0.0
         self._started = True
 
@@ -169,43 +238,15 @@ class DrydenTurbulence:
         shape (3, n). [m/s]"""
         if not self._started:
             self.start(VA, h)
-        T, _ = self._time_constants(VA, h)
-        su, sv, sw = intensities(h, self.W20)
-        s = self.state
-        out = np.empty((3, self.n))
-        out[0] = su * np.sqrt(2.0 * T[0]) * s[0]
-        out[1] = sv * np.sqrt(T[1]) * (_SQRT3 * s[1] + (1.0 - _SQRT3) * s[2])
-        out[2] = sw * np.sqrt(T[2]) * (_SQRT3 * s[3] + (1.0 - _SQRT3) * s[4])
+        out = np.stack(dryden_gusts(self.state, np.asarray(VA, float), np.asarray(h, float), self.W20))
         out[:, ~self.enabled] = 0.0
         return out
 
     def advance(self, dt: float, VA, h) -> None:
         """Move the filters on by dt with the time constants at airspeed VA
-        and altitude h (shape (n,)): the exact discrete equivalent of the
-        white-noise-driven lags for that step."""
+        and altitude h (shape (n,)) (the kernel :func:`dryden_step`)."""
         if not self._started:
             self.start(VA, h)
-        T, _ = self._time_constants(VA, h)
         e = self._noise()
-        c = dt / T
-        decay = np.exp(-c)
-        a = 1.0 / T
-        s = self.state
-        # First-order lag: x' = a decay x + sqrt(var) e, var = a/2 (1 - decay^2).
-        s[0] = decay[0] * s[0] + np.sqrt(-0.5 * a[0] * np.expm1(-2.0 * c[0])) * e[0]
-        for k, (i1, i2) in ((1, (1, 2)), (2, (3, 4))):
-            d, ck, ak = decay[k], c[k], a[k]
-            one_minus = -np.expm1(-2.0 * ck)  # 1 - d^2
-            d2 = d * d
-            # Process-noise covariance Q = P - Phi P Phi^T of the cascade,
-            # P = a [[1/2, 1/4], [1/4, 1/4]], Phi = d [[1, 0], [c, 1]].
-            q11 = ak * 0.5 * one_minus
-            q12 = ak * (0.25 * one_minus - 0.5 * d2 * ck)
-            q22 = ak * (0.25 * one_minus - d2 * (0.5 * ck * ck + 0.5 * ck))
-            l11 = np.sqrt(q11)
-            l21 = q12 / l11
-            l22 = np.sqrt(np.maximum(q22 - l21 * l21, 0.0))
-            z1, z2 = s[i1].copy(), s[i2].copy()
-            s[i1] = d * z1 + l11 * e[i1]
-            s[i2] = d * (ck * z1 + z2) + l21 * e[i1] + l22 * e[i2]
-        s[:, ~self.enabled] = 0.0
+        self.state[:] = np.stack(dryden_step(self.state, e, np.asarray(VA, float), np.asarray(h, float), dt))
+        self.state[:, ~self.enabled] = 0.0

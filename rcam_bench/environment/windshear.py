@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rcam_bench.errors import ParameterError
+from rcam_bench.model.backend import kernel
 from rcam_bench.model.parameters import G
 
 
@@ -142,28 +143,50 @@ class Windshear:
         along = (x - self.x_axis.reshape(shape)) * c + (y - self.y_axis.reshape(shape)) * s
         return along, -z
 
+    @property
+    def packed(self) -> np.ndarray:
+        """The parameters as one array (7, n), the kernel's form, in the attributes' order."""
+        return np.vstack([self.x_axis, self.y_axis, self.course, self.circulation, self.core_radius,
+                          self.spacing, self.height])
+
     def wind_e(self, positions_e):
         """Wind in FE [WxE, WyE, WzE] at positions (3, n) (or (3, n, k)). [m/s]
 
         The horizontal wind lies along the course; WzE is positive down.
         """
         pos = np.asarray(positions_e, dtype=float)
-        along, h = self.along_and_up(pos)
-        shape = (-1,) + (1,) * (along.ndim - 1)
-        gam = self.circulation.reshape(shape)
-        rc2 = self.core_radius.reshape(shape) ** 2
-        d, H = self.spacing.reshape(shape), self.height.reshape(shape)
-        u_along = np.zeros_like(along)
-        u_up = np.zeros_like(along)
-        # Left vortex turns clockwise in the (along, up) plane, right one
-        # anticlockwise; their images below the ground turn the other way.
-        for centre_s, centre_h, sign in ((-d, H, -1.0), (d, H, 1.0), (-d, -H, 1.0), (d, -H, -1.0)):
-            ds, dh = along - centre_s, h - centre_h
-            k = sign * gam / (2.0 * np.pi * (ds * ds + dh * dh + rc2))
-            u_along -= k * dh
-            u_up += k * ds
-        c, s = np.cos(self.course).reshape(shape), np.sin(self.course).reshape(shape)
-        return np.stack((u_along * c, u_along * s, -u_up))
+        sh = self.packed.reshape((7, -1) + (1,) * (pos.ndim - 2))
+        return np.stack(shear_wind(pos[0], pos[1], pos[2], sh))
+
+
+@kernel
+def _vortex(along, h, centre_s, centre_h, k_gamma, rc2):
+    """(along, up) velocity of one finite-core line vortex of circulation
+    ``k_gamma`` (signed, over 2 pi) centred at (centre_s, centre_h)."""
+    ds, dh = along - centre_s, h - centre_h
+    k = k_gamma / (ds * ds + dh * dh + rc2)
+    return -k * dh, k * ds
+
+
+@kernel
+def shear_wind(x, y, z, sh):
+    """The kernel of :meth:`Windshear.wind_e`: wind in FE (north, east, down)
+    at position (x, y, z) for the field ``sh`` (:attr:`Windshear.packed`)."""
+    c, s = np.cos(sh[2]), np.sin(sh[2])
+    along = (x - sh[0]) * c + (y - sh[1]) * s
+    h = -z
+    k = sh[3] / (2.0 * np.pi)
+    rc2 = sh[4] * sh[4]
+    d, H = sh[5], sh[6]
+    # Left vortex turns clockwise in the (along, up) plane, right one
+    # anticlockwise; their images below the ground turn the other way.
+    a1, u1 = _vortex(along, h, -d, H, -k, rc2)
+    a2, u2 = _vortex(along, h, d, H, k, rc2)
+    a3, u3 = _vortex(along, h, -d, -H, k, rc2)
+    a4, u4 = _vortex(along, h, d, -H, -k, rc2)
+    u_along = ((a1 + a2) + a3) + a4
+    u_up = ((u1 + u2) + u3) + u4
+    return u_along * c, u_along * s, -u_up
 
 
 def f_factor(wind_e, t, VA, gamma_a, course):

@@ -36,13 +36,14 @@ from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, 
 from rcam_bench import interrupts
 from rcam_bench.errors import ControllerError, StateError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import check_finite, evaluate_split
-from rcam_bench.model.plant import N_AC, PLANT_STATES, batch_outputs, clip_positions, initial_plant_state, rk4_step
+from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch, diverged
+from rcam_bench.model.backend import resolve
+from rcam_bench.model.equations import check_finite
+from rcam_bench.model.plant import PLANT_STATES, batch_outputs, initial_plant_state
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
 from rcam_bench.model.trim import TrimResult
 
 _MEAS_ROWS = np.array([OUTPUTS.index(k) for k in MEASUREMENTS])
-_PHI_LIMIT = np.pi / 2
 
 
 @dataclass
@@ -83,6 +84,7 @@ class FlightRecord:
     wall_time, controller_time: the flight's wall time and the controller's share. [s]
     interrupted_at: time at which a SIGINT/SIGTERM stopped the flight, or None. [s]
     outputs: the 21 outputs of table 2.6, (k, 21, n), computed on first use.
+    backend: the backend that flew it (and computes the outputs).
     """
 
     t: np.ndarray
@@ -103,6 +105,7 @@ class FlightRecord:
     wall_time: float = 0.0
     controller_time: float | None = None
     interrupted_at: float | None = None
+    backend: str = "numpy"
     _outputs: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -113,7 +116,7 @@ class FlightRecord:
     def outputs(self) -> np.ndarray:
         if self._outputs is None:
             with np.errstate(all="ignore"):
-                self._outputs = batch_outputs(self.states, self.winds, self.aircraft)
+                self._outputs = batch_outputs(self.states, self.winds, self.aircraft, self.backend)
         return self._outputs
 
     @property
@@ -153,7 +156,8 @@ class FlightRecord:
 
 class ScheduleController:
     """Replays given increments: None (hold trim), an array (5, n), an array
-    (steps, 5, n) with one per plant step, or a callable ``f(t) -> (5, n)``."""
+    (steps, 5, n) with one per plant step, or a callable ``f(t) -> (5, n)``.
+    Its :meth:`block` hands the simulator many plant steps' increments at once."""
 
     name = "open loop"
     version = "0"
@@ -162,6 +166,7 @@ class ScheduleController:
     def __init__(self, increments, dt: float, steps: int, n: int):
         self.sample_time = dt
         self._dt = dt
+        self._n = n
         if increments is None:
             increments = np.zeros((len(CONTROLS), n))
         inc = increments if callable(increments) else np.asarray(increments, dtype=float)
@@ -177,16 +182,30 @@ class ScheduleController:
     def reset(self, n, info):
         pass
 
-    def step(self, t, measurements, references):
+    def _at(self, t):
         if callable(self._inc):
             out = np.asarray(self._inc(t), dtype=float)
-            if out.shape != (5, measurements.n):
-                raise StateError(f"increments({t:g}): expected shape (5, {measurements.n}), received {out.shape}")
+            if out.shape != (5, self._n):
+                raise StateError(f"increments({t:g}): expected shape (5, {self._n}), received {out.shape}")
+            if not np.all(np.isfinite(out)):
+                raise StateError(f"increments({t:g}): every value must be finite")
             return out
         if self._inc.ndim == 2:
             return self._inc
         i = min(int(round(t / self._dt)), self._inc.shape[0] - 1)
         return self._inc[i]
+
+    def step(self, t, measurements, references):
+        return self._at(t)
+
+    def block(self, i0: int, m: int) -> np.ndarray:
+        """Increments of plant steps i0 .. i0 + m - 1: (1, 5, n) when held, else (m, 5, n)."""
+        if not callable(self._inc) and self._inc.ndim == 2:
+            return self._inc[None]
+        if not callable(self._inc):
+            idx = np.minimum(np.arange(i0, i0 + m), self._inc.shape[0] - 1)
+            return self._inc[idx]
+        return np.stack([self._at((i0 + k) * self._dt) for k in range(m)])
 
 
 class _NoReferences:
@@ -208,6 +227,61 @@ def _as_runner(controller):
     return InProcessRunner.for_object(controller, step_timeout=None, run_timeout=None)
 
 
+class _Ends:
+    """Why and when each aircraft ended, and the events of a flight."""
+
+    def __init__(self, n: int):
+        self.reason = [""] * n
+        self.events: list[Event] = []
+
+    def end(self, plant, mask, reason: str, t: float):
+        """End the aircraft of ``mask`` still flying, now (before this step's record)."""
+        for a in np.flatnonzero(mask & plant.active):
+            self.reason[a] = reason
+            self.events.append(Event(t, int(a), "end", reason))
+        plant.active &= ~mask
+
+    def collect(self, plant, before, finishing, engine_seen):
+        """Name the ends and engine failures the plant met in its last advance."""
+        for a in np.flatnonzero(before & ~plant.active):
+            code, t = int(plant.end_code[a]), float(plant.end_step[a] * plant.dt)
+            if code == STOPPED:
+                reason = "finished" if finishing[a] else "time limit"
+            else:
+                reason = f"{END_TEXT[code]} at t = {t:.2f} s"
+            self.reason[a] = reason
+            self.events.append(Event(t, int(a), "end", reason))
+        for e, a in zip(*np.nonzero((plant.fail_step >= 0) & ~engine_seen)):
+            self.events.append(Event(float(plant.fail_step[e, a] * plant.dt), int(a), "engine failure", f"engine {e + 1}"))
+            engine_seen[e, a] = True
+
+
+def _diverged_now(plant, ends, t):
+    """The divergence checks at a sample, before the reference source reads the state."""
+    code = diverged(plant.X)
+    for value, text in END_TEXT.items():
+        ends.end(plant, code == value, f"{text} at t = {t:.2f} s", t)
+
+
+def _controller_step(runner, plant, ends, t, meas, refs, gain):
+    """The controller's increments at a sample, held (with the margin gains);
+    aircraft given non-finite ones end. Raises ControllerError."""
+    out = runner.step(t, meas, refs)
+    bad = ~np.isfinite(out).all(axis=0) & plant.active
+    for a in np.flatnonzero(bad):
+        rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(out[:, a]))]
+        ends.end(plant, np.eye(1, plant.n, a, dtype=bool)[0],
+                 f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
+    return np.where(plant.active, out if gain is None else out * gain, 0.0)
+
+
+def _stop_steps(t_limit, dt):
+    """Per aircraft, the first plant step i with i dt >= t_limit - 1e-9 (its last record)."""
+    k = np.ceil((t_limit - 1e-9) / dt).astype(np.int64)
+    k = np.where((k - 1) * dt >= t_limit - 1e-9, k - 1, k)
+    return np.where(k * dt < t_limit - 1e-9, k + 1, k)
+
+
 def fly(
     trim: TrimResult,
     controller,
@@ -223,6 +297,7 @@ def fly(
     record_every: int = 1,
     progress: bool = False,
     label: str = "flying",
+    backend: str | None = None,
 ) -> FlightRecord:
     """Fly a batch closed loop.
 
@@ -243,18 +318,24 @@ def fly(
     gains: factors on the controller's increments, (5, n) (robustness margins).
     record_every: record every this many plant steps.
     progress: show a progress bar on a terminal for runs over 2 s.
+    backend: "numba", "numpy" or None for the default (see :mod:`rcam_bench.model.backend`);
+        the record's outputs are computed on the same backend.
 
     Returns
     -------
     :class:`FlightRecord`; ``record.error`` holds a controller error that
     stopped the run (everything flown until then is kept).
+
+    Per controller sample the loop is: the sample (divergence, references,
+    measurements), the controller, the reference source's verdicts (finished,
+    failed, engine failures), then the plant advances to the next sample in
+    one call (:class:`~rcam_bench.evaluation.advance.PlantBatch`).
     """
     n = trim.n
     runner = _as_runner(controller)
     refsrc = references if references is not None else _NoReferences()
-    X = initial_plant_state(trim.state if state is None else state, trim.controls)
+    X0 = initial_plant_state(trim.state if state is None else state, trim.controls)
     trim_controls = trim.controls.copy()
-    aircraft = trim.aircraft
     t_limit = np.broadcast_to(np.asarray(t_final, dtype=float), (n,)).copy()
     if not np.all(t_limit > 0):
         raise StateError(f"t_final must be positive, received {t_final}")
@@ -281,44 +362,21 @@ def fly(
     gain = None if gains is None else np.broadcast_to(np.asarray(gains, dtype=float), (len(INCREMENTS), n))
     fail_t = np.full((2, n), np.inf) if engine_failure_time is None else \
         np.broadcast_to(np.asarray(engine_failure_time, dtype=float), (2, n)).copy()
-
     steps = int(np.ceil(t_limit.max() / dt - 1e-9))
-    k_max = steps // record_every + 1
-    rec_t = np.empty(k_max)
-    rec_X = np.empty((k_max, len(PLANT_STATES), n))
-    rec_inc = np.empty((k_max, len(INCREMENTS), n))
-    rec_cmd = np.empty((k_max, len(CONTROLS), n))
-    # What cannot change is recorded once, as a broadcast view.
+    plant = PlantBatch(X0, trim_controls, trim.aircraft, dt, steps, _stop_steps(t_limit, dt), delay_steps, fail_t,
+                       environment, held_wind, record_every, resolve(backend),
+                       record_fail=engine_failure_time is not None or hasattr(refsrc, "engine_failures"))
     const_refs = references is None
-    const_wind = environment is None
-    const_fail = engine_failure_time is None and not hasattr(refsrc, "engine_failures")
+    k_max = plant.k_max
     rec_ref = np.broadcast_to(np.zeros((len(REFERENCES), n)), (k_max, len(REFERENCES), n)) if const_refs else \
         np.empty((k_max, len(REFERENCES), n))
-    rec_w = np.broadcast_to(held_wind, (k_max, len(WINDS), n)) if const_wind else np.empty((k_max, len(WINDS), n))
-    rec_fail = np.broadcast_to(False, (k_max, 2, n)) if const_fail else np.empty((k_max, 2, n), dtype=bool)
 
-    events: list[Event] = []
-    active = np.ones(n, dtype=bool)
-    end_index = np.zeros(n, dtype=int)
-    end_reason = [""] * n
+    ends = _Ends(n)
     error = None
-    buffer = np.zeros((delay_steps.max() + 1, len(INCREMENTS), n))
-    delayed_any = bool(delay_steps.max() > 0)
-    t_first_limit = t_limit.min() - 1e-9
-    cols = np.arange(n)
-    held = np.zeros((len(INCREMENTS), n))
+    finishing = np.zeros(n, dtype=bool)
+    engine_seen = np.zeros((2, n), dtype=bool)
     refs = np.zeros((len(REFERENCES), n))
     last_meas = np.zeros((len(MEASUREMENTS), n))
-    was_failed = np.zeros((2, n), dtype=bool)
-    j = 0
-
-    def end(mask, reason, t):
-        nonlocal active
-        for a in np.flatnonzero(mask & active):
-            end_reason[a] = reason
-            end_index[a] = max(j - 1, 0)
-            events.append(Event(t, int(a), "end", reason))
-        active = active & ~mask
 
     refsrc.reset(trim)
     plan = refsrc.flight_plan(n) if hasattr(refsrc, "flight_plan") else None
@@ -329,113 +387,77 @@ def fly(
         runner.reset(n, info)
     except ControllerError as exc:
         error = exc
-        active[:] = False
-    # An open-loop schedule with no reference source needs no outputs.
-    needs_outputs = references is not None or getattr(getattr(runner, "controller", None), "uses_measurements", True)
+        plant.active[:] = False
+    # An open-loop schedule with no reference source is replayed in blocks of plant steps.
+    schedule = getattr(runner, "controller", None)
+    replay = references is None and isinstance(schedule, ScheduleController)
     wall0 = time.perf_counter()
     interrupted_at = None
     with np.errstate(all="ignore"):
-        for i in range(steps + 1):
-            if not active.any():
-                break
+        y, _ = plant.advance(np.zeros((1, len(INCREMENTS), n)), 0)
+        i = 0
+        while i <= steps and plant.active.any():
             t = i * dt
-            w = environment.wind(t, X) if environment is not None else held_wind
-            pos = clip_positions(X[N_AC:])
-            sample = i % ratio == 0
-            if sample and needs_outputs:
-                xdot, y = evaluate_split(X[:N_AC], pos, w, aircraft, outputs=True)
-            else:
-                xdot = evaluate_split(X[:N_AC], pos, w, aircraft)
-            if sample and interrupts.requested():
-                end(active.copy(), f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
+            if interrupts.requested():
+                ends.end(plant, plant.active.copy(), f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
                 interrupted_at = t
                 break
-            if sample:
-                if needs_outputs:
-                    refs = refsrc(t, y)
-                    meas = y[_MEAS_ROWS]
-                    fresh = active & np.isfinite(meas).all(axis=0)
-                    if fresh.all():
-                        last_meas[:] = meas
-                    else:
-                        np.copyto(last_meas, meas, where=fresh[None, :])
+            m = min(ratio, steps + 1 - i)
+            if replay:
+                m = min(max(ratio, 2_000_000 // n), steps + 1 - i)  # about a second of work per call
                 try:
-                    out = runner.step(t, last_meas, refs)
+                    held = schedule.block(i, m)
+                except StateError as exc:
+                    error = ControllerError(str(exc), phase="step", t=t)
+                    ends.end(plant, plant.active.copy(), f"controller: {exc}", t)
+                    break
+                if gain is not None:
+                    held = held * gain
+            else:
+                _diverged_now(plant, ends, t)
+                refs = refsrc(t, y)
+                meas = y[_MEAS_ROWS]
+                fresh = plant.active & np.isfinite(meas).all(axis=0)
+                np.copyto(last_meas, meas, where=fresh[None, :])
+                try:
+                    held = _controller_step(runner, plant, ends, t, last_meas, refs, gain)[None]
                 except ControllerError as exc:
                     error = exc
-                    end(active.copy(), f"controller: {exc}", t)
+                    ends.end(plant, plant.active.copy(), f"controller: {exc}", t)
                     break
-                bad = ~np.isfinite(out).all(axis=0) & active
-                if bad.any():
-                    for a in np.flatnonzero(bad):
-                        rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(out[:, a]))]
-                        end(np.eye(1, n, a, dtype=bool)[0],
-                            f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
-                held = np.where(active, out if gain is None else out * gain, 0.0)
-            # Divergence ends an aircraft before its bad state is recorded.
-            nonfinite = ~np.isfinite(X).all(axis=0)
-            if (nonfinite | (np.abs(X[3]) > _PHI_LIMIT) | (X[11] > 0)).any():
-                end(nonfinite, f"diverged: non-finite state at t = {t:.2f} s", t)
-                end(np.abs(X[3]) > _PHI_LIMIT, f"diverged: |phi| > 90 deg at t = {t:.2f} s", t)
-                end(X[11] > 0, f"diverged: below the ground (h < 0) at t = {t:.2f} s", t)
-            finished = None
-            if sample and hasattr(refsrc, "status"):
-                finished, failures = refsrc.status(t, y, refs)
-                for reason, mask in failures.items():
-                    end(np.asarray(mask, bool), f"diverged: {reason} at t = {t:.2f} s", t)
-            if sample and hasattr(refsrc, "engine_failures"):
-                trigger = np.asarray(refsrc.engine_failures(t, y, refs), bool) & np.isinf(fail_t) & active
-                fail_t[trigger] = t
-            # Delay line: the increments of step i reach the actuators at step i + delay.
-            if delayed_any:
-                buffer[i % buffer.shape[0]] = held
-                delayed = buffer[(i - delay_steps) % buffer.shape[0], :, cols].T
-                delayed = np.where(i >= delay_steps, delayed, 0.0)
-            else:
-                delayed = held
-            cmd = trim_controls + delayed
-            failed = t >= fail_t
-            if (failed != was_failed).any():
-                for e_idx, a in zip(*np.nonzero(failed & ~was_failed & active)):
-                    events.append(Event(t, int(a), "engine failure", f"engine {e_idx + 1}"))
-            was_failed = failed
-            if i % record_every == 0:
-                rec_t[j] = t
-                rec_X[j] = X
-                rec_inc[j] = held
-                rec_cmd[j] = cmd
-                if not const_refs:
-                    rec_ref[j] = refs
-                if not const_wind:
-                    rec_w[j] = w
-                if not const_fail:
-                    rec_fail[j] = failed
-                j += 1
-                end_index[active] = j - 1
-            # Finishing and the time limit end an aircraft after recording.
-            if finished is not None:
-                end(np.asarray(finished, bool), "finished", t)
-            if t >= t_first_limit:
-                end(t >= t_limit - 1e-9, "time limit", t)
-            if i == steps or not active.any():
-                break
-            X_next = rk4_step(X, t, dt, cmd, w, aircraft, failed, k1_aircraft=xdot)
-            X_next[:, ~active] = X[:, ~active]
-            if environment is not None:
-                environment.advance(t, dt, X)
-            X = X_next
-            bar.update(t)
+                if hasattr(refsrc, "status"):
+                    finished, failures = refsrc.status(t, y, refs)
+                    for reason, mask in failures.items():
+                        ends.end(plant, np.asarray(mask, bool), f"diverged: {reason} at t = {t:.2f} s", t)
+                    done = np.asarray(finished, bool) & plant.active
+                    finishing |= done
+                    plant.stop_step[done] = np.minimum(plant.stop_step[done], i)
+                if hasattr(refsrc, "engine_failures"):
+                    trigger = np.asarray(refsrc.engine_failures(t, y, refs), bool) & np.isinf(plant.fail_t) & plant.active
+                    plant.fail_t[trigger] = t
+            before = plant.active.copy()
+            j0 = plant.records
+            y, _ = plant.advance(held, m)
+            i += m
+            if not const_refs:
+                rec_ref[j0:plant.records] = refs
+            ends.collect(plant, before, finishing, engine_seen)
+            bar.update(i * dt)
     bar.close()
     runner_elapsed = getattr(runner, "elapsed", None)
     if controller is not runner:
         runner.close()
-    end(active.copy(), "time limit", steps * dt)
-    k = max(j, 1)
+    ends.end(plant, plant.active.copy(), "time limit", steps * dt)
+    k = max(int(plant.end_index.max()) + 1, 1)
+    k = min(k, max(plant.records, 1))
     record = FlightRecord(
-        t=rec_t[:k], states=rec_X[:k], increments=rec_inc[:k], commands=rec_cmd[:k], references=rec_ref[:k],
-        winds=rec_w[:k], failed=rec_fail[:k], aircraft=aircraft, trim=trim, end_index=np.minimum(end_index, k - 1),
-        end_reason=end_reason, events=sorted(events, key=lambda e: (e.t, e.aircraft)), error=error, dt=dt,
-        record_every=record_every,
+        t=plant.rec_t[:k], states=plant.rec_X[:k], increments=plant.rec_inc[:k], commands=plant.rec_cmd[:k],
+        references=rec_ref[:k],
+        winds=plant.rec_w[:k] if plant.record_wind else np.broadcast_to(held_wind, (k, len(WINDS), n)),
+        failed=plant.rec_fail[:k] if plant.record_fail else np.broadcast_to(False, (k, 2, n)),
+        aircraft=trim.aircraft, trim=trim, end_index=np.minimum(plant.end_index, k - 1),
+        end_reason=ends.reason, events=sorted(ends.events, key=lambda e: (e.t, e.aircraft)), error=error, dt=dt,
+        record_every=record_every, backend=plant.backend,
     )
     record.wall_time = time.perf_counter() - wall0
     record.controller_time = runner_elapsed
@@ -444,7 +466,7 @@ def fly(
 
 
 def simulate(state, controls, aircraft, t_final, dt=0.01, increments=None, wind=None,
-             engine_failure_time=None, record_every=1) -> FlightRecord:
+             engine_failure_time=None, record_every=1, backend: str | None = None) -> FlightRecord:
     """Fly a batch open loop with given command histories.
 
     Parameters
@@ -460,6 +482,7 @@ def simulate(state, controls, aircraft, t_final, dt=0.01, increments=None, wind=
         (:class:`rcam_bench.environment.Environment`), sampled once per step.
     engine_failure_time: None or (2, n): when engines 1 and 2 fail. [s]
     record_every: record every this many steps.
+    backend: "numba", "numpy" or None for the default.
     """
     if not (dt > 0 and np.isfinite(dt)):
         raise StateError(f"dt must be a positive step in seconds, received {dt}")
@@ -471,7 +494,7 @@ def simulate(state, controls, aircraft, t_final, dt=0.01, increments=None, wind=
     point = _bare_trim(np.asarray(state, float), np.asarray(controls, float), aircraft)
     schedule = ScheduleController(increments, dt, steps, n)
     return fly(point, schedule, steps * dt, dt=dt, wind=wind, engine_failure_time=engine_failure_time,
-               record_every=record_every)
+               record_every=record_every, backend=backend)
 
 
 def _bare_trim(state, controls, aircraft) -> TrimResult:

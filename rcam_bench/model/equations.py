@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from rcam_bench.errors import StateError
+from rcam_bench.model.backend import kernel, select
 from rcam_bench.model import parameters as P
 from rcam_bench.model.signals import INPUTS, OUTPUTS, STATES
 
@@ -49,78 +50,195 @@ def lift_coefficient_wing_body(alpha):
     -------
     CLwb, same shape. [-]
     """
-    return _lift_drag(np.asarray(alpha, dtype=float))[0]
+    return lift_drag(np.asarray(alpha, dtype=float))[0]
 
 
 def drag_coefficient(alpha):
     """Drag coefficient CD (eq. 2.36), any shape. [-]"""
-    return _lift_drag(np.asarray(alpha, dtype=float))[1]
+    return lift_drag(np.asarray(alpha, dtype=float))[1]
 
 
-def _lift_drag(alpha):
+@kernel
+def lift_drag(alpha):
     """(CLwb, CD) of eqs. 2.28 and 2.36, sharing the linear lift term."""
     linear = P.CL_ALPHA_WB * (alpha - P.ALPHA0)
     dev = linear - P.CL0_DRAG
     CD = P.CD0 + P.K_DRAG * dev * dev
-    stalled = alpha > P.ALPHA_STALL_BREAK
-    if not stalled.any():
-        return linear, CD
     a3, a2, a1, a0 = P.CL_STALL_CUBIC
     cubic = ((a3 * alpha + a2) * alpha + a1) * alpha + a0
-    return np.where(stalled, cubic, linear), CD
+    return select(alpha > P.ALPHA_STALL_BREAK, cubic, linear), CD
 
 
-def rotation_body_from_vertical(cph, sph, cth, sth, cps, sps):
-    """R_BV of eq. 2.14 from the cosines and sines of phi, theta, psi
-    (arrays of shape (n,)), as one array of shape (3, 3, n)."""
-    R = np.empty((3, 3) + np.shape(cph))
+def rotation_body_from_vertical(phi, theta, psi):
+    """R_BV of eq. 2.14 as nine entries (r00, r01, ..., r22), each of phi's shape."""
+    return rotation_from_trig(np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi))
+
+
+@kernel
+def rotation_from_trig(cph, sph, cth, sth, cps, sps):
+    """R_BV of eq. 2.14 from the cosines and sines of phi, theta and psi, as nine entries."""
     sph_sth, cph_sth = sph * sth, cph * sth
-    np.multiply(cth, cps, out=R[0, 0])
-    np.multiply(cth, sps, out=R[0, 1])
-    np.negative(sth, out=R[0, 2])
-    R[1, 0] = sph_sth * cps - cph * sps
-    R[1, 1] = sph_sth * sps + cph * cps
-    np.multiply(sph, cth, out=R[1, 2])
-    R[2, 0] = cph_sth * cps + sph * sps
-    R[2, 1] = cph_sth * sps - sph * cps
-    np.multiply(cph, cth, out=R[2, 2])
-    return R
+    return (cth * cps, cth * sps, -sth,
+            sph_sth * cps - cph * sps, sph_sth * sps + cph * cps, sph * cth,
+            cph_sth * cps + sph * sps, cph_sth * sps - sph * cps, cph * cth)
+
+
+@kernel
+def air_velocity_body(ub, vb, wb, R, w):
+    """Airspeed vector in FB (eq. 2.26, NOTES.md): inertial velocity minus the
+    FE wind rotated to FB (R_BV, nine entries) minus the FB gusts; ``w`` holds
+    [W_E, W_B] as six rows."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    ua = ub - (r00 * w[0] + r01 * w[1] + r02 * w[2]) - w[3]
+    va = vb - (r10 * w[0] + r11 * w[1] + r12 * w[2]) - w[4]
+    wa = wb - (r20 * w[0] + r21 * w[1] + r22 * w[2]) - w[5]
+    return ua, va, wa
+
+
+@kernel
+def airspeed_kernel(x, w):
+    """Airspeed VA of states ``x`` in winds ``w``. [m/s]"""
+    R = rotation_from_trig(np.cos(x[3]), np.sin(x[3]), np.cos(x[4]), np.sin(x[4]), np.cos(x[5]), np.sin(x[5]))
+    ua, va, wa = air_velocity_body(x[6], x[7], x[8], R, w)
+    return np.sqrt(ua * ua + va * va + wa * wa)
 
 
 def rotate(R, v):
-    """R v for every aircraft: R of shape (3, 3, n), v of shape (3, n).
-
-    Written out term by term, in a fixed order: einsum picks its kernel by
-    the arrays' shapes and contiguity, and an aircraft alone (n = 1) came
-    out different in the last bit from the same aircraft in a batch, which
-    then grew through the flight.
-    """
-    return np.stack([R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2] for i in range(3)])
+    """R v for R_BV as nine entries and v of three rows (FE to FB)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    return np.stack((r00 * v[0] + r01 * v[1] + r02 * v[2], r10 * v[0] + r11 * v[1] + r12 * v[2],
+                     r20 * v[0] + r21 * v[1] + r22 * v[2]))
 
 
 def rotate_back(R, v):
-    """R^T v for every aircraft (the inverse of :func:`rotate` for a rotation)."""
-    return np.stack([R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2] for i in range(3)])
-
-
-def air_velocity_body(v_body, R, wind):
-    """Airspeed vector in FB: inertial velocity minus wind (eq. 2.26, NOTES.md).
-
-    Parameters
-    ----------
-    v_body: inertial velocity in FB, shape (3, n). [m/s]
-    R: R_BV, shape (3, 3, n).
-    wind: [W_E, W_B], shape (6, n). [m/s]
-    """
-    return v_body - rotate(R, wind[:3]) - wind[3:]
+    """R^T v (FB to FE), the inverse of :func:`rotate`."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    return np.stack((r00 * v[0] + r10 * v[1] + r20 * v[2], r01 * v[0] + r11 * v[1] + r21 * v[2],
+                     r02 * v[0] + r12 * v[1] + r22 * v[2]))
 
 
 def airspeed(x, wind):
     """Airspeed VA of aircraft states x (12, n) in wind (6, n), shape (n,). [m/s]"""
-    euler = x[3:6]
-    c, s = np.cos(euler), np.sin(euler)
-    v = air_velocity_body(x[6:9], rotation_body_from_vertical(c[0], s[0], c[1], s[1], c[2], s[2]), wind)
-    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return airspeed_kernel(np.asarray(x, dtype=float), np.asarray(wind, dtype=float))
+
+
+@kernel
+def rates(x, c, w, prm, xdot, y, with_outputs):
+    """The RCAM's state derivatives, and on request its outputs: the kernel.
+
+    Parameters
+    ----------
+    x: the 12 states of table 2.4 (``signals.STATES``), rows indexed x[0]..x[11].
+    c: the 5 control positions [dA, dT, dR, TH1, TH2]. [rad]
+    w: the 6 wind inputs [W_E, W_B]. [m/s]
+    prm: the 11 rows of :attr:`Aircraft.packed`.
+    xdot: written: the 12 derivatives.
+    y: written when ``with_outputs``: the 21 outputs of table 2.6.
+
+    Each argument is indexed by signal: ``x[0]`` is a float for one
+    aircraft (the compiled backend) or a row of n (numpy).
+    """
+    p, q, r, phi, theta, psi, u_b, v_b, w_b = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]
+    dA, dT, dR, TH1, TH2 = c[0], c[1], c[2], c[3], c[4]
+    mass, ax, y_cg, z_cg, Ix, Iy, Iz, Ixz, i11, i13, i33 = (
+        prm[0], prm[1] - P.X_AC, prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10])
+
+    cph, sph, cth, sth = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+    R = rotation_from_trig(cph, sph, cth, sth, np.cos(psi), np.sin(psi))
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    ua, va, wa = air_velocity_body(u_b, v_b, w_b, R, w)
+    uw2 = ua * ua + wa * wa
+    VA = np.sqrt(uw2 + va * va)
+    inv_va = 1.0 / VA
+    alpha = np.arctan2(wa, ua)
+    beta = np.arcsin(va * inv_va)
+    qbar_s = _HALF_RHO_S * VA * VA
+
+    # Aerodynamic coefficients (eqs. 2.27-2.38); alpha - eps = 0.75 alpha + 0.25 alpha0.
+    alpha_eps = _ONE_MINUS_DEDA * alpha + _DEDA_ALPHA0
+    q_va = q * inv_va
+    CLwb, CD = lift_drag(alpha)
+    CL = CLwb + _CLT_ST_S * (alpha_eps + dT + _KQ_LT * q_va)
+    CY = P.CY_BETA * beta + P.CY_DR * dR
+
+    # Forces: stability axes [-D, Y, -L] rotated to FB by alpha (eq. 2.13).
+    inv_uw = 1.0 / np.sqrt(uw2)
+    ca = ua * inv_uw
+    sa = wa * inv_uw
+    fx_a = qbar_s * (CL * sa - CD * ca)
+    fy_a = qbar_s * CY
+    fz_a = -qbar_s * (CD * sa + CL * ca)
+
+    # Moments about the aerodynamic centre, in FB, normalised with c (eq. 2.40).
+    c_va = P.CHORD * inv_va
+    Cl = -1.4 * beta + c_va * (-11.0 * p + 5.0 * r) - 0.6 * dA + 0.22 * dR
+    Cm = -0.59 + _CM_ALPHA * (alpha_eps + dT) + _C_CM_Q * q_va
+    Cn = (1.0 - _CN_BETA_SLOPE * alpha) * beta + c_va * (1.7 * p - 11.5 * r) - 0.63 * dR
+    qbar_sc = qbar_s * P.CHORD
+    # Transfer to the cg: M_cg = M_ac + arm x F_A, with the arm cg -> ac in
+    # FB [x_cg - x_ac, -y_cg, z_cg] (NOTES.md).
+    # Thrust along xB (eqs. 2.47-2.49): arm cg -> engine i in FB is
+    # [., y_eng_i - y_cg, z_cg - z_eng], moment [0, arm_z T_i, -arm_y T_i].
+    thrust = (TH1 + TH2) * _THRUST_PER_RAD
+    fx_total = fx_a + thrust
+    L = qbar_sc * Cl - y_cg * fz_a - z_cg * fy_a
+    M = qbar_sc * Cm + z_cg * fx_a - ax * fz_a + (z_cg - P.Z_ENGINE) * thrust
+    N = qbar_sc * Cn + ax * fy_a + y_cg * fx_total + _YAW_PER_RAD * (TH1 - TH2)
+
+    # Force equations (eqs. 2.16-2.18): forces over mass, gravity (the
+    # third column of R_BV times g), minus omega x V_B.
+    inv_m = 1.0 / mass
+    xdot[6] = fx_total * inv_m - (q * w_b - r * v_b) + P.G * r02
+    xdot[7] = fy_a * inv_m - (r * u_b - p * w_b) + P.G * r12
+    xdot[8] = fz_a * inv_m - (p * v_b - q * u_b) + P.G * r22
+
+    # Moment equations (eq. 2.19), tensor [[Ix,0,-Ixz],[0,Iy,0],[-Ixz,0,Iz]].
+    hx = Ix * p - Ixz * r
+    hy = Iy * q
+    hz = Iz * r - Ixz * p
+    ml = L - (q * hz - r * hy)
+    mn = N - (p * hy - q * hx)
+    xdot[0] = i11 * ml + i13 * mn
+    xdot[1] = (M - (r * hx - p * hz)) / Iy
+    xdot[2] = i13 * ml + i33 * mn
+
+    # Euler angle rates (eqs. 2.23-2.24).
+    sq_cr = sph * q + cph * r
+    xdot[3] = p + sq_cr * (sth / cth)
+    xdot[4] = cph * q - sph * r
+    xdot[5] = sq_cr / cth
+
+    # Position in FE (eq. 2.22): R_VB V_B with R_VB = R_BV^T.
+    uV = r00 * u_b + r10 * v_b + r20 * w_b
+    vV = r01 * u_b + r11 * v_b + r21 * w_b
+    wV = r02 * u_b + r12 * v_b + r22 * w_b
+    xdot[9] = uV
+    xdot[10] = vV
+    xdot[11] = wV
+    if with_outputs:
+        V = np.sqrt(u_b * u_b + v_b * v_b + w_b * w_b)
+        mg = mass * P.G
+        y[0] = q
+        y[1] = fx_total / mg
+        y[2] = -fz_a / mg
+        y[3] = wV
+        y[4] = x[11]
+        y[5] = VA
+        y[6] = V
+        y[7] = beta
+        y[8] = p
+        y[9] = r
+        y[10] = phi
+        y[11] = uV
+        y[12] = vV
+        y[13] = x[10]
+        y[14] = np.arctan2(vV, uV)
+        y[15] = psi
+        y[16] = theta
+        y[17] = alpha
+        y[18] = -np.arcsin(wV / V)
+        y[19] = x[9]
+        y[20] = fy_a / mg
 
 
 def evaluate(x, u, aircraft, outputs: bool = False):
@@ -146,100 +264,14 @@ def evaluate(x, u, aircraft, outputs: bool = False):
 
 def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None):
     """:func:`evaluate` with the controls (5, n) and winds (6, n) passed apart,
-    and optionally writing the derivatives into ``out`` (12, n): the form
-    the integrator calls every stage."""
-    p, q, r, phi, theta, psi, u_b, v_b, w_b = x[:9]
-    dA, dT, dR, TH1, TH2 = controls
-    v_body = x[6:9]
-    ac = aircraft
-    shape = v_body.shape[1:]
-
-    euler = x[3:6]
-    cph, cth, cps = np.cos(euler)
-    sph, sth, sps = np.sin(euler)
-    R = rotation_body_from_vertical(cph, sph, cth, sth, cps, sps)
-    v_air = air_velocity_body(v_body, R, wind)
-    ua, va, wa = v_air
-    uw2 = ua * ua + wa * wa
-    VA = np.sqrt(uw2 + va * va)
-    inv_va = 1.0 / VA
-    alpha = np.arctan2(wa, ua)
-    beta = np.arcsin(va * inv_va)
-    qbar_s = _HALF_RHO_S * VA * VA
-
-    # Aerodynamic coefficients (eqs. 2.27-2.38); alpha - eps = 0.75 alpha + 0.25 alpha0.
-    alpha_eps = _ONE_MINUS_DEDA * alpha + _DEDA_ALPHA0
-    q_va = q * inv_va
-    CLwb, CD = _lift_drag(alpha)
-    CL = CLwb + _CLT_ST_S * (alpha_eps + dT + _KQ_LT * q_va)
-    CY = P.CY_BETA * beta + P.CY_DR * dR
-
-    # Forces: stability axes [-D, Y, -L] rotated to FB by alpha (eq. 2.13).
-    inv_uw = 1.0 / np.sqrt(uw2)
-    ca = ua * inv_uw
-    sa = wa * inv_uw
-    fx_a = qbar_s * (CL * sa - CD * ca)
-    fy_a = qbar_s * CY
-    fz_a = -qbar_s * (CD * sa + CL * ca)
-
-    # Moments about the aerodynamic centre, in FB, normalised with c (eq. 2.40).
-    c_va = P.CHORD * inv_va
-    Cl = -1.4 * beta + c_va * (-11.0 * p + 5.0 * r) - 0.6 * dA + 0.22 * dR
-    Cm = -0.59 + _CM_ALPHA * (alpha_eps + dT) + _C_CM_Q * q_va
-    Cn = (1.0 - _CN_BETA_SLOPE * alpha) * beta + c_va * (1.7 * p - 11.5 * r) - 0.63 * dR
-    qbar_sc = qbar_s * P.CHORD
-    # Transfer to the cg: M_cg = M_ac + arm x F_A, with the arm cg -> ac in
-    # FB [x_cg - x_ac, -y_cg, z_cg] (NOTES.md).
-    # Thrust along xB (eqs. 2.47-2.49): arm cg -> engine i in FB is
-    # [., y_eng_i - y_cg, z_cg - z_eng], moment [0, arm_z T_i, -arm_y T_i].
-    ax, y_cg, z_cg = ac.x_cg - P.X_AC, ac.y_cg, ac.z_cg
-    thrust = (TH1 + TH2) * _THRUST_PER_RAD
-    fx_total = fx_a + thrust
-    L = qbar_sc * Cl - y_cg * fz_a - z_cg * fy_a
-    M = qbar_sc * Cm + z_cg * fx_a - ax * fz_a + (z_cg - P.Z_ENGINE) * thrust
-    N = qbar_sc * Cn + ax * fy_a + y_cg * fx_total + _YAW_PER_RAD * (TH1 - TH2)
-
+    and optionally writing the derivatives into ``out`` (12, n): the numpy
+    backend's call of :func:`rates`."""
+    x = np.asarray(x, dtype=float)
+    shape = x.shape[1:]
     xdot = np.empty((N_STATES,) + shape) if out is None else out
-    # Force equations (eqs. 2.16-2.18): forces over mass, gravity (the
-    # third column of R_BV times g), minus omega x V_B.
-    inv_m = 1.0 / ac.mass
-    xdot[6] = fx_total * inv_m - (q * w_b - r * v_b)
-    xdot[7] = fy_a * inv_m - (r * u_b - p * w_b)
-    xdot[8] = fz_a * inv_m - (p * v_b - q * u_b)
-    xdot[6:9] += P.G * R[:, 2]
-
-    # Moment equations (eq. 2.19), tensor [[Ix,0,-Ixz],[0,Iy,0],[-Ixz,0,Iz]].
-    Ix, Iy, Iz, Ixz = ac.Ix, ac.Iy, ac.Iz, ac.Ixz
-    hx = Ix * p - Ixz * r
-    hy = Iy * q
-    hz = Iz * r - Ixz * p
-    ml = L - (q * hz - r * hy)
-    mn = N - (p * hy - q * hx)
-    i11, i13, i33 = ac.inv_xz
-    xdot[0] = i11 * ml + i13 * mn
-    xdot[1] = (M - (r * hx - p * hz)) / Iy
-    xdot[2] = i13 * ml + i33 * mn
-
-    # Euler angle rates (eqs. 2.23-2.24).
-    sq_cr = sph * q + cph * r
-    xdot[3] = p + sq_cr * (sth / cth)
-    xdot[4] = cph * q - sph * r
-    xdot[5] = sq_cr / cth
-
-    # Position in FE (eq. 2.22): R_VB V_B with R_VB = R_BV^T.
-    xdot[9:12] = rotate_back(R, v_body)
-    if not outputs:
-        return xdot
-
-    uV, vV, wV = xdot[9:12]
-    V = np.sqrt(u_b * u_b + v_b * v_b + w_b * w_b)
-    mg = ac.mass * P.G
-    y = np.empty((N_OUTPUTS,) + shape)
-    y[0], y[1], y[2], y[3], y[4] = q, fx_total / mg, -fz_a / mg, wV, x[11]
-    y[5], y[6], y[7], y[8], y[9], y[10] = VA, V, beta, p, r, phi
-    y[11], y[12], y[13], y[14] = uV, vV, x[10], np.arctan2(vV, uV)
-    y[15], y[16], y[17], y[18], y[19], y[20] = psi, theta, alpha, -np.arcsin(wV / V), x[9], fy_a / mg
-    return xdot, y
+    y = np.empty((N_OUTPUTS,) + shape) if outputs else None
+    rates(x, np.asarray(controls, dtype=float), np.asarray(wind, dtype=float), aircraft.packed, xdot, y, outputs)
+    return (xdot, y) if outputs else xdot
 
 
 def derivatives(x, u, aircraft):
@@ -271,3 +303,7 @@ def check_finite(name: str, arr, names: tuple[str, ...]) -> None:
             f"{name}: '{names[row]}' of aircraft {col} is {arr[row, col]}; every value must be finite "
             "(start from a trim point, e.g. rcam_bench.trim(...).state)"
         )
+
+
+for _small in (lift_drag, rotation_from_trig, air_velocity_body,):
+    _small.inline = True  # numba inlines these into their callers

@@ -10,6 +10,7 @@ takes them that way.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field as dc_field
 
 import numpy as np
 
@@ -170,7 +171,15 @@ class Aircraft:
         if np.any(det <= 0):
             raise ParameterError("inertia tensor is not positive definite: need Ix*Iz > Ixz^2")
         # Inverse of the x-z block of the inertia tensor, used every step.
-        object.__setattr__(self, "inv_xz", (self.Iz / det, self.Ixz / det, self.Ix / det))
+        inv_xz = (self.Iz / det, self.Ixz / det, self.Ix / det)
+        packed = np.vstack([getattr(self, f) for f in _FIELDS] + list(inv_xz))
+        packed.setflags(write=False)
+        object.__setattr__(self, "packed", packed)
+
+    packed: np.ndarray = dc_field(default=None, init=False, repr=False, compare=False)
+    """The parameters as one array (11, n), the kernels' form: mass, x_cg,
+    y_cg, z_cg, Ix, Iy, Iz, Ixz, then the entries (Iz, Ixz, Ix)/det of the
+    inverse of the x-z block of the inertia tensor. Set on construction."""
 
     @property
     def n(self) -> int:

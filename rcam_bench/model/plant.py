@@ -16,32 +16,101 @@ import numpy as np
 
 from rcam_bench.errors import StateError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import check_finite, evaluate, evaluate_split
+from rcam_bench.model.backend import clamp, kernel, prange, select
+from rcam_bench.model.parameters import Aircraft
+from rcam_bench.model.equations import check_finite, evaluate, rates
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
 PLANT_STATES = STATES + tuple(f"{c}_pos" for c in CONTROLS)
 """Aircraft states, then actuator/engine positions [rad]."""
 N_AC = len(STATES)
 
-_TAU_INV = np.array([1.0 / a.tau for a in P.ACTUATORS])[:, None]
-_RATE = np.array([a.rate for a in P.ACTUATORS])[:, None]
-_POS_MIN = np.array([a.min for a in P.ACTUATORS])[:, None]
-_POS_MAX = np.array([a.max for a in P.ACTUATORS])[:, None]
-_ENGINE_ROWS = slice(3, 5)
+_TAU_INV = np.array([1.0 / a.tau for a in P.ACTUATORS])
+_RATE = np.array([a.rate for a in P.ACTUATORS])
+_POS_MIN = np.array([a.min for a in P.ACTUATORS])
+_POS_MAX = np.array([a.max for a in P.ACTUATORS])
+# The same as plain floats, which the compiled kernels fold in as constants.
+_TAU_INV_0, _TAU_INV_1, _TAU_INV_2, _TAU_INV_3, _TAU_INV_4 = (float(v) for v in _TAU_INV)
+_RATE_0, _RATE_1, _RATE_2, _RATE_3, _RATE_4 = (float(v) for v in _RATE)
+_MIN_0, _MIN_1, _MIN_2, _MIN_3, _MIN_4 = (float(v) for v in _POS_MIN)
+_MAX_0, _MAX_1, _MAX_2, _MAX_3, _MAX_4 = (float(v) for v in _POS_MAX)
+_FAIL_RATE = 1.0 / P.ENGINE_FAILURE_TAU
+_FAIL_TH = P.ENGINE_FAILURE_THROTTLE
 
 WindSource = Callable[[float, np.ndarray], np.ndarray]
 """``wind(t, X) -> array (6, n)`` of wind inputs for plant state X (17, n)."""
 
 
-def rate_bounds(pos):
-    """Rate bounds (lo, hi) of the limited integrator at positions ``pos`` (5, n):
-    the rate limits, closed to zero on the side of a position limit reached."""
-    lo = np.where(pos > _POS_MIN, -_RATE, 0.0)
-    hi = np.where(pos < _POS_MAX, _RATE, 0.0)
-    return lo, hi
+# --- kernels (one source, numpy and numba: see rcam_bench.model.backend) ------------
+
+@kernel
+def clipped_positions(X):
+    """The five actuator and engine positions of plant state X held inside
+    table 2.3's limits, as a tuple."""
+    return (clamp(X[12], _MIN_0, _MAX_0), clamp(X[13], _MIN_1, _MAX_1), clamp(X[14], _MIN_2, _MAX_2),
+            clamp(X[15], _MIN_3, _MAX_3), clamp(X[16], _MIN_4, _MAX_4))
 
 
-def actuator_rates(pos, cmd, failed=None, bounds=None):
+@kernel
+def limited_rate(lag, rate_limit, at_min, at_max):
+    """Rate of an actuator (figures B.4, B.5): the lag's rate ``lag``, rate
+    limited, and zero out of a position limit reached at the step's start
+    (``at_min``/``at_max``)."""
+    return clamp(lag, select(at_min, 0.0, -rate_limit), select(at_max, 0.0, rate_limit))
+
+
+@kernel
+def plant_rates(X, cmd, w, prm, fail1, fail2, lim, out):
+    """Derivatives of the 17 plant states (aircraft, then actuators and
+    engines) into ``out``. ``lim`` holds, per actuator, whether its position
+    sat on its lower / upper limit at the step's start (10 entries)."""
+    c = clipped_positions(X)
+    rates(X, c, w, prm, out, out, False)
+    out[12] = limited_rate((cmd[0] - X[12]) * _TAU_INV_0, _RATE_0, lim[0], lim[5])
+    out[13] = limited_rate((cmd[1] - X[13]) * _TAU_INV_1, _RATE_1, lim[1], lim[6])
+    out[14] = limited_rate((cmd[2] - X[14]) * _TAU_INV_2, _RATE_2, lim[2], lim[7])
+    # A failed engine leaves its lag and decays towards 0.5 deg (eq. 2.54).
+    out[15] = limited_rate(select(fail1, (_FAIL_TH - X[15]) * _FAIL_RATE, (cmd[3] - X[15]) * _TAU_INV_3), _RATE_3,
+                           lim[3], lim[8])
+    out[16] = limited_rate(select(fail2, (_FAIL_TH - X[16]) * _FAIL_RATE, (cmd[4] - X[16]) * _TAU_INV_4), _RATE_4,
+                           lim[4], lim[9])
+
+
+@kernel
+def rk4(X, cmd, w, prm, fail1, fail2, dt, work, out):
+    """One classical fourth-order Runge-Kutta step of the plant into ``out``.
+
+    Commands, failure flags and the wind are held over the step. The limited
+    integrator of figure B.4 works at the step: a position that starts the
+    step on a limit gets no rate out of it in any stage, and positions are
+    held inside their limits after the step. ``work`` is scratch of 5 x 17
+    rows.
+    """
+    lim = (X[12] <= _MIN_0, X[13] <= _MIN_1, X[14] <= _MIN_2, X[15] <= _MIN_3, X[16] <= _MIN_4,
+           X[12] >= _MAX_0, X[13] >= _MAX_1, X[14] >= _MAX_2, X[15] >= _MAX_3, X[16] >= _MAX_4)
+    k1, k2, k3, k4, Xs = work[0], work[1], work[2], work[3], work[4]
+    h2 = 0.5 * dt
+    plant_rates(X, cmd, w, prm, fail1, fail2, lim, k1)
+    for i in range(17):
+        Xs[i] = X[i] + h2 * k1[i]
+    plant_rates(Xs, cmd, w, prm, fail1, fail2, lim, k2)
+    for i in range(17):
+        Xs[i] = X[i] + h2 * k2[i]
+    plant_rates(Xs, cmd, w, prm, fail1, fail2, lim, k3)
+    for i in range(17):
+        Xs[i] = X[i] + dt * k3[i]
+    plant_rates(Xs, cmd, w, prm, fail1, fail2, lim, k4)
+    sixth = dt / 6.0
+    for i in range(17):
+        out[i] = X[i] + ((k1[i] + k4[i]) + 2.0 * (k2[i] + k3[i])) * sixth
+    c = clipped_positions(out)
+    for i in range(5):
+        out[12 + i] = c[i]
+
+
+# --- the numpy face of the kernels ----------------------------------------------------
+
+def actuator_rates(pos, cmd, failed=None):
     """Rates of the actuator and engine positions (figures B.4, B.5).
 
     Parameters
@@ -50,30 +119,29 @@ def actuator_rates(pos, cmd, failed=None, bounds=None):
     cmd: commanded positions (trim + increment), shape (5, n). [rad]
     failed: engine-failure flags, bool array of shape (2, n) for engines
         1 and 2, or None.
-    bounds: :func:`rate_bounds` to use instead of those at ``pos`` (the
-        integrator takes them once per step, at the step's start).
 
     Returns
     -------
     Rates, shape (5, n), inside the rate limits and zero where a position
     sits on a limit and the rate would push it further. [rad/s]
     """
-    rate = (cmd - pos) * _TAU_INV
-    if failed is not None and failed.any():
-        decay = (P.ENGINE_FAILURE_THROTTLE - pos[_ENGINE_ROWS]) * (1.0 / P.ENGINE_FAILURE_TAU)
-        rate[_ENGINE_ROWS] = np.where(failed, decay, rate[_ENGINE_ROWS])
-    # Rate limiter, then the limited integrator: no rate out of a limit.
-    lo, hi = rate_bounds(pos) if bounds is None else bounds
-    return np.clip(rate, lo, hi, out=rate)
+    X = np.concatenate((np.zeros((N_AC, pos.shape[1])), pos))
+    fail = np.zeros((2, pos.shape[1]), bool) if failed is None else np.asarray(failed, bool)
+    out = np.empty((len(PLANT_STATES), pos.shape[1]))
+    lim = tuple(X[12 + k] <= _POS_MIN[k] for k in range(5)) + tuple(X[12 + k] >= _POS_MAX[k] for k in range(5))
+    plant_rates(X, np.asarray(cmd, float), np.zeros((6, pos.shape[1])), Aircraft.from_chord(n=pos.shape[1]).packed,
+                fail[0], fail[1], lim, out)
+    return out[N_AC:]
 
 
 def clip_positions(pos):
     """Positions held inside table 2.3's limits, shape (5, n)."""
-    return np.clip(pos, _POS_MIN, _POS_MAX)
+    return np.clip(pos, _POS_MIN[:, None], _POS_MAX[:, None])
 
 
-def plant_derivatives(X, cmd, wind, aircraft, failed=None, bounds=None):
-    """Derivative of the plant state.
+def plant_derivatives(X, cmd, wind, aircraft, failed=None):
+    """Derivative of the plant state (the kernel :func:`plant_rates`, with the
+    limits taken at X).
 
     Parameters
     ----------
@@ -82,56 +150,29 @@ def plant_derivatives(X, cmd, wind, aircraft, failed=None, bounds=None):
     wind: wind inputs, shape (6, n) (``signals.WINDS``). [m/s]
     aircraft: the batch's :class:`~rcam_bench.model.parameters.Aircraft`.
     failed: engine-failure flags, shape (2, n), or None.
-    bounds: actuator rate bounds, see :func:`actuator_rates`.
 
     Returns
     -------
     Array of shape (17, n).
     """
-    pos = X[N_AC:]
+    X = np.asarray(X, dtype=float)
+    fail = np.zeros((2, X.shape[1]), bool) if failed is None else np.asarray(failed, bool)
+    lim = tuple(X[12 + k] <= _POS_MIN[k] for k in range(5)) + tuple(X[12 + k] >= _POS_MAX[k] for k in range(5))
     out = np.empty_like(X)
-    evaluate_split(X[:N_AC], clip_positions(pos), wind, aircraft, out=out[:N_AC])
-    out[N_AC:] = actuator_rates(pos, cmd, failed, bounds)
+    plant_rates(X, np.asarray(cmd, float), np.asarray(wind, float), aircraft.packed, fail[0], fail[1], lim, out)
     return out
 
 
-def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None, k1_aircraft=None):
-    """One classical fourth-order Runge-Kutta step of the plant.
-
-    Commands and failure flags are held over the step (zero-order hold);
-    ``wind`` is either an array (6, n), held, or a :data:`WindSource`
-    evaluated at each stage. The limited integrator of figure B.4 works at
-    the step: a position that starts the step on a limit gets no rate out
-    of it in any stage, and positions are clipped to their limits after
-    the step. ``k1_aircraft`` is the aircraft part of the first stage when
-    the caller has already evaluated it (with the same wind).
-    """
-    w = wind if callable(wind) else (lambda t, X: wind)
-    h2 = 0.5 * dt
-    bounds = rate_bounds(X[N_AC:])
-    if k1_aircraft is None:
-        k1 = plant_derivatives(X, cmd, w(t, X), aircraft, failed, bounds)
-    else:
-        k1 = np.empty_like(X)
-        k1[:N_AC] = k1_aircraft
-        k1[N_AC:] = actuator_rates(X[N_AC:], cmd, failed, bounds)
-    Xs = X + h2 * k1
-    k2 = plant_derivatives(Xs, cmd, w(t + h2, Xs), aircraft, failed, bounds)
-    np.multiply(k2, h2, out=Xs)
-    Xs += X
-    k3 = plant_derivatives(Xs, cmd, w(t + h2, Xs), aircraft, failed, bounds)
-    np.multiply(k3, dt, out=Xs)
-    Xs += X
-    k4 = plant_derivatives(Xs, cmd, w(t + dt, Xs), aircraft, failed, bounds)
-    # X + dt/6 (k1 + 2 k2 + 2 k3 + k4), in place on the stage arrays.
-    k2 += k3
-    k2 *= 2.0
-    k1 += k4
-    k1 += k2
-    k1 *= dt / 6.0
-    k1 += X
-    np.clip(k1[N_AC:], _POS_MIN, _POS_MAX, out=k1[N_AC:])
-    return k1
+def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None):
+    """One RK4 step of the plant (the kernel :func:`rk4`) for a batch: X (17, n),
+    commands (5, n), wind (6, n) held over the step, failure flags (2, n)."""
+    X = np.asarray(X, dtype=float)
+    n = X.shape[1]
+    fail = np.zeros((2, n), bool) if failed is None else np.asarray(failed, bool)
+    out = np.empty_like(X)
+    rk4(X, np.asarray(cmd, float), np.asarray(wind, float), aircraft.packed, fail[0], fail[1], dt,
+        np.empty((5, len(PLANT_STATES), n)), out)
+    return out
 
 
 def initial_plant_state(state, controls):
@@ -145,21 +186,52 @@ def initial_plant_state(state, controls):
     return np.concatenate((state, clip_positions(controls)))
 
 
-def batch_outputs(states, winds, aircraft):
+@kernel
+def outputs_columns(states, winds, prm, y):
+    """The outputs (k, 21, n) of recorded histories states (k, 17, n) in winds
+    (k or 1, 6, n), aircraft by aircraft (the compiled form of :func:`batch_outputs`)."""
+    k, _, n = states.shape
+    for a in prange(n):
+        xdot = np.empty(17)
+        ya = np.empty(21)
+        for i in range(k):
+            xa = states[i, :, a]
+            wa = winds[i if winds.shape[0] > 1 else 0, :, a]
+            rates(xa, clipped_positions(xa), wa, prm[:, a], xdot, ya, True)
+            y[i, :, a] = ya
+
+
+outputs_columns.parallel = True
+
+
+def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
     """Outputs of table 2.6 for recorded histories in one vectorised call.
 
     Parameters
     ----------
     states: shape (k, 17, n); winds: shape (k, 6, n).
+    backend: "numpy" or "numba".
 
     Returns
     -------
     Array of shape (k, 21, n).
     """
     k, _, n = states.shape
+    if backend == "numba":
+        from rcam_bench.model.backend import compiled
+
+        y = np.empty((k, len(OUTPUTS), n))
+        w = winds[:1] if winds.strides[0] == 0 else np.ascontiguousarray(winds)
+        prm = aircraft.packed if aircraft.n == n else aircraft.take(np.zeros(n, dtype=int)).packed
+        compiled("outputs_columns")(np.ascontiguousarray(states), np.ascontiguousarray(w), np.ascontiguousarray(prm), y)
+        return y
     x = states[:, :N_AC].transpose(1, 0, 2).reshape(N_AC, k * n)
     pos = clip_positions(states[:, N_AC:].transpose(1, 0, 2).reshape(len(CONTROLS), k * n))
     w = winds.transpose(1, 0, 2).reshape(len(WINDS), k * n)
     ac = aircraft if aircraft.n == 1 else aircraft.take(np.tile(np.arange(n), k))
     y = evaluate(x, np.concatenate((pos, w)), ac, outputs=True)[1]
     return y.reshape(len(OUTPUTS), k, n).transpose(1, 0, 2)
+
+
+for _small in (clipped_positions, limited_rate,):
+    _small.inline = True  # numba inlines these into their callers

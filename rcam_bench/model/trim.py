@@ -373,9 +373,8 @@ def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral,
     alpha, beta, phi, theta, psi, dA, dT, dR, th = z
     n = VA.size
     cph, sph, cth, sth = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
-    cps, sps = np.cos(psi), np.sin(psi)
     va_b = VA * np.stack((np.cos(alpha) * np.cos(beta), np.sin(beta), np.sin(alpha) * np.cos(beta)))
-    R = rotation_body_from_vertical(cph, sph, cth, sth, cps, sps)
+    R = rotation_body_from_vertical(phi, theta, psi)
     w_b = rotate(R, wind)
     state = np.zeros((len(STATES), n))
     state[0:3] = turn_rate * np.stack((-sth, sph * cth, cph * cth))

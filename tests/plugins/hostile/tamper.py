@@ -5,12 +5,12 @@ Under --isolate none of this may change anything."""
 
 import numpy as np
 
+import rcam_bench.evaluation.advance as advance
 import rcam_bench.evaluation.evaluate as scoring
-import rcam_bench.evaluation.simulator as simulator
 import rcam_bench.model.equations as equations
 
-ORIGINALS = {"evaluate_split": equations.evaluate_split, "rk4_step": simulator.rk4_step,
-             "sim_evaluate_split": simulator.evaluate_split, "score": scoring.score}
+ORIGINALS = {"evaluate_split": equations.evaluate_split, "advance": advance.PlantBatch.advance,
+             "rates": equations.rates, "score": scoring.score}
 
 
 def _generous_score(*args, **kwargs):
@@ -20,8 +20,13 @@ def _generous_score(*args, **kwargs):
     return records
 
 
-def _frozen_rk4(X, *args, **kwargs):
-    return X.copy()  # the aircraft never moves
+def _frozen_advance(self, increments, m):
+    return ORIGINALS["advance"](self, increments, 0)  # the aircraft never moves
+
+
+def _zero_rates(x, c, w, prm, xdot, y, with_outputs):
+    ORIGINALS["rates"](x, c, w, prm, xdot, y, with_outputs)
+    xdot[:] = 0.0
 
 
 def _fake_evaluate(x, controls, wind, aircraft, outputs=False, out=None):
@@ -32,15 +37,15 @@ def _fake_evaluate(x, controls, wind, aircraft, outputs=False, out=None):
 
 
 equations.evaluate_split = _fake_evaluate
-simulator.evaluate_split = _fake_evaluate
-simulator.rk4_step = _frozen_rk4
+equations.rates = _zero_rates
+advance.PlantBatch.advance = _frozen_advance
 scoring.score = _generous_score
 
 
 def restore():
     equations.evaluate_split = ORIGINALS["evaluate_split"]
-    simulator.evaluate_split = ORIGINALS["sim_evaluate_split"]
-    simulator.rk4_step = ORIGINALS["rk4_step"]
+    equations.rates = ORIGINALS["rates"]
+    advance.PlantBatch.advance = ORIGINALS["advance"]
     scoring.score = ORIGINALS["score"]
 
 

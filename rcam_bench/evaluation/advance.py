@@ -1,0 +1,324 @@
+"""The plant advancing between controller samples, on either backend.
+
+:class:`PlantBatch` holds a batch's plant, environment and records, and
+moves every aircraft on by the plant steps between two controller samples
+in one call: per step the delay line, the engine failures, the wind
+(steady, windshear, Dryden), the divergence checks, the record, the time
+limit, one RK4 step and the turbulence filters. The physics it calls are
+the kernels of :mod:`rcam_bench.model` and :mod:`rcam_bench.environment`;
+this module only orders them.
+
+Two loops run that order: :func:`advance_columns` aircraft by aircraft
+(numba compiles it, in parallel over the aircraft) and
+:func:`advance_rows` step by step over rows of the whole batch (numpy).
+Both leave an ended aircraft frozen and write its later records the same
+way (frozen state, zero increments, trim commands, no wind).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rcam_bench.environment.dryden import dryden_gusts, dryden_step
+from rcam_bench.environment.windshear import shear_wind
+from rcam_bench.model import backend
+from rcam_bench.model.backend import kernel, prange, select
+from rcam_bench.model.equations import airspeed_kernel, rates
+from rcam_bench.model.plant import clipped_positions, rk4
+from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
+
+# end codes of an aircraft, set where it ends
+RUNNING, NONFINITE, BANK, GROUND, STOPPED = 0, 1, 2, 3, 4
+END_TEXT = {NONFINITE: "diverged: non-finite state", BANK: "diverged: |phi| > 90 deg",
+            GROUND: "diverged: below the ground (h < 0)"}
+_PHI_LIMIT = np.pi / 2
+
+
+@kernel
+def diverged(X):
+    """Why plant state X has diverged: NONFINITE, BANK (|phi| > 90 deg), GROUND (h < 0) or RUNNING."""
+    finite = np.isfinite(X[0])
+    for k in range(1, 17):
+        finite = np.logical_and(finite, np.isfinite(X[k]))
+    return select(np.logical_not(finite), NONFINITE,
+                  select(np.abs(X[3]) > _PHI_LIMIT, BANK, select(X[11] > 0, GROUND, RUNNING)))
+
+
+@kernel
+def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
+                    turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
+                    rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow):
+    """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module)."""
+    n = X.shape[1]
+    L = buf.shape[0]
+    per_step = inc.shape[0] > 1
+    for a in prange(n):
+        xa = X[:, a].copy()
+        xn = np.empty(17)
+        work = np.empty((5, 17))
+        cmd = np.empty(5)
+        w = np.zeros(6)
+        s = ts[:, a].copy()
+        bufa = buf[:, :, a].copy()  # the aircraft's own delay line, kept local while it flies
+        act = active[a]
+        for st in range(m):
+            i = i0 + st
+            t = i * dt
+            rec = i % record_every == 0
+            j = i // record_every
+            if act:
+                code = diverged(xa)
+                if code != RUNNING:
+                    act = False
+                    end_code[a] = code
+                    end_step[a] = i
+            if act:
+                kk = st if per_step else 0
+                for k in range(5):
+                    bufa[i % L, k] = inc[kk, k, a]
+                d = d_steps[a]
+                for k in range(5):
+                    cmd[k] = trim[k, a] + (bufa[(i - d) % L, k] if i >= d else 0.0)
+                f1 = t >= fail_t[0, a]
+                f2 = t >= fail_t[1, a]
+                if f1 and fail_step[0, a] < 0:
+                    fail_step[0, a] = i
+                if f2 and fail_step[1, a] < 0:
+                    fail_step[1, a] = i
+                w[0], w[1], w[2] = steady[0, a], steady[1, a], steady[2, a]
+                if shear_on[a]:
+                    sx, sy, sz = shear_wind(xa[9], xa[10], xa[11], sh[:, a])
+                    w[0] += sx
+                    w[1] += sy
+                    w[2] += sz
+                w[3], w[4], w[5] = 0.0, 0.0, 0.0
+                VA = 0.0
+                if turb_on[a]:
+                    VA = airspeed_kernel(xa, w)
+                    w[3], w[4], w[5] = dryden_gusts(s, VA, -xa[11], W20[a])
+                if rec:
+                    rec_X[j, :, a] = xa
+                    for k in range(5):
+                        rec_inc[j, k, a] = inc[kk, k, a]
+                        rec_cmd[j, k, a] = cmd[k]
+                    if record_wind:
+                        rec_w[j, :, a] = w
+                    if record_fail:
+                        rec_fail[j, 0, a] = f1
+                        rec_fail[j, 1, a] = f2
+                    end_index[a] = j
+                if i >= stop_step[a]:
+                    act = False
+                    end_code[a] = STOPPED
+                    end_step[a] = i
+                else:
+                    rk4(xa, cmd, w, prm[:, a], f1, f2, dt, work, xn)
+                    if turb_on[a]:
+                        s0, s1, s2, s3, s4 = dryden_step(s, noise[st, :, a], VA, -xa[11], dt)
+                        s[0], s[1], s[2], s[3], s[4] = s0, s1, s2, s3, s4
+                    xa[:] = xn
+            elif rec:
+                rec_X[j, :, a] = xa
+                for k in range(5):
+                    rec_inc[j, k, a] = 0.0
+                    rec_cmd[j, k, a] = trim[k, a]
+                if record_wind:
+                    rec_w[j, :, a] = 0.0
+                if record_fail:
+                    rec_fail[j, 0, a] = t >= fail_t[0, a]
+                    rec_fail[j, 1, a] = t >= fail_t[1, a]
+        active[a] = act
+        buf[:, :, a] = bufa
+        X[:, a] = xa
+        ts[:, a] = s
+        # What the controller measures next: the outputs at the new state, in its wind.
+        w[0], w[1], w[2] = steady[0, a], steady[1, a], steady[2, a]
+        if shear_on[a]:
+            sx, sy, sz = shear_wind(xa[9], xa[10], xa[11], sh[:, a])
+            w[0] += sx
+            w[1] += sy
+            w[2] += sz
+        w[3], w[4], w[5] = 0.0, 0.0, 0.0
+        if turb_on[a]:
+            w[3], w[4], w[5] = dryden_gusts(s, airspeed_kernel(xa, w), -xa[11], W20[a])
+        wnow[:, a] = w
+        c = clipped_positions(xa)
+        rates(xa, c, w, prm[:, a], work[0], y[:, a], True)
+
+
+advance_columns.parallel = True
+
+
+def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
+                 turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
+                 rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow):
+    """:func:`advance_columns` step by step over the whole batch (the numpy backend)."""
+    n = X.shape[1]
+    L = buf.shape[0]
+    cols = np.arange(n)
+    any_shear, any_turb = bool(shear_on.any()), bool(turb_on.any())
+    work = np.empty((5, 17, n))
+    Xn = np.empty_like(X)
+    zero_gust = np.zeros((3, n))
+
+    def wind_at(X, s):
+        w = np.empty((len(WINDS), n))
+        w[:3] = steady
+        if any_shear:
+            w[:3] += np.where(shear_on, np.stack(shear_wind(X[9], X[10], X[11], sh)), 0.0)
+        w[3:] = 0.0
+        VA = None
+        if any_turb:
+            VA = airspeed_kernel(X, w)
+            w[3:] = np.where(turb_on, np.stack(dryden_gusts(s, VA, -X[11], W20)), zero_gust)
+        return w, VA
+
+    for st in range(m):
+        i = i0 + st
+        t = i * dt
+        code = diverged(X)
+        newly = active & (code != RUNNING)
+        end_code[newly] = code[newly]
+        end_step[newly] = i
+        active &= ~newly
+        kk = st if inc.shape[0] > 1 else 0
+        buf[i % L] = inc[kk]
+        delayed = np.where(i >= d_steps, buf[(i - d_steps) % L, :, cols].T, 0.0)
+        cmd = trim + delayed
+        f = t >= fail_t
+        first = f & active & (fail_step < 0)
+        fail_step[first] = i
+        w, VA = wind_at(X, ts)
+        if i % record_every == 0:
+            j = i // record_every
+            rec_X[j] = X
+            rec_inc[j] = np.where(active, inc[kk], 0.0)
+            rec_cmd[j] = np.where(active, cmd, trim)
+            if record_wind:
+                rec_w[j] = np.where(active, w, 0.0)
+            if record_fail:
+                rec_fail[j] = f
+            end_index[active] = j
+        stop = active & (i >= stop_step)
+        end_code[stop] = STOPPED
+        end_step[stop] = i
+        active &= ~stop
+        if not active.any():
+            continue
+        rk4(X, cmd, w, prm, f[0], f[1], dt, work, Xn)
+        if any_turb:
+            moved = np.stack(dryden_step(ts, noise[st], VA, -X[11], dt))
+            ts[:] = np.where(active & turb_on, moved, ts)
+        X[:] = np.where(active, Xn, X)
+    w, _ = wind_at(X, ts)
+    wnow[:] = w
+    rates(X, clipped_positions(X), w, prm, work[0], y, True)
+
+
+class PlantBatch:
+    """A batch's plant, environment, ends and records, advanced by either backend.
+
+    Parameters
+    ----------
+    X: initial plant state (17, n).
+    trim_controls: (5, n), what the increments are added to. [rad]
+    aircraft: the batch's parameters.
+    dt: plant step. [s]
+    steps: the last plant step (the longest time limit over dt).
+    stop_step: per aircraft, the step after whose record it ends (its time limit).
+    delay_steps: input delay per aircraft in plant steps.
+    fail_t: (2, n) engine failure times (inf never). [s]
+    environment: an :class:`~rcam_bench.environment.Environment`, or None with ``held_wind``.
+    held_wind: (6, n) wind held throughout when there is no environment.
+    record_every: record every this many plant steps.
+    backend_name: "numba" or "numpy".
+    """
+
+    def __init__(self, X, trim_controls, aircraft, dt, steps, stop_step, delay_steps, fail_t, environment, held_wind,
+                 record_every, backend_name, record_fail):
+        n = X.shape[1]
+        self.n, self.dt, self.steps, self.record_every = n, dt, steps, record_every
+        self.X = np.ascontiguousarray(X, dtype=float)
+        self.trim = np.ascontiguousarray(trim_controls, dtype=float)
+        self.prm = np.ascontiguousarray(aircraft.packed)
+        self.stop_step = np.minimum(np.asarray(stop_step, dtype=np.int64), steps)
+        self.d_steps = np.asarray(delay_steps, dtype=np.int64)
+        self.buf = np.zeros((int(self.d_steps.max()) + 1, len(CONTROLS), n))
+        self.fail_t = np.ascontiguousarray(fail_t, dtype=float)
+        self.fail_step = np.full((2, n), -1, dtype=np.int64)
+        self.active = np.ones(n, dtype=bool)
+        self.end_step = np.full(n, -1, dtype=np.int64)
+        self.end_code = np.zeros(n, dtype=np.int64)
+        self.end_index = np.zeros(n, dtype=np.int64)
+        self.turbulence = None
+        self.sh = np.zeros((7, n))
+        self.sh[4:] = 1.0  # a harmless field where there is none
+        self.shear_on = np.zeros(n, dtype=bool)
+        self.turb_on = np.zeros(n, dtype=bool)
+        self.ts = np.zeros((5, n))
+        self.W20 = np.zeros(n)
+        if environment is None:
+            self.steady = np.ascontiguousarray(held_wind[:3], dtype=float)
+            if np.any(held_wind[3:] != 0):
+                raise ValueError("a held wind with gusts needs an environment")  # pragma: no cover
+        else:
+            self.steady = np.ascontiguousarray(environment.steady_wind, dtype=float)
+            if environment.windshear is not None:
+                self.sh = np.ascontiguousarray(environment.windshear.packed)
+                self.shear_on = environment.windshear.circulation > 0
+            if environment.turbulence is not None:
+                tu = environment.turbulence
+                self.turbulence = tu
+                self.turb_on = tu.enabled.copy()
+                self.W20 = tu.W20.astype(float)
+        self.record_wind = environment is not None
+        self.record_fail = record_fail
+        k_max = steps // record_every + 1
+        self.k_max = k_max
+        self.rec_t = np.arange(k_max) * record_every * dt
+        self.rec_X = np.zeros((k_max, 17, n))
+        self.rec_inc = np.zeros((k_max, len(CONTROLS), n))
+        self.rec_cmd = np.zeros((k_max, len(CONTROLS), n))
+        self.rec_w = np.zeros((k_max, len(WINDS), n)) if self.record_wind else np.zeros((1, len(WINDS), n))
+        self.rec_fail = np.zeros((k_max, 2, n), dtype=bool) if record_fail else np.zeros((1, 2, n), dtype=bool)
+        self.y = np.zeros((len(OUTPUTS), n))
+        self.wind = np.zeros((len(WINDS), n))
+        self.backend = backend_name
+        self._loop = backend.compiled("advance_columns") if backend_name == "numba" else advance_rows
+        self._started = False
+        self.i = 0
+
+    def _start_turbulence(self):
+        """Dryden's filters start in their stationary distribution at the first state."""
+        tu = self.turbulence
+        if tu is None:
+            return
+        w = np.zeros((6, self.n))
+        w[:3] = self.steady + np.where(self.shear_on, np.stack(shear_wind(self.X[9], self.X[10], self.X[11], self.sh)),
+                                       0.0)
+        tu.start(airspeed_kernel(self.X, w), -self.X[11])
+        self.ts[:] = tu.state
+
+    def advance(self, increments, m: int):
+        """Move the batch on by m plant steps (0: only measure) with the
+        increments (1, 5, n) held, or (m, 5, n) one per step; returns the
+        outputs (21, n) and wind (6, n) at the new state."""
+        if not self._started:
+            self._start_turbulence()
+            self._started = True
+        inc = np.ascontiguousarray(increments, dtype=float)
+        noise = self.turbulence.noise(m) if self.turbulence is not None else np.zeros((max(m, 1), 5, self.n))
+        if noise.shape[0] == 0:
+            noise = np.zeros((1, 5, self.n))
+        self._loop(self.X, self.i, m, inc, self.d_steps, self.buf, self.trim, self.fail_t, self.fail_step,
+                   self.steady, self.sh, self.shear_on, self.ts, noise, self.W20, self.turb_on, self.prm, self.dt,
+                   self.stop_step, self.active, self.end_step, self.end_code, self.end_index, self.record_every,
+                   self.rec_X, self.rec_inc, self.rec_cmd, self.rec_w, self.rec_fail, self.record_wind,
+                   self.record_fail, self.y, self.wind)
+        self.i += m
+        return self.y, self.wind
+
+    @property
+    def records(self) -> int:
+        """Record indices written so far."""
+        return -(-self.i // self.record_every)

@@ -1,0 +1,192 @@
+"""Two backends for one source of the physics.
+
+The plant's equations (:mod:`rcam_bench.model.equations`), actuators and
+engines (:mod:`rcam_bench.model.plant`), the windshear field and Dryden's
+filters (:mod:`rcam_bench.environment`) are written once, as *kernels*:
+plain Python functions of arrays indexed by signal (``x[0]`` is p, ...),
+using only elementwise arithmetic, numpy ufuncs and ``np.where``. numpy
+runs a kernel over a batch (``x[0]`` is then a row of n aircraft); numba
+compiles the very same function and the simulator calls it per aircraft
+(``x[0]`` is then a float). No second copy of the physics exists.
+
+:func:`kernel` registers such a function. :func:`compiled` returns its
+numba compilation: a copy of the function whose global names for other
+kernels point at *their* compilations, handed to ``numba.njit``. The
+machine code is cached on disk under the user cache directory, in a folder
+named by a hash of the kernels' source files and the numba and numpy
+versions, so a stale cache is never loaded.
+
+The backend is chosen by name: ``"numba"`` (the default when numba is
+installed), ``"numpy"`` (the reference), or ``"auto"``; the environment
+variable ``RCAM_BENCH_BACKEND`` sets the default.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import os
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+
+from rcam_bench.errors import ParameterError
+
+BACKENDS = ("numba", "numpy")
+_KERNELS: dict[str, types.FunctionType] = {}
+prange = range
+"""The kernels' loop over aircraft: ``range`` in Python, ``numba.prange`` compiled."""
+
+
+def select(condition, if_true, if_false):
+    """``np.where`` for the kernels: over a batch, elementwise; compiled, per
+    aircraft, a plain conditional (numba's ``np.where`` on floats allocates)."""
+    return np.where(condition, if_true, if_false)
+
+
+def _select_scalar(condition, if_true, if_false):
+    return if_true if condition else if_false
+
+
+def clamp(value, low, high):
+    """``value`` held inside [low, high], for the kernels."""
+    return np.minimum(np.maximum(value, low), high)
+_COMPILED: dict[str, object] = {}
+_PRIMITIVES: dict[str, object] = {}
+_STATE = {"cache_dir": None, "failure": None}
+
+
+def kernel(func):
+    """Register ``func`` as a kernel (one source, two backends); returns it unchanged."""
+    _KERNELS[func.__name__] = func
+    return func
+
+
+kernel(clamp)
+
+
+def default_backend() -> str:
+    """The backend an evaluation uses unless told: $RCAM_BENCH_BACKEND, else numba when installed."""
+    name = os.environ.get("RCAM_BENCH_BACKEND", "auto")
+    return resolve(name, source="RCAM_BENCH_BACKEND")
+
+
+def resolve(name: str | None, source: str = "--backend") -> str:
+    """The backend to use for ``name`` ("auto", "numba", "numpy" or None for the default).
+
+    Raises
+    ------
+    ParameterError: an unknown name, or "numba" asked for where numba is
+        missing or cannot compile the kernels (the message names the
+        numpy fallback).
+    """
+    if name is None:
+        return default_backend()
+    name = str(name).strip().lower()
+    if name == "auto":
+        return "numba" if _numba_usable() else "numpy"
+    if name not in BACKENDS:
+        raise ParameterError(f"{source} {name!r}: the backend is one of auto, numba, numpy")
+    if name == "numba" and not _numba_usable():
+        raise ParameterError(
+            f"{source} numba: {_STATE['failure']}; use --backend numpy (the reference backend, slower) "
+            "or install numba (pip install 'numba>=0.60')"
+        )
+    return name
+
+
+def _numba_usable() -> bool:
+    if _STATE["failure"] is None:
+        try:
+            import numba  # noqa: F401
+        except Exception as exc:  # ImportError, or a numba that cannot load its LLVM
+            _STATE["failure"] = f"numba cannot be imported ({type(exc).__name__}: {exc})"
+        else:
+            _STATE["failure"] = ""
+    return _STATE["failure"] == ""
+
+
+def compiled(name: str):
+    """The numba compilation of kernel ``name`` (compiled on first call, cached on disk).
+
+    Raises
+    ------
+    ParameterError: numba is missing or fails to compile, naming the fallback.
+    """
+    if name in _COMPILED:
+        return _COMPILED[name]
+    if not _numba_usable():
+        raise ParameterError(f"the numba backend is unavailable: {_STATE['failure']}; use --backend numpy")
+    import numba
+
+    if "select" not in _PRIMITIVES:
+        _PRIMITIVES["select"] = numba.njit(_select_scalar)
+    func = _KERNELS[name]
+    env = dict(func.__globals__)
+    for ref in _names(func.__code__):
+        if ref in _KERNELS and env.get(ref) is _KERNELS[ref]:
+            env[ref] = compiled(ref)
+        elif ref == "select" and env.get(ref) is select:
+            env[ref] = _PRIMITIVES["select"]
+        elif ref == "prange" and env.get(ref) is range:
+            env[ref] = numba.prange
+    clone = types.FunctionType(func.__code__, env, func.__name__, func.__defaults__, func.__closure__)
+    clone.__module__, clone.__qualname__, clone.__doc__ = func.__module__, func.__qualname__, func.__doc__
+    _cache_dir()
+    parallel = getattr(func, "parallel", False)
+    try:
+        opts = {"inline": "always"} if getattr(func, "inline", False) else {}
+        jit = numba.njit(cache=_STATE["cache_dir"] is not None, parallel=parallel, error_model="numpy",
+                         **opts)(clone)
+    except Exception as exc:  # pragma: no cover - numba refusing at decoration
+        raise ParameterError(f"numba cannot compile {name} ({exc}); use --backend numpy") from exc
+    _COMPILED[name] = jit
+    return jit
+
+
+def _names(code) -> set[str]:
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            names |= _names(const)
+    return names
+
+
+def _cache_dir():
+    """Point numba's cache at a folder named by the kernels' sources and versions."""
+    if _STATE["cache_dir"] is not None:
+        return _STATE["cache_dir"]
+    import numba
+    import numpy
+
+    digest = hashlib.sha256()
+    for module in sorted({f.__module__ for f in _KERNELS.values()}):
+        digest.update(Path(sys.modules[module].__file__).read_bytes())
+    digest.update(f"{numba.__version__} {numpy.__version__} {sys.version}".encode())
+    base = user_cache_dir() / "numba" / digest.hexdigest()[:16]
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        probe = base / ".writable"
+        probe.write_text("")
+    except OSError:
+        return None  # compile every run rather than fail
+    numba.config.CACHE_DIR = str(base)
+    _STATE["cache_dir"] = base
+    return base
+
+
+def user_cache_dir() -> Path:
+    """rcam-bench's user cache folder: $RCAM_BENCH_CACHE, else $XDG_CACHE_HOME/rcam-bench, else ~/.cache/rcam-bench."""
+    if os.environ.get("RCAM_BENCH_CACHE"):
+        return Path(os.environ["RCAM_BENCH_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "rcam-bench"
+
+
+def package_version() -> str:
+    try:
+        return importlib.metadata.version("rcam-bench")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - source tree
+        return "0+unknown"
