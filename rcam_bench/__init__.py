@@ -8,11 +8,26 @@ The library API the CLI wraps::
     model.modes()
 """
 
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 
-from rcam_bench.evaluation.evaluate import Results, evaluate
-from rcam_bench.evaluation.simulator import FlightRecord, fly, simulate
-from rcam_bench.model import Aircraft, LinearModel, TrimResult, linearize, trim
+# The API, imported on first use (the CLI's --help needs none of it).
+_API = {
+    "Results": "rcam_bench.evaluation.evaluate", "evaluate": "rcam_bench.evaluation.evaluate",
+    "FlightRecord": "rcam_bench.evaluation.simulator", "fly": "rcam_bench.evaluation.simulator",
+    "simulate": "rcam_bench.evaluation.simulator", "Aircraft": "rcam_bench.model.parameters",
+    "LinearModel": "rcam_bench.model.linearize", "linearize": "rcam_bench.model.linearize",
+    "TrimResult": "rcam_bench.model.trim", "trim": "rcam_bench.model.trim",
+}
+
+
+def __getattr__(name):
+    if name in _API:
+        value = getattr(import_module(_API[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rcam_bench' has no attribute {name!r}")
+
 
 try:
     __version__ = version("rcam-bench")

@@ -16,9 +16,19 @@ import typer
 
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.linearize import linearize as _linearize
 from rcam_bench.model.signals import ANGLE_OUTPUTS, CONTROLS, OUTPUTS, STATES
-from rcam_bench.model.trim import trim as _trim
+
+
+def _trim(*args, **kwargs):
+    from rcam_bench.model.trim import trim  # scipy: imported by the commands that trim, not by --help
+
+    return trim(*args, **kwargs)
+
+
+def _linearize(*args, **kwargs):
+    from rcam_bench.model.linearize import linearize  # python-control, likewise
+
+    return linearize(*args, **kwargs)
 
 app = typer.Typer(
     name="rcam-bench",
@@ -340,6 +350,13 @@ def evaluate(
     quiet: Annotated[bool, typer.Option("--quiet", metavar="", help="No progress bar, no table.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", metavar="", help="Skip report.html (faster CI gating).")] = False,
     no_rerun: Annotated[bool, typer.Option("--no-rerun", metavar="", help="Skip the rerun recording.")] = False,
+    no_analysis: Annotated[bool, typer.Option(
+        "--no-analysis", metavar="",
+        help="Leave the open-loop analysis of the aircraft out of the report (it does not depend on the controller "
+             "and is cached per version, so it costs time only once).")] = False,
+    backend: Annotated[str, typer.Option(
+        "--backend", metavar="NAME",
+        help="Plant backend: auto (numba when installed), numba (compiled) or numpy (the reference).")] = "auto",
     rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", metavar="", help="Open a rerun viewer if one is installed.")] = False,
 ):
     """Fly the evaluation (version rcam-bench-v2, defined in docs/evaluation.md), score it, write
@@ -379,6 +396,7 @@ def evaluate(
     for p in param or ():
         words += ["--param", p]
     words += ["--isolate"] * isolate + ["--isolate-strict"] * isolate_strict + ["--quiet"] * quiet
+    words += [] if backend == "auto" else ["--backend", backend]
     if isolate_memory != 4.0:
         words += ["--isolate-memory", f"{isolate_memory:g}"]
     command_line = " ".join(shlex.quote(w) for w in words)
@@ -387,6 +405,14 @@ def evaluate(
     problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario)
     if seed < 0:
         problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
+    if not problem:
+        from rcam_bench.errors import ParameterError
+        from rcam_bench.model.backend import resolve
+
+        try:
+            backend = resolve(backend)
+        except ParameterError as exc:
+            problem = str(exc)
     if problem:
         typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(2)
@@ -417,7 +443,7 @@ def evaluate(
                                          monte_carlo_aircraft=monte_carlo_aircraft,
                                          criteria=criteria, params=parse_params(param), isolate=isolated,
                                          progress=not quiet, command_line=command_line, limits=limits,
-                                         strict=isolate_strict)
+                                         strict=isolate_strict, backend=backend)
             except RcamBenchError as exc:
                 write_failed_start(folder.staging, str(exc), command_line, controller)
                 folder.commit()
@@ -432,9 +458,11 @@ def evaluate(
                     if not no_report:
                         from rcam_bench.report.evaluation import write_report
 
-                        if not quiet:
-                            typer.echo("drawing the report ...", err=True)
-                        written.append(("report", write_report(results, data, folder.staging).name))
+                        say = None if quiet else (lambda line: typer.echo(line, err=True))
+                        if say:
+                            say("drawing the report ...")
+                        written.append(("report", write_report(results, data, folder.staging,
+                                                               with_analysis=not no_analysis, progress=say).name))
                     if not no_rerun:
                         from rcam_bench.report.recording import write_recording
 

@@ -8,9 +8,14 @@ import json
 import os
 from pathlib import Path
 
-import pytest
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Each worker already has a core: numba's loops run on one thread in it,
+    # rather than two workers' thread pools fighting over two cores.
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from rcam_bench.model.trim import trim
+import pytest  # noqa: E402
+
+from rcam_bench.model.trim import trim  # noqa: E402
 
 _HERE = Path(__file__).resolve().parent
 

@@ -310,6 +310,8 @@ class PlantBatch:
         noise = self.turbulence.noise(m) if self.turbulence is not None else np.zeros((max(m, 1), 5, self.n))
         if noise.shape[0] == 0:
             noise = np.zeros((1, 5, self.n))
+        if self.backend == "numba":
+            backend.threads_for(self.n * m)
         self._loop(self.X, self.i, m, inc, self.d_steps, self.buf, self.trim, self.fail_t, self.fail_step,
                    self.steady, self.sh, self.shear_on, self.ts, noise, self.W20, self.turb_on, self.prm, self.dt,
                    self.stop_step, self.active, self.end_step, self.end_code, self.end_index, self.record_every,

@@ -10,6 +10,8 @@ and the other flights still run; nothing computed is dropped.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import datetime as _dt
 import sys
 import time
@@ -62,6 +64,8 @@ class Results:
     path: ApproachPath = field(default_factory=ApproachPath)
     isolation: dict = field(default_factory=lambda: {"mode": "in-process"})
     monte_carlo: dict | None = None
+    backend: str = "numpy"
+    timing: dict = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -125,7 +129,8 @@ class Results:
             "summary": self.summary(),
             "monte_carlo": self.monte_carlo,
             "isolation": self.isolation,
-            "timing": {"wall_time_s": round(self.wall_time, 3)},
+            "backend": self.backend,
+            "timing": {"wall_time_s": round(self.wall_time, 3), **{k: round(v, 3) for k, v in self.timing.items()}},
         }
 
 
@@ -177,7 +182,7 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
 def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, seed: int = 0, criteria=None,
              params: dict | None = None, isolate: bool = False, progress: bool = False,
              command_line: str = "", step_timeout: float | None = None, limits=None,
-             strict: bool = False, monte_carlo_aircraft: int | None = None) -> Results:
+             strict: bool = False, monte_carlo_aircraft: int | None = None, backend: str | None = None) -> Results:
     """Fly and score a controller.
 
     Parameters
@@ -203,6 +208,8 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
         process (default: 4 GiB of address space, ...).
     strict: refuse to run where the controller cannot be confined
         (no Landlock), instead of warning; implies ``isolate``.
+    backend: the plant backend, "numba", "numpy" or None/"auto" for the
+        default (numba when installed; $RCAM_BENCH_BACKEND).
 
     Returns
     -------
@@ -213,7 +220,10 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
     from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 
+    from rcam_bench.model.backend import resolve
+
     start = time.perf_counter()
+    plant_backend = resolve(backend)
     isolate = isolate or strict
     protect_scorer()
     run_tick = now_ticks()
@@ -252,6 +262,7 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     identity = None
     isolation = {"mode": "in-process", "note": "the controller ran inside the scorer: for trusted code only"}
     flights, errors = [], []
+    timing = {"load_s": 0.0, "fly_s": 0.0, "score_s": 0.0}
     for name, specs in plans:
         flight = Flight(name, specs)
         flights.append(flight)
@@ -274,7 +285,10 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
             continue
         identity = identity or runner.identity.to_dict()
         try:
-            flight.record = _fly(name, specs, runner, path, progress)
+            t_fly = time.perf_counter()
+            flight.record = _fly(name, specs, runner, path, progress, plant_backend)
+            timing["fly_s"] += time.perf_counter() - t_fly
+            timing["load_s"] += t_fly - t0
         finally:
             runner.close()
             left = [] if isolate else kill_descendants(run_tick)
@@ -297,13 +311,16 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
         for problem in problems:
             errors.append({"flight": name, "phase": "sandbox", "message": f"sandbox: {problem}"})
 
+    t_score = time.perf_counter()
     records, mc = score(flights, crit, wanted, path)
+    timing["score_s"] = time.perf_counter() - t_score
     seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if "monte-carlo" in wanted else None,
              "monte_carlo_n": monte_carlo if "monte-carlo" in wanted else 0,
              "monte_carlo_aircraft": monte_carlo_aircraft}
     return Results(controller=identity or {}, criteria=crit, scenarios=wanted, records=records, flights=flights,
                    errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
-                   wall_time=time.perf_counter() - start, path=path, isolation=isolation, monte_carlo=mc)
+                   wall_time=time.perf_counter() - start, path=path, isolation=isolation, monte_carlo=mc,
+                   backend=plant_backend, timing=timing)
 
 
 def _merge_isolation(so_far: dict, flight: dict, name: str) -> dict:
@@ -318,7 +335,7 @@ def _merge_isolation(so_far: dict, flight: dict, name: str) -> dict:
     return merged
 
 
-def _fly(name, specs, runner, path, progress) -> FlightRecord:
+def _fly(name, specs, runner, path, progress, backend) -> FlightRecord:
     n = len(specs)
     if name == "path":
         env = S.path_environment(specs, path)
@@ -329,7 +346,7 @@ def _fly(name, specs, runner, path, progress) -> FlightRecord:
         refs = PathReferences(path, S.VA_REF, start_progress=0.0, failure_progress=fail)
         t_final = S.TIME_FACTOR * S.nominal_duration(path)
         return fly(point, runner, t_final, references=refs, wind=env, delays=[s.delay for s in specs],
-                   record_every=RECORD_EVERY, progress=progress, label="path scenarios")
+                   record_every=RECORD_EVERY, progress=progress, label="path scenarios", backend=backend)
     if name == "manoeuvres":
         point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
         steps = [s.extra["step"] for s in specs]
@@ -337,7 +354,7 @@ def _fly(name, specs, runner, path, progress) -> FlightRecord:
                             dVA=[st.get("dVA", 0.0) for st in steps], dh=[st.get("dh", 0.0) for st in steps],
                             dlateral=[st.get("dlateral", 0.0) for st in steps])
         return fly(point, runner, S.MANOEUVRE_DURATION, references=refs, record_every=RECORD_EVERY,
-                   progress=progress, label="manoeuvres")
+                   progress=progress, label="manoeuvres", backend=backend)
     # margins: level, calm, starting 5 m right of and 5 m above the path.
     point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
     state = point.state.copy()
@@ -345,7 +362,7 @@ def _fly(name, specs, runner, path, progress) -> FlightRecord:
     state[11] -= S.MARGIN_OFFSET      # z down: 5 m up
     return fly(point, runner, S.MARGIN_DURATION, state=state, references=StraightLine(VA_ref=S.VA_REF),
                delays=[s.delay for s in specs], gains=S.gain_matrix(specs), record_every=RECORD_EVERY,
-               progress=progress, label="margins")
+               progress=progress, label="margins", backend=backend)
 
 
 # --- scoring ------------------------------------------------------------------
@@ -430,8 +447,25 @@ def _samples(t, sig, criterion: Criterion, completed: bool, at_gate, extra) -> S
         mask &= ~sig["failed"]
     elif criterion.window == "after-failure":
         mask &= sig["failed"]
-    return Samples(t=t[mask], signals={k: v[mask] for k, v in sig.items() if np.ndim(v) == 1},
-                   completed=completed, at_gate=at_gate, extra=extra)
+    return Samples(t=t[mask], signals=_Masked(sig, mask), completed=completed, at_gate=at_gate, extra=extra)
+
+
+class _Masked(Mapping):
+    """An aircraft's signals over a criterion's samples, each cut out when a metric first reads it."""
+
+    def __init__(self, signals: dict, mask: np.ndarray):
+        self._signals, self._mask, self._cut = signals, mask, {}
+
+    def __getitem__(self, name):
+        if name not in self._cut:
+            self._cut[name] = self._signals[name][self._mask]
+        return self._cut[name]
+
+    def __iter__(self):
+        return (k for k, v in self._signals.items() if np.ndim(v) == 1)
+
+    def __len__(self):
+        return sum(1 for _ in self)
 
 
 def _stable(view: AircraftView) -> bool:

@@ -1,10 +1,24 @@
 """The RCAM plant: parameters, equations of motion, actuators, trim and linearisation."""
 
-from rcam_bench.model.equations import derivatives, evaluate, outputs
-from rcam_bench.model.linearize import LinearModel, Mode, linearize
-from rcam_bench.model.parameters import Aircraft
+from importlib import import_module
+
 from rcam_bench.model.signals import CONTROLS, INPUTS, MEASURED_OUTPUTS, OUTPUTS, STATES, WINDS
-from rcam_bench.model.trim import TrimResult, stall_speed, trim
+
+# Imported on first use: linearize needs python-control, trim scipy.
+_API = {
+    "derivatives": "equations", "evaluate": "equations", "outputs": "equations",
+    "LinearModel": "linearize", "Mode": "linearize", "linearize": "linearize", "Aircraft": "parameters",
+    "TrimResult": "trim", "stall_speed": "trim", "trim": "trim",
+}
+
+
+def __getattr__(name):
+    if name in _API:
+        value = getattr(import_module(f"rcam_bench.model.{_API[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rcam_bench.model' has no attribute {name!r}")
+
 
 __all__ = [
     "CONTROLS",

@@ -23,6 +23,7 @@ variable ``RCAM_BENCH_BACKEND`` sets the default.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.metadata
 import os
@@ -55,7 +56,7 @@ def clamp(value, low, high):
     return np.minimum(np.maximum(value, low), high)
 _COMPILED: dict[str, object] = {}
 _PRIMITIVES: dict[str, object] = {}
-_STATE = {"cache_dir": None, "failure": None}
+_STATE = {"cache_dir": None, "failure": None, "override": None}
 
 
 def kernel(func):
@@ -68,9 +69,24 @@ kernel(clamp)
 
 
 def default_backend() -> str:
-    """The backend an evaluation uses unless told: $RCAM_BENCH_BACKEND, else numba when installed."""
+    """The backend used unless told: the one :func:`use` set, else $RCAM_BENCH_BACKEND, else numba when installed."""
+    if _STATE["override"] is not None:
+        return _STATE["override"]
     name = os.environ.get("RCAM_BENCH_BACKEND", "auto")
     return resolve(name, source="RCAM_BENCH_BACKEND")
+
+
+@contextlib.contextmanager
+def use(name: str):
+    """Make ``name`` the default backend inside the block (trim, linearisation,
+    analysis and simulation alike)."""
+    chosen = resolve(name)
+    before = _STATE["override"]
+    _STATE["override"] = chosen
+    try:
+        yield chosen
+    finally:
+        _STATE["override"] = before
 
 
 def resolve(name: str | None, source: str = "--backend") -> str:
@@ -144,6 +160,21 @@ def compiled(name: str):
         raise ParameterError(f"numba cannot compile {name} ({exc}); use --backend numpy") from exc
     _COMPILED[name] = jit
     return jit
+
+
+PARALLEL_WORK = 4096
+"""Aircraft-steps in one call below which the compiled loops run on one
+thread: waking the pool costs more than it saves, and idle OpenMP threads
+spinning for more work slow every other process on the machine."""
+
+
+def threads_for(work: int) -> None:
+    """Run the next compiled parallel loop on all of numba's threads, or one for small work."""
+    import numba
+
+    want = 1 if work < PARALLEL_WORK else numba.config.NUMBA_NUM_THREADS
+    if numba.get_num_threads() != want:
+        numba.set_num_threads(want)
 
 
 def _names(code) -> set[str]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from rcam_bench.errors import StateError
+from rcam_bench.model import backend
 from rcam_bench.model.backend import kernel, select
 from rcam_bench.model import parameters as P
 from rcam_bench.model.signals import INPUTS, OUTPUTS, STATES
@@ -264,14 +265,29 @@ def evaluate(x, u, aircraft, outputs: bool = False):
 
 def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None):
     """:func:`evaluate` with the controls (5, n) and winds (6, n) passed apart,
-    and optionally writing the derivatives into ``out`` (12, n): the numpy
-    backend's call of :func:`rates`."""
+    and optionally writing the derivatives into ``out`` (12, n): the call of
+    :func:`rates` on the default backend (:func:`rcam_bench.model.backend.use`)."""
     x = np.asarray(x, dtype=float)
     shape = x.shape[1:]
     xdot = np.empty((N_STATES,) + shape) if out is None else out
     y = np.empty((N_OUTPUTS,) + shape) if outputs else None
-    rates(x, np.asarray(controls, dtype=float), np.asarray(wind, dtype=float), aircraft.packed, xdot, y, outputs)
+    c, w, prm = np.asarray(controls, dtype=float), np.asarray(wind, dtype=float), aircraft.packed
+    if x.ndim == 2 and backend.default_backend() == "numba":
+        n = x.shape[1]
+        prm = prm if prm.shape[1] == n else np.repeat(prm, n, axis=1)
+        y_out = np.empty((N_OUTPUTS, n)) if y is None else y
+        backend.compiled("rates_columns")(x, np.broadcast_to(c, (5, n)), np.broadcast_to(w, (6, n)), prm, xdot,
+                                          y_out, outputs)
+    else:
+        rates(x, c, w, prm, xdot, y, outputs)
     return (xdot, y) if outputs else xdot
+
+
+@kernel
+def rates_columns(x, c, w, prm, xdot, y, with_outputs):
+    """:func:`rates` for every column (aircraft) of 2-D arrays: the compiled backend's batch call."""
+    for a in range(x.shape[1]):
+        rates(x[:, a], c[:, a], w[:, a], prm[:, a], xdot[:, a], y[:, a], with_outputs)
 
 
 def derivatives(x, u, aircraft):

@@ -218,8 +218,9 @@ def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
     """
     k, _, n = states.shape
     if backend == "numba":
-        from rcam_bench.model.backend import compiled
+        from rcam_bench.model.backend import compiled, threads_for
 
+        threads_for(k * n)
         y = np.empty((k, len(OUTPUTS), n))
         w = winds[:1] if winds.strides[0] == 0 else np.ascontiguousarray(winds)
         prm = aircraft.packed if aircraft.n == n else aircraft.take(np.zeros(n, dtype=int)).packed

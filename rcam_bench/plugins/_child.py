@@ -117,7 +117,9 @@ def main(fd: int) -> None:
                 offset += 8 * k * n
             meas, refs, out, trim_controls = views
             try:
-                plan = None if msg.get("flight_plan") is None else BatchPlan.from_dict(msg["flight_plan"])
+                where = msg.get("flight_plan")
+                plan = None if where is None else BatchPlan.from_dict(
+                    json.loads(bytes(buf[where["offset"]:where["offset"] + where["bytes"]])))
                 controller.reset(n, ControllerInfo(n=n, sample_time=msg["sample_time"],
                                                    trim_controls=trim_controls.copy(),
                                                    evaluation_version=msg["evaluation_version"],

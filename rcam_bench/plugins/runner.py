@@ -486,7 +486,10 @@ class IsolatedRunner(_Budget):
     def reset(self, n: int, info: ControllerInfo) -> None:
         self.n = n
         rows = (len(MEASUREMENTS), len(REFERENCES), len(INCREMENTS), len(INCREMENTS))
-        size = 8 * sum(rows) * n
+        # The flight plan travels in the memfd after the arrays: a packet has a
+        # size limit that thousands of aircraft' plans exceed.
+        plan = b"" if info.flight_plan is None else json.dumps(info.flight_plan.to_dict()).encode()
+        size = 8 * sum(rows) * n + len(plan)
         fd = os.memfd_create("rcam-bench-io", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
         try:
             os.ftruncate(fd, size)
@@ -499,10 +502,12 @@ class IsolatedRunner(_Budget):
                 offset += 8 * k * n
             self._meas, self._refs, self._out, trim_view = views
             trim_view[:] = np.asarray(info.trim_controls, dtype=np.float64)
-            plan = None if info.flight_plan is None else info.flight_plan.to_dict()
+            self._io[offset:offset + len(plan)] = plan
             socket.send_fds(self._conn, [json.dumps({
                 "op": "reset", "n": n, "sample_time": float(info.sample_time),
-                "evaluation_version": info.evaluation_version, "flight_plan": plan}).encode()], [fd])
+                "evaluation_version": info.evaluation_version,
+                "flight_plan": None if info.flight_plan is None else {"offset": offset, "bytes": len(plan)}}).encode()],
+                [fd])
         finally:
             os.close(fd)
         self._receive(self.call_limit("reset"), "reset", None)

@@ -7,6 +7,8 @@ tables is read from results.json's data.
 
 from __future__ import annotations
 
+import json
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -34,6 +36,46 @@ def _series(rec, i, name):
     return x * DEG if name in ("phi", "beta", "alpha") else x
 
 
+_POINTS = 1500
+"""Points drawn per line at most: a figure a few hundred pixels wide shows no more."""
+_ENVELOPE = 30
+"""Groups of more aircraft than this (the Monte-Carlo population) are drawn
+as the band they span, with their worst aircraft in full."""
+
+
+def _thin(*arrays, points=_POINTS):
+    """Every k-th sample of each array so that at most ``points`` remain (the last kept)."""
+    k = max(1, -(-arrays[0].size // points))
+    return tuple(np.concatenate((a[:-1:k], a[-1:])) if a.size > 1 else a for a in arrays)
+
+
+def _band(ax, rec, idx, series):
+    """The span (min to max at each time) of ``series(i)`` over the aircraft ``idx``."""
+    k = max(int(rec.end_index[idx].max()) + 1, 1)
+    stack = np.full((len(idx), k), np.nan)
+    for row, i in enumerate(idx):
+        v = series(i)
+        stack[row, : v.size] = v
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # times no aircraft of the group reached
+        lo, hi = np.nanmin(stack, axis=0), np.nanmax(stack, axis=0)
+    t, lo, hi = _thin(rec.t[:k], lo, hi)
+    ax.fill_between(t, lo, hi, color="C0", alpha=0.25, lw=0, label=f"{len(idx)} aircraft, min to max")
+
+
+def _lines(ax, rec, idx, worst, x_of, y_of, lw=(1.6, 0.7)):
+    """Each aircraft's line (thinned), the worst one bold; a band for a large group."""
+    others = [i for i in idx if i != worst]
+    if len(idx) > _ENVELOPE and x_of is None:
+        _band(ax, rec, others, y_of)
+    else:
+        for i in others:
+            x = rec.time(i) if x_of is None else x_of(i)
+            ax.plot(*_thin(x, y_of(i), points=_POINTS if len(idx) <= _ENVELOPE else 300), lw=lw[1], alpha=0.45)
+    x = rec.time(worst) if x_of is None else x_of(worst)
+    ax.plot(*_thin(x, y_of(worst), points=3 * _POINTS), lw=lw[0], alpha=1.0, color="C3" if len(idx) > 1 else None)
+
+
 def _worst(rec, idx):
     """The aircraft of a group with the largest |e_lat| + |e_vert| peak."""
     peaks = [np.nanmax(np.abs(rec.channel("e_lat", i))) + np.nanmax(np.abs(rec.channel("e_vert", i))) for i in idx]
@@ -56,10 +98,11 @@ def _path_figures(rec, idx, specs, path):
         axes[1].axvline(b, color="grey", lw=0.6)
     for i in idx:
         lw, alpha = (2.0, 1.0) if i == worst else (0.8, 0.5)
-        x, y = rec.channel("x", i), rec.channel("y", i)
-        prog = _progress(rec, i, path)
+        points = _POINTS if i == worst or len(idx) <= _ENVELOPE else 300
+        x, y, h = _thin(rec.channel("x", i), rec.channel("y", i), -rec.channel("z", i), points=points)
+        prog = _thin(_progress(rec, i, path), points=points)[0]
         axes[0].plot(y, x, lw=lw, alpha=alpha, label=specs[i].label if i == worst else None)
-        axes[1].plot(prog, -rec.channel("z", i), lw=lw, alpha=alpha)
+        axes[1].plot(prog, h, lw=lw, alpha=alpha)
         spec = specs[i]
         if np.isfinite(spec.fail_engine1_progress):
             fx, fy, _ = path.ground(np.array([spec.fail_engine1_progress]))
@@ -74,9 +117,11 @@ def _path_figures(rec, idx, specs, path):
     axes[0].set_aspect("equal", adjustable="datalim")
     axes[1].set_xlabel("progress along the path [m]")
     axes[1].set_ylabel("altitude [m]")
-    for ax in axes:
+    for ax, loc in zip(axes, ("upper left", "upper right")):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles))
+        ax.legend(unique.values(), unique.keys(), fontsize=7, loc=loc)
     fig.tight_layout()
     figs["track"] = fig
     figs["histories"] = _histories(rec, idx, worst)
@@ -96,9 +141,7 @@ def _progress(rec, i, path):
 def _histories(rec, idx, worst):
     fig, axes = plt.subplots(4, 2, figsize=(12, 9), sharex=True)
     for ax, (name, unit) in zip(axes.ravel(), _TIME_SERIES):
-        for i in idx:
-            lw, alpha = (1.6, 1.0) if i == worst else (0.7, 0.45)
-            ax.plot(rec.time(i), _series(rec, i, name), lw=lw, alpha=alpha)
+        _lines(ax, rec, idx, worst, None, lambda i, name=name: _series(rec, i, name))
         ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(True, alpha=0.3)
     for ax in axes[-1]:
@@ -110,13 +153,15 @@ def _histories(rec, idx, worst):
 def _controls(rec, idx, worst):
     fig, axes = plt.subplots(5, 2, figsize=(12, 10), sharex=True)
     for j, (a, name) in enumerate(zip(P.ACTUATORS, INCREMENTS)):
-        for i in idx:
-            lw, alpha = (1.4, 1.0) if i == worst else (0.7, 0.45)
-            t = rec.time(i)
-            pos = rec.channel(f"{name}_pos", i) * DEG
-            axes[j, 0].plot(t, pos, lw=lw, alpha=alpha)
-            rate = np.gradient(pos, t) if t.size > 1 else np.zeros_like(pos)
-            axes[j, 1].plot(t, rate, lw=lw, alpha=alpha)
+        def pos(i, name=name):
+            return rec.channel(f"{name}_pos", i) * DEG
+
+        def rate(i, name=name):
+            t, p = rec.time(i), pos(i)
+            return np.gradient(p, t) if t.size > 1 else np.zeros_like(p)
+
+        _lines(axes[j, 0], rec, idx, worst, None, pos, lw=(1.4, 0.7))
+        _lines(axes[j, 1], rec, idx, worst, None, rate, lw=(1.4, 0.7))
         for lim in (a.min, a.max):
             axes[j, 0].axhline(lim * DEG, color="r", ls="--", lw=0.8)
         for lim in (-a.rate, a.rate):
@@ -159,13 +204,45 @@ def _manoeuvre_figure(rec, i, spec, records):
     ax.set_xlabel("t [s]")
     ax.set_ylabel(label)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     return fig
 
 
-def build_report(results, data: dict, with_analysis: bool = True) -> str:
-    """The report as one HTML string (``data`` is results.json's content)."""
+ANALYSIS_CONDITIONS = ((80.0, 120000.0), (70.0, 120000.0))
+"""(VA [m/s], mass [kg]) of the report's open-loop analysis sections."""
+
+
+def report_analyses(progress=None) -> list[dict]:
+    """The report's analysis sections (data and figures), from the user cache when it holds them."""
+    from rcam_bench.analysis.cache import cached
+
+    def compute():
+        if progress:
+            progress("computing the open-loop analysis (once per version; cached for later reports) ...")
+        out = []
+        for va, mass in ANALYSIS_CONDITIONS:
+            a = json.loads(json.dumps(analyze(va, mass).to_dict(), default=_plain))
+            out.append({"d": a, "images": {k: analysis_plots.png_base64(f(a)) for k, f in analysis_plots.FIGURES.items()},
+                        "prefix": f"a{int(va)}-", "title": f"{va:g} m/s"})
+        return out
+
+    payload, _ = cached([list(c) for c in ANALYSIS_CONDITIONS], compute)
+    return payload
+
+
+def _plain(value):
+    """JSON for numpy values in the analysis."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
+def build_report(results, data: dict, with_analysis: bool = True, progress=None) -> str:
+    """The report as one HTML string (``data`` is results.json's content); ``progress``
+    is called with a line of text before slow steps."""
     png = analysis_plots.png_base64
     scen_sections = []
     records_by_scen: dict[str, list] = {}
@@ -189,12 +266,7 @@ def build_report(results, data: dict, with_analysis: bool = True) -> str:
             elif rec is not None and flight.name == "margins":
                 section["margins"] = _margin_rows(results)
             scen_sections.append(section)
-    analyses = []
-    if with_analysis:
-        for va in (80.0, 70.0):
-            a = analyze(va, 120000.0).to_dict()
-            analyses.append({"d": a, "images": {k: png(f(a)) for k, f in analysis_plots.FIGURES.items()},
-                             "prefix": f"a{int(va)}-", "title": f"{va:g} m/s"})
+    analyses = report_analyses(progress) if with_analysis else []
     from rcam_bench import __version__
 
     return _env().get_template("evaluation.html.j2").render(d=data, scenarios=scen_sections, analyses=analyses,
@@ -209,7 +281,7 @@ def _margin_rows(results):
     return [{"case": k, "stable": v} for k, v in m["stable"].items()]
 
 
-def write_report(results, data: dict, out_dir: Path, with_analysis: bool = True) -> Path:
+def write_report(results, data: dict, out_dir: Path, with_analysis: bool = True, progress=None) -> Path:
     path = out_dir / "report.html"
-    path.write_text(build_report(results, data, with_analysis), encoding="utf-8")
+    path.write_text(build_report(results, data, with_analysis, progress), encoding="utf-8")
     return path

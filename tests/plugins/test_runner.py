@@ -3,6 +3,7 @@ recorded, and keeps what was flown before it."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -12,6 +13,7 @@ from rcam_bench.errors import ControllerError, ControllerTimeout, InvalidControl
 from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import fly
 from rcam_bench.model.trim import trim
+from rcam_bench.plugins._child import MAX_PACKET
 from rcam_bench.plugins.runner import InProcessRunner, IsolatedRunner, make_runner
 
 MODES = [False, True]  # in process, isolated
@@ -175,3 +177,20 @@ def test_reset_has_its_own_limit_for_controllers_that_design_themselves(tmp_path
     rec = run(str(plugin), point, isolate, t_final=0.5, step_timeout=5.0, reset_timeout=0.3)
     assert isinstance(rec.error, ControllerTimeout)
     assert "controller reset exceeded its time limit of 0.3 s" in str(rec.error)
+
+
+def test_an_isolated_controller_gets_the_flight_plans_of_thousands_of_aircraft(hostile):
+    """The plans of 4000 aircraft exceed a socket packet (they made the reset
+    fail with EMSGSIZE): they travel in the sealed memfd instead."""
+    n = 4000
+    many = trim(80.0, 0.0).take(np.zeros(n, dtype=int))
+    refs = StraightLine(VA_ref=np.linspace(79.0, 81.0, n))  # a plan of its own for each
+    refs.reset(many)
+    assert len(json.dumps(refs.flight_plan(n).to_dict())) > MAX_PACKET
+    runner = make_runner(hostile("benign"), isolate=True)
+    try:
+        rec = fly(many, runner, 0.1, references=refs)
+    finally:
+        runner.close()
+    assert rec.error is None
+    assert rec.end_reason == ["time limit"] * n

@@ -117,3 +117,26 @@ def test_report_loads_in_headless_chromium(run, tmp_path):
     console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln and ("Error" in ln or "error" in ln)]
     assert not console, console
     Path(out / "report-screenshot.png").write_bytes(shot.read_bytes())
+
+
+def test_a_second_report_reads_the_analysis_from_the_cache_and_no_analysis_leaves_it_out(run, tmp_path, monkeypatch):
+    import rcam_bench.report.evaluation as report
+
+    out, data, html = run
+
+    def no_recomputing(*args, **kwargs):
+        raise AssertionError("the analysis was recomputed although the cache holds it")
+
+    monkeypatch.setattr(report, "analyze", no_recomputing)
+    again = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--out",
+                                str(tmp_path / "again"), "--quiet", "--no-rerun"])
+    assert again.exit_code == 1, again.output
+    cached_html = (tmp_path / "again" / "report.html").read_text()
+    for va in (80, 70):
+        section = re.search(rf'id="a{va}-speeds".*?</table>', html, re.S).group(0)
+        assert section in cached_html
+    bare = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--out",
+                               str(tmp_path / "bare"), "--quiet", "--no-rerun", "--no-analysis"])
+    assert bare.exit_code == 1, bare.output
+    bare_html = (tmp_path / "bare" / "report.html").read_text()
+    assert 'id="a80-speeds"' not in bare_html and 'id="summary"' in bare_html

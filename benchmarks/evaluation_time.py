@@ -1,0 +1,81 @@
+"""Where the time of `rcam-bench evaluate` goes: loading, flying, scoring, writing, report, recording.
+
+Runs the evaluation in process as the CLI does (default: the README's main
+job, controllers/classical.py with everything version 2 puts in the default
+run) and prints each part's wall time, the median over the repeats.
+
+Run: python benchmarks/evaluation_time.py [--controller controllers/lqi.py] [--repeats 3]
+     python benchmarks/evaluation_time.py --scenario nominal --no-report
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def once(args) -> dict:
+    t0 = time.perf_counter()
+    from rcam_bench.evaluation.evaluate import evaluate
+    from rcam_bench.evaluation.output import write_results
+
+    t_import = time.perf_counter() - t0
+    res = evaluate(args.controller, scenarios=args.scenario or None, backend=args.backend)
+    out = Path(tempfile.mkdtemp(prefix="rcam-bench-time-"))
+    t1 = time.perf_counter()
+    data = write_results(res, out)
+    parts = {"import": t_import, "loading": res.timing["load_s"], "flying": res.timing["fly_s"],
+             "scoring": res.timing["score_s"], "writing": time.perf_counter() - t1}
+    if not args.no_report:
+        from rcam_bench.report.evaluation import write_report
+
+        t2 = time.perf_counter()
+        write_report(res, data, out, with_analysis=not args.no_analysis)
+        parts["report"] = time.perf_counter() - t2
+    if not args.no_rerun:
+        from rcam_bench.report.recording import write_recording
+
+        t3 = time.perf_counter()
+        write_recording(res, data, out / "recording.rrd")
+        parts["recording"] = time.perf_counter() - t3
+    parts["total"] = time.perf_counter() - t0
+    parts["verdict"] = "PASSED" if res.passed else "FAILED"
+    parts["backend"] = res.backend
+    return parts
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--controller", default=str(ROOT / "controllers" / "classical.py"))
+    parser.add_argument("--scenario", action="append")
+    parser.add_argument("--no-report", action="store_true")
+    parser.add_argument("--no-rerun", action="store_true")
+    parser.add_argument("--no-analysis", action="store_true")
+    parser.add_argument("--backend", default=None)
+    parser.add_argument("--repeats", type=int, default=1)
+    args = parser.parse_args(argv)
+    print(f"python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cores; "
+          f"{Path(args.controller).name}, scenarios {args.scenario or 'default'}, "
+          f"{'no report' if args.no_report else 'report'}, {'no recording' if args.no_rerun else 'recording'}")
+    runs = []
+    for _ in range(args.repeats):
+        # A fresh interpreter per repeat would time the imports too; in one process the
+        # first repeat pays them (the numba kernels load from the cache).
+        runs.append(once(args))
+        print("  " + "  ".join(f"{k} {v:.2f} s" if isinstance(v, float) else f"{k} {v}" for k, v in runs[-1].items()),
+              flush=True)
+    keys = [k for k, v in runs[0].items() if isinstance(v, float)]
+    print("median: " + "  ".join(f"{k} {statistics.median(r[k] for r in runs):.2f} s" for k in keys))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
