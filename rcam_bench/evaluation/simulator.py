@@ -259,6 +259,8 @@ class _Ends:
 def _diverged_now(plant, ends, t):
     """The divergence checks at a sample, before the reference source reads the state."""
     code = diverged(plant.X)
+    if not np.any(code[plant.active]):
+        return
     for value, text in END_TEXT.items():
         ends.end(plant, code == value, f"{text} at t = {t:.2f} s", t)
 

@@ -162,10 +162,13 @@ def compiled(name: str):
     return jit
 
 
-PARALLEL_WORK = 4096
+PARALLEL_WORK = 256
 """Aircraft-steps in one call below which the compiled loops run on one
-thread: waking the pool costs more than it saves, and idle OpenMP threads
-spinning for more work slow every other process on the machine."""
+thread: waking the pool costs more than it saves (a few aircraft). Above
+it numba's OpenMP threads spin briefly between calls, which is what makes
+many small parallel calls pay (measured: the default evaluation flies in
+27-28 s with them spinning, 31-35 s with OMP_WAIT_POLICY=PASSIVE); where
+several runs share a machine, give each NUMBA_NUM_THREADS=1."""
 
 
 def threads_for(work: int) -> None:

@@ -189,16 +189,23 @@ def initial_plant_state(state, controls):
 @kernel
 def outputs_columns(states, winds, prm, y):
     """The outputs (k, 21, n) of recorded histories states (k, 17, n) in winds
-    (k or 1, 6, n), aircraft by aircraft (the compiled form of :func:`batch_outputs`)."""
+    (k or 1, 6, n), sample by sample (the compiled form of :func:`batch_outputs`;
+    neighbouring aircraft share cache lines, so they are the inner loop)."""
     k, _, n = states.shape
-    for a in prange(n):
+    per_sample = winds.shape[0] > 1
+    for i in prange(k):
         xdot = np.empty(17)
+        xa = np.empty(17)
+        wa = np.empty(6)
         ya = np.empty(21)
-        for i in range(k):
-            xa = states[i, :, a]
-            wa = winds[i if winds.shape[0] > 1 else 0, :, a]
+        for a in range(n):
+            for r in range(17):
+                xa[r] = states[i, r, a]
+            for r in range(6):
+                wa[r] = winds[i, r, a] if per_sample else winds[0, r, a]
             rates(xa, clipped_positions(xa), wa, prm[:, a], xdot, ya, True)
-            y[i, :, a] = ya
+            for r in range(21):
+                y[i, r, a] = ya[r]
 
 
 outputs_columns.parallel = True

@@ -114,6 +114,7 @@ def test_path_preview_sees_the_turn_ahead_from_the_flight_plan():
     assert preview.turn_radius.tolist() == [path.turn_radius, path.turn_radius, np.inf]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["classical", "lqi"])
 def test_reference_controller_passes_the_nominal_scenario(name, tmp_path):
     """The CI gate: `rcam-bench evaluate controllers/<name>.py --scenario nominal` exits 0."""

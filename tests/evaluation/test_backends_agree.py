@@ -29,7 +29,7 @@ def relative(ra, rb):
 @pytest.mark.slow
 def test_numpy_and_numba_evaluations_agree():
     spec = str(ROOT / "controllers" / "lqi.py")
-    runs = {b: rcam_bench.evaluate(spec, scenarios=["nominal", "windshear", "turbulence", "altitude-step"],
+    runs = {b: rcam_bench.evaluate(spec, scenarios=["altitude-step", "airspeed-step", "lateral-step"],
                                    backend=b) for b in ("numpy", "numba")}
     a, b = runs["numpy"], runs["numba"]
     assert (a.backend, b.backend) == ("numpy", "numba")

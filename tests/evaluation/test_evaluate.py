@@ -158,6 +158,7 @@ def test_monte_carlo_is_seeded(tmp_path):
         assert 100000.0 <= s.mass <= 150000.0 and 0.0 <= s.delay <= 0.1
 
 
+@pytest.mark.slow
 def test_cascade_flies_the_whole_evaluation(tmp_path):
     """The bundled cascade autopilot completes every scenario; the figures
     are those quoted in the README (it is a baseline, not a passing design)."""
@@ -174,6 +175,7 @@ def test_cascade_flies_the_whole_evaluation(tmp_path):
     assert worst["margin.delay"]["value"] >= 0.2
 
 
+@pytest.mark.slow
 def test_isolated_tampering_plugin_cannot_change_the_score(tmp_path):
     """tamper.py patches the model, the integrator and the scorer when it is
     imported; under --isolate its scores equal those of its honest twin."""

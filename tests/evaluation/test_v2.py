@@ -72,6 +72,7 @@ def test_draws_do_not_depend_on_the_campaign_size_and_follow_seedsequence_spawn(
     assert S.monte_carlo_batch(300, 3, only=17)[0].extra == big[17].extra
 
 
+@pytest.mark.slow
 def test_monte_carlo_aircraft_is_reproduced_alone_whatever_the_batch():
     """Aircraft 4 of a 6-aircraft campaign: flown with the campaign and the
     nominal aircraft, in either order, and alone; every value identical."""
@@ -169,6 +170,7 @@ def test_flight_plan_is_the_path_and_survives_json():
     assert again[0] == plan and isinstance(again[1], FlightPlan)
 
 
+@pytest.mark.slow
 def test_contract_only_controller_anticipates_the_turn_with_the_flight_plan():
     """Written from docs/evaluation.md and the contract alone; within 20 m in
     T1 with the plan's look-ahead, far outside without it."""

@@ -31,6 +31,7 @@ def doublet(n, amplitude=(0.5 * DEG, 0.5 * DEG, 0.5 * DEG, 0.0, 0.0)):
     return increments
 
 
+@pytest.mark.slow
 def test_trimmed_aircraft_stays_in_trim_for_300_s(nominal):
     res = fly(nominal, 300.0, record_every=100)
     h = -res["z_e"][:, 0]
@@ -38,6 +39,7 @@ def test_trimmed_aircraft_stays_in_trim_for_300_s(nominal):
     assert np.abs(res["VA"][:, 0] - 70.0).max() < 0.05
 
 
+@pytest.mark.slow
 def test_trimmed_climb_keeps_its_flight_path_angle():
     climb = trim(75.0, 3.0 * DEG, mass=140000.0, xcg=0.27)
     res = fly(climb, 120.0, record_every=50)
@@ -46,6 +48,7 @@ def test_trimmed_climb_keeps_its_flight_path_angle():
     assert climbed == pytest.approx(120.0 * 75.0 * np.sin(3.0 * DEG), rel=1e-3)
 
 
+@pytest.mark.slow
 def test_wind_trimmed_aircraft_keeps_its_ground_track():
     point = trim(80.0, 0.0, track=30.0 * DEG, wind_e=(-10.61, -10.61, 0.0))
     res = fly(point, 60.0, record_every=50)
@@ -56,6 +59,7 @@ def test_wind_trimmed_aircraft_keeps_its_ground_track():
     assert point.crab_angle[0] != pytest.approx(0.0, abs=1 * DEG)
 
 
+@pytest.mark.slow
 def test_coordinated_turn_flies_a_circle():
     rate = 3.0 * DEG
     point = trim(80.0, 0.0, turn_rate=rate)
