@@ -252,7 +252,8 @@ class _Ends:
             self.reason[a] = reason
             self.events.append(Event(t, int(a), "end", reason))
         for e, a in zip(*np.nonzero((plant.fail_step >= 0) & ~engine_seen)):
-            self.events.append(Event(float(plant.fail_step[e, a] * plant.dt), int(a), "engine failure", f"engine {e + 1}"))
+            t = float(plant.fail_step[e, a] * plant.dt)
+            self.events.append(Event(t, int(a), "engine failure", f"engine {e + 1}"))
             engine_seen[e, a] = True
 
 
@@ -435,7 +436,8 @@ def fly(
                     finishing |= done
                     plant.stop_step[done] = np.minimum(plant.stop_step[done], i)
                 if hasattr(refsrc, "engine_failures"):
-                    trigger = np.asarray(refsrc.engine_failures(t, y, refs), bool) & np.isinf(plant.fail_t) & plant.active
+                    trigger = np.asarray(refsrc.engine_failures(t, y, refs), bool)
+                    trigger &= np.isinf(plant.fail_t) & plant.active
                     plant.fail_t[trigger] = t
             before = plant.active.copy()
             j0 = plant.records

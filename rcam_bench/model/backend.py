@@ -153,9 +153,7 @@ def compiled(name: str):
     _cache_dir()
     parallel = getattr(func, "parallel", False)
     try:
-        opts = {"inline": "always"} if getattr(func, "inline", False) else {}
-        jit = numba.njit(cache=_STATE["cache_dir"] is not None, parallel=parallel, error_model="numpy",
-                         **opts)(clone)
+        jit = numba.njit(cache=_STATE["cache_dir"] is not None, parallel=parallel, error_model="numpy")(clone)
     except Exception as exc:  # pragma: no cover - numba refusing at decoration
         raise ParameterError(f"numba cannot compile {name} ({exc}); use --backend numpy") from exc
     _COMPILED[name] = jit

@@ -320,6 +320,3 @@ def check_finite(name: str, arr, names: tuple[str, ...]) -> None:
             "(start from a trim point, e.g. rcam_bench.trim(...).state)"
         )
 
-
-for _small in (lift_drag, rotation_from_trig, air_velocity_body,):
-    _small.inline = True  # numba inlines these into their callers

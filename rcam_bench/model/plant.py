@@ -17,7 +17,6 @@ import numpy as np
 from rcam_bench.errors import StateError
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import clamp, kernel, prange, select
-from rcam_bench.model.parameters import Aircraft
 from rcam_bench.model.equations import check_finite, evaluate, rates
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
@@ -110,30 +109,6 @@ def rk4(X, cmd, w, prm, fail1, fail2, dt, work, out):
 
 # --- the numpy face of the kernels ----------------------------------------------------
 
-def actuator_rates(pos, cmd, failed=None):
-    """Rates of the actuator and engine positions (figures B.4, B.5).
-
-    Parameters
-    ----------
-    pos: positions, array of shape (5, n). [rad]
-    cmd: commanded positions (trim + increment), shape (5, n). [rad]
-    failed: engine-failure flags, bool array of shape (2, n) for engines
-        1 and 2, or None.
-
-    Returns
-    -------
-    Rates, shape (5, n), inside the rate limits and zero where a position
-    sits on a limit and the rate would push it further. [rad/s]
-    """
-    X = np.concatenate((np.zeros((N_AC, pos.shape[1])), pos))
-    fail = np.zeros((2, pos.shape[1]), bool) if failed is None else np.asarray(failed, bool)
-    out = np.empty((len(PLANT_STATES), pos.shape[1]))
-    lim = tuple(X[12 + k] <= _POS_MIN[k] for k in range(5)) + tuple(X[12 + k] >= _POS_MAX[k] for k in range(5))
-    plant_rates(X, np.asarray(cmd, float), np.zeros((6, pos.shape[1])), Aircraft.from_chord(n=pos.shape[1]).packed,
-                fail[0], fail[1], lim, out)
-    return out[N_AC:]
-
-
 def clip_positions(pos):
     """Positions held inside table 2.3's limits, shape (5, n)."""
     return np.clip(pos, _POS_MIN[:, None], _POS_MAX[:, None])
@@ -160,18 +135,6 @@ def plant_derivatives(X, cmd, wind, aircraft, failed=None):
     lim = tuple(X[12 + k] <= _POS_MIN[k] for k in range(5)) + tuple(X[12 + k] >= _POS_MAX[k] for k in range(5))
     out = np.empty_like(X)
     plant_rates(X, np.asarray(cmd, float), np.asarray(wind, float), aircraft.packed, fail[0], fail[1], lim, out)
-    return out
-
-
-def rk4_step(X, t, dt, cmd, wind, aircraft, failed=None):
-    """One RK4 step of the plant (the kernel :func:`rk4`) for a batch: X (17, n),
-    commands (5, n), wind (6, n) held over the step, failure flags (2, n)."""
-    X = np.asarray(X, dtype=float)
-    n = X.shape[1]
-    fail = np.zeros((2, n), bool) if failed is None else np.asarray(failed, bool)
-    out = np.empty_like(X)
-    rk4(X, np.asarray(cmd, float), np.asarray(wind, float), aircraft.packed, fail[0], fail[1], dt,
-        np.empty((5, len(PLANT_STATES), n)), out)
     return out
 
 
@@ -240,6 +203,3 @@ def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
     y = evaluate(x, np.concatenate((pos, w)), ac, outputs=True)[1]
     return y.reshape(len(OUTPUTS), k, n).transpose(1, 0, 2)
 
-
-for _small in (clipped_positions, limited_rate,):
-    _small.inline = True  # numba inlines these into their callers

@@ -223,8 +223,8 @@ def report_analyses(progress=None) -> list[dict]:
         out = []
         for va, mass in ANALYSIS_CONDITIONS:
             a = json.loads(json.dumps(analyze(va, mass).to_dict(), default=_plain))
-            out.append({"d": a, "images": {k: analysis_plots.png_base64(f(a)) for k, f in analysis_plots.FIGURES.items()},
-                        "prefix": f"a{int(va)}-", "title": f"{va:g} m/s"})
+            images = {k: analysis_plots.png_base64(f(a)) for k, f in analysis_plots.FIGURES.items()}
+            out.append({"d": a, "images": images, "prefix": f"a{int(va)}-", "title": f"{va:g} m/s"})
         return out
 
     payload, _ = cached([list(c) for c in ANALYSIS_CONDITIONS], compute)
