@@ -20,17 +20,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def relative(ra, rb):
-    a, b = ra["value"], rb["value"]
-    if a is None or b is None:
-        return 0.0 if a == b else float("inf")
-    limit = ra.get("limit")
-    scale = max(abs(a), abs(b), abs(limit) if isinstance(limit, (int, float)) else 0.0, 1e-12)
-    return abs(a - b) / scale
-
-
 def main(argv=None):
     import rcam_bench
+    from rcam_bench.evaluation.evaluate import value_difference
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--controller", default=str(ROOT / "controllers" / "classical.py"))
@@ -46,7 +38,7 @@ def main(argv=None):
     a, b = runs["numpy"], runs["numba"]
     same = [(r["criterion"], r["scenario"], r["passed"]) for r in a.records] == \
         [(r["criterion"], r["scenario"], r["passed"]) for r in b.records]
-    diffs = sorted(((relative(ra, rb), ra["criterion"], ra["scenario"]) for ra, rb in zip(a.records, b.records)),
+    diffs = sorted(((value_difference(ra, rb), ra["criterion"], ra["scenario"]) for ra, rb in zip(a.records, b.records)),
                    reverse=True)
     print(f"verdicts {'identical' if a.passed == b.passed and same else 'DIFFER'}; largest relative difference "
           f"{diffs[0][0]:.2e} ({diffs[0][1]}, {diffs[0][2]})")

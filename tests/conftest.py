@@ -57,3 +57,27 @@ def table_c3(tables_dir):
 def nominal():
     """Nominal trim of table C.1: 120 t, cg [0.23 c, 0, 0], VA 70 m/s, level, 1000 m."""
     return trim(VA=70.0, gamma=0.0, mass=120000.0, xcg=0.23, ycg=0.0, zcg=0.0, altitude=1000.0)
+
+
+# Every physics test of the model and the environment runs on both backends
+# (numpy, the reference, and numba, the compiled default): trim,
+# linearisation and simulation all call the kernels through
+# rcam_bench.model.backend.
+_BOTH_BACKENDS = {_HERE / "model", _HERE / "environment"}
+
+
+@pytest.fixture(autouse=True)
+def plant_backend(request):
+    name = getattr(request, "param", None)
+    if name is None:
+        yield None
+        return
+    from rcam_bench.model import backend
+
+    with backend.use(name) as chosen:
+        yield chosen
+
+
+def pytest_generate_tests(metafunc):
+    if metafunc.definition.path.parent in _BOTH_BACKENDS:
+        metafunc.parametrize("plant_backend", ["numpy", "numba"], indirect=True)

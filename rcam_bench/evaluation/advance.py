@@ -8,6 +8,10 @@ limit, one RK4 step and the turbulence filters. The physics it calls are
 the kernels of :mod:`rcam_bench.model` and :mod:`rcam_bench.environment`;
 this module only orders them.
 
+An aircraft's divergence is checked at the start of each step, the first
+step of a call at the end of the call before (so that the controller and
+the reference source never read a diverged state as flying).
+
 Two loops run that order: :func:`advance_columns` aircraft by aircraft
 (numba compiles it, in parallel over the aircraft) and
 :func:`advance_rows` step by step over rows of the whole batch (numpy).
@@ -45,6 +49,25 @@ def diverged(X):
 
 
 @kernel
+def wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w):
+    """Aircraft a's wind inputs into ``w`` (6): steady wind, windshear and the
+    gusts of its Dryden filters ``s``; returns the airspeed in the mean wind
+    that the filters' time constants use (0 without turbulence)."""
+    w[0], w[1], w[2] = steady[0, a], steady[1, a], steady[2, a]
+    if shear_on[a]:
+        sx, sy, sz = shear_wind(xa[9], xa[10], xa[11], sh[:, a])
+        w[0] += sx
+        w[1] += sy
+        w[2] += sz
+    w[3], w[4], w[5] = 0.0, 0.0, 0.0
+    VA = 0.0
+    if turb_on[a]:
+        VA = airspeed_kernel(xa, w)
+        w[3], w[4], w[5] = dryden_gusts(s, VA, -xa[11], W20[a])
+    return VA
+
+
+@kernel
 def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                     turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
                     rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow):
@@ -66,7 +89,7 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
             t = i * dt
             rec = i % record_every == 0
             j = i // record_every
-            if act:
+            if act and st > 0:  # step i0 was checked at the end of the last call
                 code = diverged(xa)
                 if code != RUNNING:
                     act = False
@@ -85,17 +108,7 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     fail_step[0, a] = i
                 if f2 and fail_step[1, a] < 0:
                     fail_step[1, a] = i
-                w[0], w[1], w[2] = steady[0, a], steady[1, a], steady[2, a]
-                if shear_on[a]:
-                    sx, sy, sz = shear_wind(xa[9], xa[10], xa[11], sh[:, a])
-                    w[0] += sx
-                    w[1] += sy
-                    w[2] += sz
-                w[3], w[4], w[5] = 0.0, 0.0, 0.0
-                VA = 0.0
-                if turb_on[a]:
-                    VA = airspeed_kernel(xa, w)
-                    w[3], w[4], w[5] = dryden_gusts(s, VA, -xa[11], W20[a])
+                VA = wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w)
                 if rec:
                     rec_X[j, :, a] = xa
                     for k in range(5):
@@ -127,20 +140,18 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                 if record_fail:
                     rec_fail[j, 0, a] = t >= fail_t[0, a]
                     rec_fail[j, 1, a] = t >= fail_t[1, a]
+        if act:  # the check of step i0 + m, before the controller reads that state
+            code = diverged(xa)
+            if code != RUNNING:
+                act = False
+                end_code[a] = code
+                end_step[a] = i0 + m
         active[a] = act
         buf[:, :, a] = bufa
         X[:, a] = xa
         ts[:, a] = s
         # What the controller measures next: the outputs at the new state, in its wind.
-        w[0], w[1], w[2] = steady[0, a], steady[1, a], steady[2, a]
-        if shear_on[a]:
-            sx, sy, sz = shear_wind(xa[9], xa[10], xa[11], sh[:, a])
-            w[0] += sx
-            w[1] += sy
-            w[2] += sz
-        w[3], w[4], w[5] = 0.0, 0.0, 0.0
-        if turb_on[a]:
-            w[3], w[4], w[5] = dryden_gusts(s, airspeed_kernel(xa, w), -xa[11], W20[a])
+        wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w)
         wnow[:, a] = w
         c = clipped_positions(xa)
         rates(xa, c, w, prm[:, a], work[0], y[:, a], True)
@@ -173,14 +184,18 @@ def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, s
             w[3:] = np.where(turb_on, np.stack(dryden_gusts(s, VA, -X[11], W20)), zero_gust)
         return w, VA
 
-    for st in range(m):
-        i = i0 + st
-        t = i * dt
+    def check(i):
         code = diverged(X)
         newly = active & (code != RUNNING)
         end_code[newly] = code[newly]
         end_step[newly] = i
-        active &= ~newly
+        active[:] = active & ~newly
+
+    for st in range(m):
+        i = i0 + st
+        t = i * dt
+        if st > 0:  # step i0 was checked at the end of the last call
+            check(i)
         kk = st if inc.shape[0] > 1 else 0
         buf[i % L] = inc[kk]
         delayed = np.where(i >= d_steps, buf[(i - d_steps) % L, :, cols].T, 0.0)
@@ -210,6 +225,7 @@ def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, s
             moved = np.stack(dryden_step(ts, noise[st], VA, -X[11], dt))
             ts[:] = np.where(active & turb_on, moved, ts)
         X[:] = np.where(active, Xn, X)
+    check(i0 + m)  # before the controller reads that state
     w, _ = wind_at(X, ts)
     wnow[:] = w
     rates(X, clipped_positions(X), w, prm, work[0], y, True)

@@ -672,6 +672,19 @@ def _labelled(result, label):
     return v, label, note, complete
 
 
+def value_difference(ra: dict, rb: dict) -> float:
+    """How far two runs' records of one criterion differ: |a - b| relative to
+    the larger value, or to the criterion's limit where the values are nearer
+    zero than that (a gate error of 1e-8 m against a limit of metres is
+    roundoff either way); 0 when both have no value, inf when one has none."""
+    a, b = ra["value"], rb["value"]
+    if a is None or b is None:
+        return 0.0 if a == b else float("inf")
+    limit = ra.get("limit")
+    scale = max(abs(a), abs(b), abs(limit) if isinstance(limit, (int, float)) else 0.0, 1e-12)
+    return abs(a - b) / scale
+
+
 def _record(c: Criterion, scen: str, values) -> dict:
     """A scenario's record: the worst aircraft's value; passed only when every
     aircraft has a value within the limit over its complete window."""

@@ -36,7 +36,7 @@ from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, 
 from rcam_bench import interrupts
 from rcam_bench.errors import ControllerError, StateError
 from rcam_bench.model import parameters as P
-from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch, diverged
+from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch
 from rcam_bench.model.backend import resolve
 from rcam_bench.model.equations import check_finite
 from rcam_bench.model.plant import PLANT_STATES, batch_outputs, initial_plant_state
@@ -257,15 +257,6 @@ class _Ends:
             engine_seen[e, a] = True
 
 
-def _diverged_now(plant, ends, t):
-    """The divergence checks at a sample, before the reference source reads the state."""
-    code = diverged(plant.X)
-    if not np.any(code[plant.active]):
-        return
-    for value, text in END_TEXT.items():
-        ends.end(plant, code == value, f"{text} at t = {t:.2f} s", t)
-
-
 def _controller_step(runner, plant, ends, t, meas, refs, gain):
     """The controller's increments at a sample, held (with the margin gains);
     aircraft given non-finite ones end. Raises ControllerError."""
@@ -397,7 +388,9 @@ def fly(
     wall0 = time.perf_counter()
     interrupted_at = None
     with np.errstate(all="ignore"):
-        y, _ = plant.advance(np.zeros((1, len(INCREMENTS), n)), 0)
+        before = plant.active.copy()
+        y, _ = plant.advance(np.zeros((1, len(INCREMENTS), n)), 0)  # the first measurement (and checks)
+        ends.collect(plant, before, finishing, engine_seen)
         i = 0
         while i <= steps and plant.active.any():
             t = i * dt
@@ -417,7 +410,6 @@ def fly(
                 if gain is not None:
                     held = held * gain
             else:
-                _diverged_now(plant, ends, t)
                 refs = refsrc(t, y)
                 meas = y[_MEAS_ROWS]
                 fresh = plant.active & np.isfinite(meas).all(axis=0)
