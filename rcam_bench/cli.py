@@ -354,9 +354,9 @@ def evaluate(
         "--no-analysis", metavar="",
         help="Leave the open-loop analysis of the aircraft out of the report (it does not depend on the controller "
              "and is cached per version, so it costs time only once).")] = False,
-    backend: Annotated[str, typer.Option(
-        "--backend", metavar="NAME",
-        help="Plant backend: auto (numba when installed), numba (compiled) or numpy (the reference).")] = "auto",
+    backend: Annotated[str | None, typer.Option(
+        "--backend", metavar="NAME", show_default="$RCAM_BENCH_BACKEND, else auto",
+        help="Plant backend: auto (numba when installed), numba (compiled) or numpy (the reference).")] = None,
     rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", metavar="", help="Open a rerun viewer if one is installed.")] = False,
 ):
     """Fly the evaluation (version rcam-bench-v2, defined in docs/evaluation.md), score it, write
@@ -396,7 +396,7 @@ def evaluate(
     for p in param or ():
         words += ["--param", p]
     words += ["--isolate"] * isolate + ["--isolate-strict"] * isolate_strict + ["--quiet"] * quiet
-    words += [] if backend == "auto" else ["--backend", backend]
+    words += [] if backend is None else ["--backend", backend]
     if isolate_memory != 4.0:
         words += ["--isolate-memory", f"{isolate_memory:g}"]
     command_line = " ".join(shlex.quote(w) for w in words)

@@ -217,13 +217,19 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     plugin that cannot be loaded at all raises
     :class:`~rcam_bench.errors.PluginLoadError`.
     """
+    from rcam_bench.model.backend import resolve, use
+
+    with use(resolve(backend)) as plant_backend:  # trims and flights alike
+        return _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
+                         step_timeout, limits, strict, monte_carlo_aircraft, plant_backend)
+
+
+def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
+              step_timeout, limits, strict, monte_carlo_aircraft, plant_backend) -> Results:
     from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
     from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 
-    from rcam_bench.model.backend import resolve
-
     start = time.perf_counter()
-    plant_backend = resolve(backend)
     isolate = isolate or strict
     protect_scorer()
     run_tick = now_ticks()
