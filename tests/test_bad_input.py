@@ -169,8 +169,11 @@ def test_a_rerun_replaces_the_whole_folder(tmp_path):
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_interruption_keeps_what_was_flown(tmp_path, sig, code):
     out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "rcam_bench.cli", "evaluate", TEMPLATE, "--scenario", "nominal",
-                             "--scenario", "margins", "--no-report", "--no-rerun", "--out", str(out)],
+    # A flight long enough to be interrupted whatever the plant's speed: a
+    # reference controller through the 300 Monte-Carlo aircraft (tens of seconds).
+    classical = str(ROOT / "controllers" / "classical.py")
+    proc = subprocess.Popen([sys.executable, "-m", "rcam_bench.cli", "evaluate", classical, "--scenario",
+                             "monte-carlo", "--no-report", "--no-rerun", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (out / "results.json").exists():
