@@ -24,7 +24,7 @@ from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REFERENCES
 from rcam_bench.errors import ControllerError, PluginLoadError
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
-from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS, Samples
+from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
 from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import FlightRecord, fly
@@ -85,7 +85,8 @@ class Results:
             cur = by_crit.get(r["criterion"])
             key = -np.inf if r["margin"] is None else r["margin"]
             if cur is None or key < (-np.inf if cur["margin"] is None else cur["margin"]):
-                by_crit[r["criterion"]] = {k: r[k] for k in ("scenario", "value", "limit", "margin", "passed", "unit")}
+                by_crit[r["criterion"]] = {k: r[k] for k in ("scenario", "value", "limit", "margin", "passed", "unit",
+                                                                "bound")}
         for cid, worst in by_crit.items():
             worst["passed"] = all(r["passed"] for r in self.records if r["criterion"] == cid)
         # The smallest margin ranks runs: pass/fail-only criteria (safety.completes) have none to give.
@@ -173,6 +174,7 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     at_limit = ((pos <= lo + 1e-9) | (pos >= hi - 1e-9)) & ~dead
     sig["position_limited"] = at_limit.any(axis=1)
     sig["segment"] = np.rint(refs[:, _R["segment"]]).astype(int)
+    sig["s"] = refs[:, _R["s"]]
     sig["failed"] = failed.any(axis=1)
     return t, sig
 
@@ -445,6 +447,29 @@ def criterion_value(c: Criterion, view: AircraftView) -> tuple[float | None, str
     return value, f"window not flown to its end ({ended})", False
 
 
+def criterion_where(c: Criterion, view: AircraftView) -> dict | None:
+    """When and where one aircraft reached its value of a criterion: the time
+    of the sample that makes it (:data:`~rcam_bench.evaluation.metrics.PEAKS`)
+    and, on the path, its segment and progress s; None for metrics of a
+    whole window (rise and settling times, margins) or with no samples."""
+    if c.metric not in PEAKS:
+        return None
+    samples = _samples(view.t, view.signals, c, view.done, view.at_gate, view.extra)
+    if c.metric not in ("completed", "gate_abs") and c.signal not in samples.signals:
+        return None
+    k = PEAKS[c.metric](samples, c.signal)
+    if k is None:
+        return None
+    out = {"t": float(samples.t[k])}
+    if view.kind == "path":
+        seg = int(samples.signals["segment"][k])
+        out.update(segment=SEGMENTS[seg] if 0 <= seg < len(SEGMENTS) else None, s=float(samples.signals["s"][k]))
+    if c.signal in samples.signals and c.metric in ("max_abs", "max", "min", "rms", "gate_abs"):
+        x = float(samples.signals[c.signal][k])
+        out["signal_value"] = c.to_unit(x) if np.isfinite(x) else None
+    return out
+
+
 def _samples(t, sig, criterion: Criterion, completed: bool, at_gate, extra) -> Samples:
     mask = np.ones(t.size, dtype=bool)
     if criterion.segments != SEGMENTS:
@@ -576,8 +601,9 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
     pops = [c for c in crit.criteria if c.metric == POPULATION]
     member_ids = list(dict.fromkeys(m.id for c in pops for m in crit.members(c)))
     members = {c.id: c for c in crit.criteria if c.id in member_ids}
-    aircraft = []
+    aircraft, view_of = [], {}
     for view, spec in entries:
+        view_of[spec.extra["mc_index"]] = view
         values, notes, passed = {}, {}, {}
         for cid, c in members.items():
             if view is None:
@@ -606,7 +632,8 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
             worst_v, worst_a = pick(vals, key=lambda p: p[0])
             entry.update(p50=_worst_side(c, arr, 50), p95=_worst_side(c, arr, 95), p99=_worst_side(c, arr, 99),
                          worst=worst_v, worst_aircraft={"index": worst_a["index"], "label": worst_a["label"],
-                                                        "draws": worst_a["draws"]})
+                                                        "draws": worst_a["draws"]},
+                         where=criterion_where(c, view_of[worst_a["index"]]))
         per_criterion[cid] = entry
     records, pop_section = [], {}
     for p in pops:
@@ -614,10 +641,14 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
         bound = clopper_pearson_lower(k, n, p.confidence)
         failed = [a for a in aircraft if not a["verdict"][p.id]]
         first = failed[0] if failed else None
-        why = ""
+        why, where = "", None
         if first is not None:
             bad = [m.id for m in crit.members(p) if not first["passed"][m.id]]
             why = f"; first failing aircraft {first['label']} ({', '.join(bad)})"
+            view = view_of[first["index"]]
+            where = None if view is None else criterion_where(members[bad[0]], view)
+            if where is not None:
+                where["criterion"] = bad[0]
         note = (f"N = {n}, {len(failed)} failed, fraction {k / n if n else 0:.4f}, one-sided "
                 f"{p.confidence:.0%} Clopper-Pearson lower bound {bound:.5f}{why}")
         pop_section[p.id] = {"N": n, "passed": k, "failures": len(failed), "fraction": k / n if n else None,
@@ -629,7 +660,7 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
             "margin": p.margin(bound), "passed": p.passed(bound), "unit": p.unit, "bound": p.bound,
             "worst_aircraft": None if first is None else first["label"], "aircraft": n, "note": note,
             "per_aircraft": None, "graded": p.graded, "N": n, "failures": len(failed),
-            "fraction": k / n if n else None,
+            "fraction": k / n if n else None, "where": where,
         })
     return records, {"N": n, "populations": pop_section, "criteria": per_criterion, "aircraft": aircraft}
 
@@ -659,13 +690,17 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
             if scen == "margins":
                 records.append(_margin_record(c, margin_values))
                 continue
-            values = []
+            values, by_label = [], {}
             for view, spec in views.get(scen, []):
                 if view is None:
                     values.append((None, spec.label, spec.extra.get("not_flown", "not flown"), False))
                 else:
                     values.append((*_labelled(criterion_value(c, view), spec.label),))
-            records.append(_record(c, scen, values))
+                    by_label[spec.label] = view
+            record = _record(c, scen, values)
+            worst = by_label.get(record["worst_aircraft"])
+            record["where"] = None if worst is None else criterion_where(c, worst)
+            records.append(record)
     mc = None
     if "monte-carlo" in wanted:
         mc_records, mc = population(crit, views.get("monte-carlo", []))
@@ -728,5 +763,5 @@ def _margin_record(c: Criterion, margin_values: dict | None) -> dict:
     return {
         "criterion": c.id, "scenario": "margins", "value": value, "limit": c.limit, "margin": margin,
         "passed": passed, "unit": c.unit, "bound": c.bound, "worst_aircraft": "margins flight", "aircraft": 1,
-        "note": note, "per_aircraft": None, "graded": c.graded,
+        "note": note, "per_aircraft": None, "graded": c.graded, "where": None,
     }

@@ -146,3 +146,47 @@ METRICS: dict[str, Callable] = {
 """Metric name -> function(samples, signal) -> value in SI (or None)."""
 
 STEP_METRICS = frozenset({"rise_time", "settling_time", "overshoot"})
+
+
+# --- where a value was reached ---------------------------------------------------
+
+def _nan_arg(x, pick):
+    return None if x.size == 0 or not np.isfinite(x).any() else int(pick(x))
+
+
+def _peak_abs(s: Samples, signal):
+    return _nan_arg(np.abs(np.asarray(s.signals[signal], dtype=float)), np.nanargmax)
+
+
+def _first_true(s: Samples, signal):
+    hit = np.flatnonzero(s.signals[signal])
+    return int(hit[0]) if hit.size else None
+
+
+def _last(s: Samples, signal=None):
+    return s.t.size - 1 if s.t.size else None
+
+
+def _step_peak(s: Samples, signal):
+    after = np.flatnonzero(s.t >= s.extra["step_time"])
+    if after.size == 0:
+        return None
+    k = _nan_arg(np.asarray(s.signals[signal], dtype=float)[after] / (s.extra["target"] or 1.0), np.nanargmax)
+    return None if k is None else int(after[k])
+
+
+PEAKS: dict[str, Callable] = {
+    "max_abs": _peak_abs,
+    "max": lambda s, sig: _nan_arg(np.asarray(s.signals[sig], dtype=float), np.nanargmax),
+    "min": lambda s, sig: _nan_arg(np.asarray(s.signals[sig], dtype=float), np.nanargmin),
+    "rms": _peak_abs,
+    "fraction": _first_true,
+    "gate_abs": _last,
+    "completed": _last,
+    "overshoot": _step_peak,
+}
+"""Metric name -> function(samples, signal) -> the index into ``samples.t``
+of the sample that makes the value: the peak of a max, the largest |x| of
+an rms, the first sample of a fraction, the gate, the end of a flight, the
+peak of a step response. Metrics of a whole window (rise and settling
+times, margins) have none."""

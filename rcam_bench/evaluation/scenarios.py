@@ -180,6 +180,13 @@ def monte_carlo_batch(n: int, seed: int, only: int | None = None) -> list[Aircra
     return specs
 
 
+def shear_axis_progress(path: ApproachPath) -> float:
+    """Progress s of the windshear vortices' axis: where G1 passes SHEAR_AXIS_ALTITUDE. [m]"""
+    g1 = path.starts[4]
+    h_g1, _ = path.altitude(np.array([g1]))
+    return float(g1 + (h_g1[0] - SHEAR_AXIS_ALTITUDE) / np.tan(-path.glide))
+
+
 def path_environment(specs, path: ApproachPath) -> Environment:
     n = len(specs)
     steady = np.array([s.wind for s in specs], dtype=float).T
