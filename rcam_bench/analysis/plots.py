@@ -11,6 +11,11 @@ import numpy as np  # noqa: E402
 DEG = 180.0 / np.pi
 
 
+def _legend_below(ax, ncol=2):
+    """A legend under its axes, off the curves."""
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=ncol, frameon=False)
+
+
 def _arr(v):
     return np.array([np.nan if x is None else x for x in v], dtype=float)
 
@@ -18,7 +23,7 @@ def _arr(v):
 def trim_curves(d):
     tc = d["trim_curves"]
     va = np.array(tc["VA"])
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     for col, key in enumerate(("by_mass", "by_xcg")):
         for label, c in tc[key].items():
             axes[0, col].plot(va, _arr(c["dT"]) * DEG, label=label)
@@ -29,57 +34,98 @@ def trim_curves(d):
         axes[1, col].set_xlabel("VA [m/s]")
         for ax in axes[:, col]:
             ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=8)
+        _legend_below(axes[1, col], ncol=3)
     fig.suptitle("Level trim against airspeed")
     fig.tight_layout()
     return fig
 
 
+_MODE_MARKERS = {"short period": "o", "phugoid": "s", "dutch roll": "D", "roll": "^", "spiral": "v",
+                 "heading": "P"}
+
+
 def pole_map(d):
-    fig, ax = plt.subplots(figsize=(7, 5))
-    for case in d["modes"]:
-        re = [m["real"] for m in case["modes"]]
-        im = [m["imag"] for m in case["modes"]]
-        ax.plot(re + re, im + [-v for v in im], "o", ms=4, label=case["case"], alpha=0.7)
-    ax.axvline(0, color="k", lw=0.8)
-    ax.set_xlabel("real [1/s]")
-    ax.set_ylabel("imaginary [rad/s]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
-    ax.set_title("Poles across the envelope")
-    fig.tight_layout()
+    """The modes of every case: one colour per case (a qualitative map of
+    distinct colours), one marker per mode, named; the whole plane and,
+    beside it, the slow modes near the origin. Legends sit outside."""
+    cases = d["modes"]
+    colors = plt.get_cmap("tab20")(np.linspace(0, 1, 20))[: max(len(cases), 1)] if len(cases) <= 20 else \
+        plt.get_cmap("turbo")(np.linspace(0, 1, len(cases)))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), gridspec_kw={"width_ratios": (1.3, 1)})
+    slow = 0.0
+    for color, case in zip(colors, cases):
+        for m in case["modes"]:
+            marker = _MODE_MARKERS.get(m["name"], "x")
+            for ax in axes:
+                ax.plot([m["real"]] * 2, [m["imag"], -m["imag"]], marker, color=color, ms=6, ls="none",
+                        mec="k", mew=0.4, alpha=0.9)
+            if m["name"] in ("phugoid", "spiral", "heading"):
+                slow = max(slow, abs(m["real"]), abs(m["imag"]))
+    nominal = cases[0] if cases else {"modes": []}
+    for m in nominal["modes"]:
+        if m["imag"] >= 0:
+            axes[0].annotate(m["name"], (m["real"], m["imag"]), textcoords="offset points", xytext=(6, 6), fontsize=8)
+            if abs(m["real"]) <= 1.3 * slow and abs(m["imag"]) <= 1.3 * slow:
+                axes[1].annotate(m["name"], (m["real"], m["imag"]), textcoords="offset points", xytext=(6, 6),
+                                 fontsize=8)
+    lim = 1.3 * max(slow, 1e-3)
+    axes[1].set_xlim(-lim, 0.35 * lim)
+    axes[1].set_ylim(-lim, lim)
+    axes[1].set_title("near the origin: the slow modes", fontsize=9)
+    axes[0].set_title("all modes (mirrored below the axis)", fontsize=9)
+    for ax in axes:
+        ax.axvline(0, color="k", lw=0.8)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xlabel("real [1/s]")
+        ax.set_ylabel("imaginary [rad/s]")
+        ax.grid(True, alpha=0.3)
+    from matplotlib.lines import Line2D
+
+    case_handles = [Line2D([], [], color=c, marker="o", ls="none", mec="k", mew=0.4, label=case["case"])
+                    for c, case in zip(colors, cases)]
+    mode_handles = [Line2D([], [], color="0.5", marker=mk, ls="none", mec="k", mew=0.4, label=name)
+                    for name, mk in _MODE_MARKERS.items()]
+    first = fig.legend(handles=case_handles, loc="upper left", bbox_to_anchor=(0.805, 0.93), fontsize=7.5,
+                       title="case", title_fontsize=8, frameon=False)
+    fig.add_artist(first)
+    fig.legend(handles=mode_handles, loc="lower left", bbox_to_anchor=(0.805, 0.05), fontsize=7.5, title="mode",
+               title_fontsize=8, frameon=False)
+    fig.suptitle("Poles across the envelope")
+    fig.subplots_adjust(left=0.06, right=0.8, wspace=0.22, top=0.88, bottom=0.1)
     return fig
 
 
 def bode(d):
+    """Magnitude over phase of each input-output pair, two pairs a row,
+    large enough to read, with frequency ticks on every panel."""
     fr = d["frequency_responses"]
     w = np.array(fr["omega"])
     pairs = fr["pairs"]
-    cols = 4
+    cols = 2
     rows = int(np.ceil(len(pairs) / cols))
-    fig, axes = plt.subplots(2 * rows, cols, figsize=(14, 3.2 * rows), sharex=True)
+    fig = plt.figure(figsize=(13, 4.4 * rows + 0.6))
+    outer = fig.add_gridspec(rows, cols, hspace=0.42, wspace=0.2, left=0.07, right=0.98,
+                             top=1 - 0.6 / fig.get_figheight(), bottom=0.45 / fig.get_figheight())
     for k, p in enumerate(pairs):
-        r, c = 2 * (k // cols), k % cols
-        axes[r, c].semilogx(w, _arr(p["mag_db"]))
-        axes[r, c].set_title(f"{p['input']} -> {p['output']}", fontsize=9)
-        axes[r, c].set_ylabel("dB", fontsize=8)
-        axes[r + 1, c].semilogx(w, _arr(p["phase_deg"]))
-        axes[r + 1, c].set_ylabel("deg", fontsize=8)
-        for ax in (axes[r, c], axes[r + 1, c]):
+        inner = outer[k // cols, k % cols].subgridspec(2, 1, hspace=0.32)
+        mag, ph = fig.add_subplot(inner[0]), fig.add_subplot(inner[1])
+        mag.semilogx(w, _arr(p["mag_db"]), color="C0")
+        mag.set_title(f"{p['input']} -> {p['output']}", fontsize=10)
+        mag.set_ylabel("magnitude [dB]", fontsize=8)
+        ph.semilogx(w, _arr(p["phase_deg"]), color="C1")
+        ph.set_ylabel("phase [deg]", fontsize=8)
+        ph.set_xlabel("omega [rad/s]", fontsize=8)
+        for ax in (mag, ph):
             ax.grid(True, which="both", alpha=0.3)
-    for k in range(len(pairs), rows * cols):
-        axes[2 * (k // cols), k % cols].axis("off")
-        axes[2 * (k // cols) + 1, k % cols].axis("off")
-    for ax in axes[-1]:
-        ax.set_xlabel("omega [rad/s]")
-    fig.suptitle("Frequency responses (SI units, rad)")
-    fig.tight_layout()
+            ax.set_xlim(w[0], w[-1])
+            ax.tick_params(labelsize=8)
+    fig.suptitle("Frequency responses (SI units, rad)", y=1 - 0.15 / fig.get_figheight())
     return fig
 
 
 def performance(d):
     p = d["performance"]
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 5.6))
     for q in d["performance_by_mass"]:
         va = np.array(q["VA"])
         label = f"{q['mass'] / 1000:.0f} t"
@@ -97,7 +143,7 @@ def performance(d):
     for ax in axes:
         ax.set_xlabel("VA [m/s]")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        _legend_below(ax, ncol=1)
     fig.suptitle("Steady-flight performance, three masses")
     fig.tight_layout()
     return fig
@@ -106,7 +152,7 @@ def performance(d):
 def turning(d):
     t = d["turning"]
     va = np.array(t["VA"])
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
     axes[0].plot(va, _arr(t["radius_nz_limited"]), "--", label="nz 1.15")
     axes[0].plot(va, _arr(t["radius_lift_limited"]), "--", label="CLmax 2.75")
     axes[0].plot(va, _arr(t["min_radius"]), "k", label="minimum radius")
@@ -119,7 +165,7 @@ def turning(d):
     for ax in axes:
         ax.set_xlabel("VA [m/s]")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        _legend_below(ax, ncol=3)
     fig.suptitle("Turning performance")
     fig.tight_layout()
     return fig
@@ -128,7 +174,7 @@ def turning(d):
 def windshear(d):
     w = d["windshear"]
     h = np.array(w["altitude"])
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
     for c in w["cases"]:
         axes[0].plot(h, _arr(c["along_track"]), label=f"{c['scenario']} along track (+ tail)")
         axes[0].plot(h, _arr(c["down"]), "--", label=f"{c['scenario']} down")
@@ -137,7 +183,7 @@ def windshear(d):
         ax.invert_xaxis()
         ax.set_xlabel("altitude on the glide path [m]")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        _legend_below(ax, ncol=2)
     axes[0].set_ylabel("wind [m/s]")
     axes[1].set_ylabel("F-factor [-]")
     fig.suptitle("Windshear along G1 (still-air pass at 80 m/s)")
@@ -165,11 +211,19 @@ FIGURES = {"trim_curves": trim_curves, "modes": pole_map, "frequency_responses":
            "performance": performance, "turning": turning, "windshear": windshear, "backside": backside}
 
 
-def png_base64(fig) -> str:
+def png_base64(fig, dpi: float = 90) -> str:
+    """The figure as a base64 PNG of at most 256 colours (Pillow's fast
+    octree quantisation): a third of the bytes of a full-colour PNG, so a
+    whole report with its 40 figures stays a few MB."""
     import base64
     import io
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
+    from PIL import Image
+
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
     plt.close(fig)
+    buf = io.BytesIO()
+    Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(buf, format="PNG")
     return base64.b64encode(buf.getvalue()).decode("ascii")

@@ -1,220 +1,33 @@
-"""The evaluation report (report.html): summary, criteria, flights, manoeuvres,
-margins and the open-loop analysis, one self-contained file.
+"""The evaluation report (report.html): the verdict and what failed, where
+and why first, then the criteria, then each scenario's figures; the
+open-loop analysis is its own page (analysis.html) beside it.
 
-Figures are drawn from the flights' recorded channels; every number in the
-tables is read from results.json's data.
+Every number in the tables is read from results.json's data; figures are
+drawn from the scorer's own signals (:mod:`rcam_bench.report.figures`).
 """
 
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from rcam_bench.analysis import analyze  # noqa: E402
-from rcam_bench.analysis import plots as analysis_plots  # noqa: E402
-from rcam_bench.controller import INCREMENTS  # noqa: E402
-from rcam_bench.evaluation.path import SEGMENTS  # noqa: E402
-from rcam_bench.model import parameters as P  # noqa: E402
-from rcam_bench.report.html import _env  # noqa: E402
-
-DEG = 180.0 / np.pi
-_TIME_SERIES = (("dVA", "m/s"), ("e_lat", "m"), ("e_vert", "m"), ("phi", "deg"), ("beta", "deg"),
-                ("alpha", "deg"), ("nz", "-"), ("ny", "-"))
-
-
-def _series(rec, i, name):
-    if name == "dVA":
-        return rec.channel("VA", i) - rec.channel("VA_ref", i)
-    x = rec.channel(name, i)
-    return x * DEG if name in ("phi", "beta", "alpha") else x
-
-
-_POINTS = 1500
-"""Points drawn per line at most: a figure a few hundred pixels wide shows no more."""
-_ENVELOPE = 30
-"""Groups of more aircraft than this (the Monte-Carlo population) are drawn
-as the band they span, with their worst aircraft in full."""
-
-
-def _thin(*arrays, points=_POINTS):
-    """Every k-th sample of each array so that at most ``points`` remain (the last kept)."""
-    k = max(1, -(-arrays[0].size // points))
-    return tuple(np.concatenate((a[:-1:k], a[-1:])) if a.size > 1 else a for a in arrays)
-
-
-def _band(ax, rec, idx, series):
-    """The span (min to max at each time) of ``series(i)`` over the aircraft ``idx``."""
-    k = max(int(rec.end_index[idx].max()) + 1, 1)
-    stack = np.full((len(idx), k), np.nan)
-    for row, i in enumerate(idx):
-        v = series(i)
-        stack[row, : v.size] = v
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # times no aircraft of the group reached
-        lo, hi = np.nanmin(stack, axis=0), np.nanmax(stack, axis=0)
-    t, lo, hi = _thin(rec.t[:k], lo, hi)
-    ax.fill_between(t, lo, hi, color="C0", alpha=0.25, lw=0, label=f"{len(idx)} aircraft, min to max")
-
-
-def _lines(ax, rec, idx, worst, x_of, y_of, lw=(1.6, 0.7)):
-    """Each aircraft's line (thinned), the worst one bold; a band for a large group."""
-    others = [i for i in idx if i != worst]
-    if len(idx) > _ENVELOPE and x_of is None:
-        _band(ax, rec, others, y_of)
-    else:
-        for i in others:
-            x = rec.time(i) if x_of is None else x_of(i)
-            ax.plot(*_thin(x, y_of(i), points=_POINTS if len(idx) <= _ENVELOPE else 300), lw=lw[1], alpha=0.45)
-    x = rec.time(worst) if x_of is None else x_of(worst)
-    ax.plot(*_thin(x, y_of(worst), points=3 * _POINTS), lw=lw[0], alpha=1.0, color="C3" if len(idx) > 1 else None)
-
-
-def _worst(rec, idx):
-    """The aircraft of a group with the largest |e_lat| + |e_vert| peak."""
-    peaks = [np.nanmax(np.abs(rec.channel("e_lat", i))) + np.nanmax(np.abs(rec.channel("e_vert", i))) for i in idx]
-    return idx[int(np.argmax(peaks))]
-
-
-def _path_figures(rec, idx, specs, path):
-    worst = _worst(rec, idx)
-    figs = {}
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
-    s = np.linspace(0, path.gate, 2000)
-    px, py, _ = path.ground(s)
-    h_ref, _ = path.altitude(s)
-    axes[0].plot(py, px, "k--", lw=1, label="reference")
-    axes[1].plot(s, h_ref, "k--", lw=1, label="reference")
-    for b, name in zip(path.starts[1:5], SEGMENTS[1:]):
-        bx, by, _ = path.ground(np.array([b]))
-        axes[0].plot(by, bx, "k|", ms=12)
-        axes[0].annotate(name, (by[0], bx[0]), fontsize=8)
-        axes[1].axvline(b, color="grey", lw=0.6)
-    for i in idx:
-        lw, alpha = (2.0, 1.0) if i == worst else (0.8, 0.5)
-        points = _POINTS if i == worst or len(idx) <= _ENVELOPE else 300
-        x, y, h = _thin(rec.channel("x", i), rec.channel("y", i), -rec.channel("z", i), points=points)
-        prog = _thin(_progress(rec, i, path), points=points)[0]
-        axes[0].plot(y, x, lw=lw, alpha=alpha, label=specs[i].label if i == worst else None)
-        axes[1].plot(prog, h, lw=lw, alpha=alpha)
-        spec = specs[i]
-        if np.isfinite(spec.fail_engine1_progress):
-            fx, fy, _ = path.ground(np.array([spec.fail_engine1_progress]))
-            axes[0].plot(fy, fx, "rx", ms=10, label="engine failure")
-            axes[1].axvline(spec.fail_engine1_progress, color="r", ls=":", label="engine failure")
-        if spec.shear > 0:
-            st = path.starts
-            axis = st[4] + (path.altitude(np.array([st[4]]))[0][0] - 400.0) / np.tan(-path.glide)
-            axes[1].axvspan(axis - 1000.0, axis + 1000.0, color="orange", alpha=0.15, label="windshear vortices")
-    axes[0].set_xlabel("east [m]")
-    axes[0].set_ylabel("north [m]")
-    axes[0].set_aspect("equal", adjustable="datalim")
-    axes[1].set_xlabel("progress along the path [m]")
-    axes[1].set_ylabel("altitude [m]")
-    for ax, loc in zip(axes, ("upper left", "upper right")):
-        ax.grid(True, alpha=0.3)
-        handles, labels = ax.get_legend_handles_labels()
-        unique = dict(zip(labels, handles))
-        ax.legend(unique.values(), unique.keys(), fontsize=7, loc=loc)
-    fig.tight_layout()
-    figs["track"] = fig
-    figs["histories"] = _histories(rec, idx, worst)
-    figs["controls"] = _controls(rec, idx, worst)
-    return figs
-
-
-def _progress(rec, i, path):
-    """Progress along the path of each sample: the projection nearest the
-    ground distance flown so far (one vectorised projection)."""
-    x, y, t = rec.channel("x", i), rec.channel("y", i), rec.time(i)
-    vg = np.hypot(rec.channel("uV", i), rec.channel("vV", i))
-    flown = np.concatenate(([0.0], np.cumsum(0.5 * (vg[1:] + vg[:-1]) * np.diff(t))))
-    return path.project(x, y, flown - 50.0)
-
-
-def _histories(rec, idx, worst):
-    fig, axes = plt.subplots(4, 2, figsize=(12, 9), sharex=True)
-    for ax, (name, unit) in zip(axes.ravel(), _TIME_SERIES):
-        _lines(ax, rec, idx, worst, None, lambda i, name=name: _series(rec, i, name))
-        ax.set_ylabel(f"{name} [{unit}]")
-        ax.grid(True, alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    fig.tight_layout()
-    return fig
-
-
-def _controls(rec, idx, worst):
-    fig, axes = plt.subplots(5, 2, figsize=(12, 10), sharex=True)
-    for j, (a, name) in enumerate(zip(P.ACTUATORS, INCREMENTS)):
-        def pos(i, name=name):
-            return rec.channel(f"{name}_pos", i) * DEG
-
-        def rate(i, name=name):
-            t, p = rec.time(i), pos(i)
-            return np.gradient(p, t) if t.size > 1 else np.zeros_like(p)
-
-        _lines(axes[j, 0], rec, idx, worst, None, pos, lw=(1.4, 0.7))
-        _lines(axes[j, 1], rec, idx, worst, None, rate, lw=(1.4, 0.7))
-        for lim in (a.min, a.max):
-            axes[j, 0].axhline(lim * DEG, color="r", ls="--", lw=0.8)
-        for lim in (-a.rate, a.rate):
-            axes[j, 1].axhline(lim * DEG, color="r", ls="--", lw=0.8)
-        axes[j, 0].set_ylabel(f"{name} [deg]")
-        axes[j, 1].set_ylabel(f"{name} rate [deg/s]")
-        for ax in axes[j]:
-            ax.grid(True, alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    fig.tight_layout()
-    return fig
-
-
-def _manoeuvre_figure(rec, i, spec, records):
-    from rcam_bench.evaluation import scenarios as S
-
-    step = spec.extra["step"]
-    t = rec.time(i)
-    if "dh" in step:
-        y, target, label = -rec.channel("z", i) - (-rec.trim.state[11, i]), step["dh"], "h - h0 [m]"
-    elif "dVA" in step:
-        y, target, label = rec.channel("VA", i) - S.VA_REF, step["dVA"], "VA - 80 [m/s]"
-    else:
-        y = rec.channel("e_lat", i) + np.where(t >= S.MANOEUVRE_STEP_TIME, step["dlateral"], 0.0)
-        target, label = step["dlateral"], "lateral displacement [m]"
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, y, label="response")
-    ax.step([0, S.MANOEUVRE_STEP_TIME, t[-1]], [0, target, target], "k--", where="post", label="reference")
-    ax.axhspan(0.95 * target, 1.05 * target, color="g", alpha=0.1, label="5 % band")
-    marks = {r["criterion"].split(".")[-1]: r["value"] for r in records}
-    if marks.get("rise") is not None:
-        ax.axvline(S.MANOEUVRE_STEP_TIME + marks["rise"], color="b", ls=":", label=f"rise {marks['rise']:.1f} s")
-    if marks.get("settling") is not None:
-        ax.axvline(S.MANOEUVRE_STEP_TIME + marks["settling"], color="g", ls=":",
-                   label=f"settled {marks['settling']:.1f} s")
-    if marks.get("overshoot") is not None:
-        ax.axhline(target * (1 + marks["overshoot"] / 100.0), color="m", ls=":",
-                   label=f"overshoot {marks['overshoot']:.1f} %")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(label)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    return fig
-
+from rcam_bench.analysis import analyze
+from rcam_bench.analysis import plots as analysis_plots
+from rcam_bench.evaluation.criteria import MANOEUVRES
+from rcam_bench.report import figures as F
+from rcam_bench.report.html import _env
 
 ANALYSIS_CONDITIONS = ((80.0, 120000.0), (70.0, 120000.0))
 """(VA [m/s], mass [kg]) of the report's open-loop analysis sections."""
+ANALYSIS_PAGE = "analysis.html"
+_HISTORY_SIGNALS = {name for name, _ in F.PATH_SERIES}
+_CONTROL_SIGNALS = ("rate_ratio_", "rate_limited", "position_limited")
 
 
 def report_analyses(progress=None) -> list[dict]:
-    """The report's analysis sections (data and figures), from the user cache when it holds them."""
+    """The analysis sections (data and figures), from the user cache when it holds them."""
     from rcam_bench.analysis.cache import cached
 
     def compute():
@@ -240,48 +53,183 @@ def _plain(value):
     raise TypeError(f"not JSON: {type(value).__name__}")
 
 
-def build_report(results, data: dict, with_analysis: bool = True, progress=None) -> str:
-    """The report as one HTML string (``data`` is results.json's content); ``progress``
-    is called with a line of text before slow steps."""
+# --- what failed, where and why ------------------------------------------------------
+
+def figure_of(record: dict, criterion) -> str:
+    """The anchor of the figure that shows a record's signal."""
+    scen = record["scenario"]
+    if scen == "margins":
+        return f"fig-{scen}-margins"
+    if scen == "monte-carlo":
+        return f"fig-{scen}-distributions"
+    signal = "" if criterion is None else criterion.signal
+    if scen in MANOEUVRES:
+        return f"fig-{scen}-{'response' if signal.endswith('_response') else 'histories'}"
+    if signal in ("e_lat", "e_vert"):
+        return f"fig-{scen}-errors"
+    if signal.startswith(_CONTROL_SIGNALS):
+        return f"fig-{scen}-controls"
+    if signal in _HISTORY_SIGNALS:
+        return f"fig-{scen}-histories"
+    return f"fig-{scen}-track"
+
+
+def where_text(record: dict, signal: str | None = None) -> str:
+    """When and where the record's worst aircraft reached its value, in words."""
+    w = record.get("where")
+    if not w:
+        return ""
+    parts = []
+    if w.get("criterion"):
+        parts.append(f"{w['criterion']}:")
+    parts.append(f"t = {w['t']:.1f} s")
+    if w.get("segment"):
+        parts.append(f"in {w['segment']}")
+    if w.get("s") is not None:
+        parts.append(f"at s = {w['s']:.0f} m")
+    text = " ".join(parts)
+    sv = w.get("signal_value")
+    if sv is not None and record.get("value") is not None and abs(sv - record["value"]) > 1e-9 * max(1.0, abs(sv)):
+        text += f" ({signal or 'the signal'} = {sv:.3g} {record['unit']})"
+    return text
+
+
+def limit_text(record: dict) -> str:
+    return f"{'>=' if record['bound'] == 'lower' else '<='} {record['limit']:g} {record['unit']}"
+
+
+def failures(data: dict, criteria) -> list[dict]:
+    """One line per failing criterion and scenario, the worst margin first
+    (records with no value, a window not reached, after those with one)."""
+    by_id = {c.id: c for c in criteria}
+    bad = [r for r in data["records"] if not r["passed"]]
+    bad.sort(key=lambda r: (r["margin"] is None, r["margin"] if r["margin"] is not None else 0.0))
+    return [dict(r, description=by_id[r["criterion"]].description if r["criterion"] in by_id else "",
+                 where_text=where_text(r, _signal(by_id, r)), limit_text=limit_text(r), why=why_text(r),
+                 over=r["margin"] is not None and r["margin"] < 0,
+                 anchor=figure_of(r, by_id.get(r["criterion"]))) for r in bad]
+
+
+def _signal(by_id: dict, record: dict) -> str | None:
+    c = by_id.get((record.get("where") or {}).get("criterion") or record["criterion"])
+    return None if c is None else c.signal
+
+
+def why_text(record: dict) -> str:
+    """The record's note without the worst aircraft's name in front (the line names it already)."""
+    note = record.get("note") or ""
+    prefix = f"{record.get('worst_aircraft')}: "
+    return note[len(prefix):] if note.startswith(prefix) else note
+
+
+def ended_early(results) -> list[dict]:
+    """Aircraft whose flight ended before its gate or time limit: when, where and why."""
+    from rcam_bench.evaluation.evaluate import aircraft_signals
+
+    out = []
+    for f in results.flights:
+        rec = f.record
+        if rec is None:
+            continue
+        for i, spec in enumerate(f.specs):
+            reason = rec.end_reason[i]
+            if reason in ("finished", "time limit"):
+                continue
+            t, sig = aircraft_signals(rec, i)
+            seg = int(sig["segment"][-1]) if f.name == "path" and t.size else -1
+            from rcam_bench.evaluation.path import SEGMENTS
+
+            out.append({"scenario": spec.scenario, "aircraft": spec.label, "reason": reason,
+                        "t": float(t[-1]) if t.size else 0.0,
+                        "segment": SEGMENTS[seg] if 0 <= seg < len(SEGMENTS) else None,
+                        "s": float(sig["s"][-1]) if f.name == "path" and t.size else None})
+    return out
+
+
+# --- the scenarios ---------------------------------------------------------------
+
+def _scenario_figures(results, data, flight, scen, idx, records, say) -> list[dict]:
     png = analysis_plots.png_base64
-    scen_sections = []
+    crit = results.criteria.criteria
+    if flight.name == "margins":
+        from rcam_bench.evaluation.evaluate import aircraft_view, margins
+
+        m = margins({i: aircraft_view(flight, i, s) for i, s in enumerate(flight.specs)}, flight.specs)
+        return [{"id": f"fig-{scen}-margins", "caption": "Stability over the extra delay and each loop group's gain "
+                 "factor: the measured stable range shaded, the required margin dashed.",
+                 "png": png(F.margins_chart(m["stable"], records))}]
+    g = F.Group(flight, idx, scen, crit, records, results.path)
+    out = []
+    if flight.name == "path":
+        if say and len(idx) > F.BAND:
+            say(f"drawing {scen} ({len(idx)} aircraft) ...")
+        out.append({"id": f"fig-{scen}-errors", "caption": "Tracking errors against progress along the path, with "
+                    "their limits over the segments they cover; crosses mark each failing criterion's worst sample.",
+                    "png": png(F.errors_along_path(g))})
+        if scen == "monte-carlo" and data.get("monte_carlo"):
+            out.append({"id": f"fig-{scen}-distributions", "caption": "Each member criterion over the population "
+                        "(empirical distribution), its limit and the fraction that passed.",
+                        "png": png(F.monte_carlo_distributions(data["monte_carlo"], crit))})
+        out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits "
+                    "(over their windows), the segments, the engine failure and the windshear zone.",
+                    "png": png(F.histories(g, F.PATH_SERIES))})
+        out.append({"id": f"fig-{scen}-controls", "caption": "Surface positions and rates against their limits.",
+                    "png": png(F.controls(g))})
+        out.append({"id": f"fig-{scen}-track", "caption": "Ground track and altitude profile.",
+                    "png": png(F.ground_track(g))})
+    elif flight.name == "manoeuvres":
+        out.append({"id": f"fig-{scen}-response", "caption": "The step response and the marks its criteria read.",
+                    "png": png(F.step_response(g))})
+        out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits.",
+                    "png": png(F.histories(g))})
+    return out
+
+
+def build_report(results, data: dict, with_analysis: bool = True, progress=None) -> str:
+    """The report as one HTML string (``data`` is results.json's content);
+    ``progress`` is called with a line of text before slow steps."""
+    from rcam_bench import __version__
+
     records_by_scen: dict[str, list] = {}
     for r in data["records"]:
         records_by_scen.setdefault(r["scenario"], []).append(r)
+    by_id = {c.id: c for c in results.criteria.criteria}
+    sections = []
     for flight in results.flights:
-        rec = flight.record
         groups: dict[str, list] = {}
         for i, s in enumerate(flight.specs):
             groups.setdefault(s.scenario, []).append(i)
         for scen, idx in groups.items():
-            section = {"name": scen, "records": records_by_scen.get(scen, []), "images": {}, "margins": None,
-                       "aircraft": [dict(flight.specs[i].to_dict(),
-                                         end_reason=rec.end_reason[i] if rec else "not flown") for i in idx]}
-            if rec is not None and flight.name == "path":
-                section["images"] = {k: png(f) for k, f in _path_figures(rec, idx, flight.specs, results.path).items()}
-            elif rec is not None and flight.name == "manoeuvres":
-                section["images"] = {"response": png(_manoeuvre_figure(rec, idx[0], flight.specs[idx[0]],
-                                                                      records_by_scen.get(scen, []))),
-                                     "histories": png(_histories(rec, idx, idx[0]))}
-            elif rec is not None and flight.name == "margins":
-                section["margins"] = _margin_rows(results)
-            scen_sections.append(section)
-    analyses = report_analyses(progress) if with_analysis else []
+            records = records_by_scen.get(scen, [])
+            rec = flight.record
+            sections.append({
+                "name": scen, "records": [dict(r, where_text=where_text(r, _signal(by_id, r)), why=why_text(r))
+                                          for r in records], "failing": sum(not r["passed"] for r in records),
+                "aircraft": [dict(flight.specs[i].to_dict(), end_reason=rec.end_reason[i] if rec else "not flown")
+                             for i in idx],
+                "figures": [] if rec is None else _scenario_figures(results, data, flight, scen, idx, records,
+                                                                    progress),
+            })
+    fails = failures(data, results.criteria.criteria)
+    return _env().get_template("evaluation.html.j2").render(
+        d=data, scenarios=sections, failures=fails, ended=ended_early(results), version=__version__,
+        analysis_page=ANALYSIS_PAGE if with_analysis else None, worst=fails[0] if fails else None)
+
+
+def write_analysis_page(out_dir: Path, progress=None) -> Path:
+    """analysis.html: the open-loop analysis at the report's conditions (from the cache)."""
     from rcam_bench import __version__
 
-    return _env().get_template("evaluation.html.j2").render(d=data, scenarios=scen_sections, analyses=analyses,
-                                                           version=__version__)
-
-
-def _margin_rows(results):
-    from rcam_bench.evaluation.evaluate import aircraft_view, margins
-
-    flight = next(f for f in results.flights if f.name == "margins")
-    m = margins({i: aircraft_view(flight, i, s) for i, s in enumerate(flight.specs)}, flight.specs)
-    return [{"case": k, "stable": v} for k, v in m["stable"].items()]
+    path = out_dir / ANALYSIS_PAGE
+    html = _env().get_template("analysis.html.j2").render(analyses=report_analyses(progress), version=__version__)
+    path.write_text(html, encoding="utf-8")
+    return path
 
 
 def write_report(results, data: dict, out_dir: Path, with_analysis: bool = True, progress=None) -> Path:
+    """report.html, and analysis.html beside it unless ``with_analysis`` is False."""
     path = out_dir / "report.html"
     path.write_text(build_report(results, data, with_analysis, progress), encoding="utf-8")
+    if with_analysis:
+        write_analysis_page(out_dir, progress)
     return path

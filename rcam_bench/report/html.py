@@ -27,6 +27,7 @@ def _env() -> jinja2.Environment:
     env.filters["deg"] = lambda v, p=2: "-" if v is None else f"{v * DEG + 0.0:.{p}f}".replace("-0.00", "0.00")
     env.filters["num"] = lambda v, p=3: "-" if v is None else f"{v:.{p}g}" if abs(v) < 1e-3 and v != 0 else \
         f"{v:.{p}f}"
+    env.filters["margin"] = lambda m: "-" if m is None else f"{m:.3f}" if abs(m) < 100 else f"{m:.4g}"
     return env
 
 
@@ -36,7 +37,8 @@ def render_analysis(analysis: Analysis) -> str:
     images = {name: plots.png_base64(fig(data)) for name, fig in plots.FIGURES.items()}
     from rcam_bench import __version__
 
-    return _env().get_template("analysis.html.j2").render(d=data, images=images, version=__version__)
+    return _env().get_template("analysis.html.j2").render(
+        analyses=[{"d": data, "images": images, "prefix": "", "title": None}], version=__version__)
 
 
 def write_analysis(analysis: Analysis, out_dir: Path) -> Path:

@@ -42,10 +42,73 @@ def test_report_structure_and_numbers(run):
         if w["value"] is not None:
             row = re.search(rf'data-criterion="{re.escape(cid)}">(.*?)</tr>', html, re.S).group(1)
             assert f'{w["value"]:.4g}' in row, cid
-    # Open-loop analysis at 80 and 70 m/s, figures embedded, nothing fetched.
-    assert 'id="a80-speeds"' in html and 'id="a70-speeds"' in html
-    assert html.count("data:image/png;base64,") == 3 * 3 + 2 + 2 * 7  # 3 per path scenario, 2 per manoeuvre
+    # Figures embedded (4 per path scenario, 2 per manoeuvre), nothing fetched; the open-loop analysis at 80
+    # and 70 m/s is its own page beside the report, linked, not inlined.
+    assert html.count("data:image/png;base64,") == 3 * 4 + 2
     assert not re.search(r"""(src|href)=["']?(https?:)?//""", html)
+    assert 'id="a80-speeds"' not in html and 'href="analysis.html"' in html
+    page = (out / "analysis.html").read_text()
+    assert 'id="a80-speeds"' in page and 'id="a70-speeds"' in page
+    assert page.count("data:image/png;base64,") == 2 * 7
+    assert not re.search(r"""(src|href)=["']?(https?:)?//""", page)
+
+
+def _metric(data, cid):
+    return next(c["metric"] for c in data["criteria"]["definitions"] if c["id"] == cid)
+
+
+def test_every_failure_is_listed_with_its_worst_aircraft_and_when(run):
+    """The failures list holds each failing record once, with its value, limit and sense, worst aircraft and
+    time, and links to a figure that is in the report; the worst margin comes first."""
+    import html as H
+
+    _, data, html = run
+    bad = [r for r in data["records"] if not r["passed"]]
+    assert bad, "the template must fail something for this test to mean anything"
+    rows = dict(re.findall(r'<tr data-failure="([^"]+)">(.*?)</tr>', html, re.S))
+    assert set(rows) == {H.escape(f"{r['criterion']}|{r['scenario']}") for r in bad}
+    figures = set(re.findall(r'<figure id="([^"]+)"', html))
+    for r in bad:
+        row = rows[H.escape(f"{r['criterion']}|{r['scenario']}")]
+        assert H.escape(r["worst_aircraft"]) in row, r["criterion"]
+        assert ("no value" if r["value"] is None else f"{r['value']:.4g}") in row
+        assert f"{'&gt;=' if r['bound'] == 'lower' else '&lt;='} {r['limit']:g}" in row
+        if r.get("where"):
+            assert f"t = {r['where']['t']:.1f} s" in row
+        anchor = re.search(r'<a href="#([^"]+)"', row).group(1)
+        assert anchor in figures, (r["criterion"], anchor)
+    over = [r for r in bad if r["margin"] is not None and r["margin"] < 0]
+    order = re.findall(r'<tr data-failure="([^"]+)">', html)[: len(over)]
+    assert order[0] == H.escape(f"{min(over, key=lambda r: r['margin'])['criterion']}|"
+                                f"{min(over, key=lambda r: r['margin'])['scenario']}")
+    assert 'id="worst-failure"' in html
+
+
+def test_where_is_the_sample_that_makes_the_value(run):
+    """A max |x| record's place is the sample whose |signal| is the value; a gate record's is the gate,
+    at the end of the worst aircraft's flight; every time lies inside that flight."""
+    _, data, _ = run
+    ends = {}
+    for f in data["flights"]:
+        for a in f["aircraft"]:
+            ends[(a["scenario"], a["label"])] = a
+    checked = 0
+    for r in data["records"]:
+        w = r.get("where")
+        if not w or r["value"] is None:
+            continue
+        metric = _metric(data, r["criterion"])
+        if metric == "max_abs":
+            assert abs(w["signal_value"]) == pytest.approx(r["value"], rel=1e-9), r["criterion"]
+            checked += 1
+        elif metric in ("max", "min", "gate_abs"):
+            assert (abs(w["signal_value"]) if metric == "gate_abs" else w["signal_value"]) == \
+                pytest.approx(r["value"], rel=1e-9), r["criterion"]
+            checked += 1
+        flown = ends.get((r["scenario"], r["worst_aircraft"]))
+        if flown is not None and flown.get("end_time") is not None:
+            assert 0.0 <= w["t"] <= flown["end_time"] + 1e-9, r["criterion"]
+    assert checked > 10
 
 
 def test_recording_holds_every_scenario_and_aircraft(run):
@@ -131,12 +194,14 @@ def test_a_second_report_reads_the_analysis_from_the_cache_and_no_analysis_leave
     again = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--out",
                                 str(tmp_path / "again"), "--quiet", "--no-rerun"])
     assert again.exit_code == 1, again.output
-    cached_html = (tmp_path / "again" / "report.html").read_text()
+    page = (out / "analysis.html").read_text()
+    cached_page = (tmp_path / "again" / "analysis.html").read_text()
     for va in (80, 70):
-        section = re.search(rf'id="a{va}-speeds".*?</table>', html, re.S).group(0)
-        assert section in cached_html
+        section = re.search(rf'id="a{va}-speeds".*?</table>', page, re.S).group(0)
+        assert section in cached_page
     bare = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--out",
                                str(tmp_path / "bare"), "--quiet", "--no-rerun", "--no-analysis"])
     assert bare.exit_code == 1, bare.output
     bare_html = (tmp_path / "bare" / "report.html").read_text()
-    assert 'id="a80-speeds"' not in bare_html and 'id="summary"' in bare_html
+    assert 'href="analysis.html"' not in bare_html and 'id="summary"' in bare_html
+    assert not (tmp_path / "bare" / "analysis.html").exists()
