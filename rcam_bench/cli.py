@@ -357,7 +357,7 @@ def evaluate(
     backend: Annotated[str | None, typer.Option(
         "--backend", metavar="NAME", show_default="$RCAM_BENCH_BACKEND, else auto",
         help="Plant backend: auto (numba when installed), numba (compiled) or numpy (the reference).")] = None,
-    rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", metavar="", help="Open a rerun viewer if one is installed.")] = False,
+    rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", metavar="", help="Open the rerun viewer on the recording once it is written (needs a display).")] = False,
 ):
     """Fly the evaluation (version rcam-bench-v2, defined in docs/evaluation.md), score it, write
     results.json, junit.xml, report.html and recording.rrd.
@@ -467,10 +467,10 @@ def evaluate(
                         from rcam_bench.report.recording import write_recording
 
                         written.append(("recording", write_recording(
-                            results, data, folder.staging / "recording.rrd", spawn=rerun_spawn).name))
+                            results, data, folder.staging / "recording.rrd").name))
             except KeyboardInterrupt:
                 stopped = True  # a signal while writing: keep results.json, drop what was half written
-                for name in ("report.html", "recording.rrd"):
+                for name in ("report.html", "analysis.html", "recording.rrd"):
                     if name not in {w[1] for w in written}:
                         (folder.staging / name).unlink(missing_ok=True)
             finally:
@@ -497,6 +497,12 @@ def evaluate(
     typer.echo(f"results: {out_dir / 'results.json'} (sha256 {digest})  junit: {out_dir / 'junit.xml'}")
     for label, name in written:
         typer.echo(f"{label}: {out_dir / name}")
+    if rerun_spawn and "recording.rrd" in {name for _, name in written} and not interrupts.requested():
+        from rcam_bench.report.recording import open_viewer
+
+        note = open_viewer(out_dir / "recording.rrd")
+        if note:
+            typer.echo(note, err=True)
     if interrupts.requested():
         t_int = next((e.get("t") for e in data["errors"] if e.get("phase") == "interrupted" and e.get("t") is not None),
                      None)
@@ -511,31 +517,36 @@ def evaluate(
 def compare(
     results: Annotated[list[str], typer.Argument(help="Evaluation folders or results.json files.")],
     out: Annotated[str | None, typer.Option("--out", help="Folder for compare.html (default `reports/compare-<UTC time>`).")] = None,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Show runs of different evaluations side by side, marked, instead of refusing.")] = False,
 ):
     """Leaderboard of several evaluations: ranked by criteria passed, then by smallest margin."""
     from pathlib import Path
 
     from rcam_bench.evaluation.output import default_out_dir
-    from rcam_bench.report.compare import comparable, load_results, write_compare
+    from rcam_bench.report.compare import differences, load_results, write_compare
 
     try:
         runs = load_results(results)
     except RcamBenchError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    why = comparable(runs)
-    if why:
-        typer.echo(f"error: {why}", err=True)
+    why = differences(runs)
+    if why and not force:
+        typer.echo(f"error: {why[0]} (--force shows them side by side, unranked)", err=True)
         raise typer.Exit(2)
     out_dir = Path(out) if out else default_out_dir("compare")
-    path, ranked = write_compare(runs, out_dir)
-    typer.echo(f"{'rank':<5} {'controller':<30} {'criteria passed':>16} {'smallest margin':>16}")
+    path, ranked = write_compare(runs, out_dir, forced=why)
+    width = max(30, *(len(r["_label"]) for r in ranked))
+    typer.echo(f"{'#' if why else 'rank':<5} {'run':<{width}} {'criteria passed':>16} {'smallest margin':>16}")
     for k, r in enumerate(ranked, 1):
         sm = r["summary"]["smallest_margin"]
-        typer.echo(f"{k:<5} {r['controller'].get('name', '?'):<30} "
-                   f"{r['summary']['criteria_passed']:>9}/{r['summary']['criteria_total']:<6} "
+        passed = (f"{r['summary']['criteria_passed']:>9}/{r['summary']['criteria_total']:<6}" if r["_complete"]
+                  else f"{'-':>16}")
+        typer.echo(f"{k if r['_complete'] else '-':<5} {r['_label']:<{width}} {passed} "
                    f"{'-' if sm is None else format(sm['margin'], '+.3f'):>16}"
-                   + ("" if r["_status"] == "complete" else f"  ({r['_status']})"))
+                   + ("" if r["_complete"] else f"  ({r['_status']})"))
+    if why:
+        typer.echo("not ranked (--force): " + "; ".join(why), err=True)
     typer.echo(f"leaderboard: {path}")
 
 

@@ -1,4 +1,11 @@
-"""``rcam-bench compare``: a leaderboard of evaluations from their results.json."""
+"""``rcam-bench compare``: a leaderboard of evaluations from their results.json.
+
+Runs are ranked only against runs of the same evaluation: the same
+evaluation version, criteria file (by sha256), scenarios and Monte-Carlo
+campaign. Runs that did not complete are listed, with the reason, below
+the ranking. Each run keeps one colour in every figure and is named by its
+folder and controller.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +22,9 @@ from rcam_bench.analysis.plots import png_base64  # noqa: E402
 from rcam_bench.errors import RcamBenchError  # noqa: E402
 from rcam_bench.report.html import _env  # noqa: E402
 
+SMALLEST = 10
+"""Margins per run in the margins chart: its smallest graded ones."""
+
 
 def load_results(items) -> list[dict]:
     runs = []
@@ -27,106 +37,196 @@ def load_results(items) -> list[dict]:
             data = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
             raise RcamBenchError(f"{str(p)!r} is not valid JSON: {exc}") from None
-        if not str(data.get("schema", "")).startswith("rcam-bench-results/"):
-            raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {data.get('schema')!r})")
+        if not isinstance(data, dict) or not str(data.get("schema", "")).startswith("rcam-bench-results/"):
+            schema = data.get("schema") if isinstance(data, dict) else None
+            raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {schema!r})")
         data["_source"] = str(p)
-        ctl = data.setdefault("controller", {}) or {}
-        ctl.setdefault("name", ctl.get("spec", "?"))
+        ctl = data.get("controller") or {}
+        ctl.setdefault("name", ctl.get("spec") or "?")
         ctl.setdefault("version", None)
         data["controller"] = ctl
+        data.setdefault("records", [])
+        summary = data.setdefault("summary", {})
+        summary.setdefault("worst_by_criterion", {})
+        summary.setdefault("criteria_passed", 0)
+        summary.setdefault("criteria_total", 0)
+        summary.setdefault("smallest_margin", None)
         errors = data.get("errors") or []
-        data["_status"] = ("complete" if data.get("summary", {}).get("complete") else
-                           "did not complete: " + (errors[0]["message"] if errors else "no reason recorded"))
+        data["_complete"] = bool(summary.get("complete")) and not errors
+        data["_status"] = ("complete" if data["_complete"] else
+                           "did not complete: " + (errors[0].get("message", "") if errors else "no reason recorded"))
         hist = p.parent / "histories.npz"
-        data["_histories"] = dict(np.load(hist)) if hist.is_file() else {}
+        data["_histories"] = dict(np.load(hist)) if hist.is_file() and data["_complete"] else {}
         runs.append(data)
     if not runs:
         raise RcamBenchError("nothing to compare")
+    _name_runs(runs)
     return runs
 
 
-def comparable(runs: list[dict]) -> str | None:
-    """Why these runs cannot be ranked against each other, or None: they must
-    share the evaluation version and the criteria file (by its sha256)."""
-    def criteria_of(r):
-        c = r.get("criteria") or {}
-        return c.get("sha256")
+_PALETTE = tuple(matplotlib.colors.to_hex(plt.get_cmap("tab10")(k)) for k in (0, 1, 2, 4, 5, 6, 7, 8, 9))
+"""One colour per run: tab10 without its red, which means "fails" everywhere else."""
 
-    first = runs[0]
-    for r in runs[1:]:
-        if r.get("evaluation_version") != first.get("evaluation_version"):
-            return (f"cannot rank runs of different evaluation versions: {first['_source']} is "
-                    f"{first.get('evaluation_version')}, {r['_source']} is {r.get('evaluation_version')}")
-        a, b = criteria_of(first), criteria_of(r)
-        if a and b and a != b:
-            return (f"cannot rank runs of different criteria files: {first['_source']} used "
-                    f"{(first.get('criteria') or {}).get('source')} (sha256 {a[:12]}), {r['_source']} used "
-                    f"{(r.get('criteria') or {}).get('source')} (sha256 {b[:12]})")
-    return None
+
+def _name_runs(runs: list[dict]) -> None:
+    """Each run's label (its folder and controller) and colour, unique within the comparison."""
+    labels = []
+    for r in runs:
+        src = Path(r["_source"])
+        folder = src.parent.name if src.name == "results.json" else src.stem
+        labels.append(f"{folder} ({r['controller']['name']})")
+    for k, r in enumerate(runs):
+        label = labels[k]
+        if labels.count(label) > 1:
+            label = f"{label} #{labels[:k + 1].count(label)}"
+        r["_label"] = label
+        r["_color"] = _PALETTE[k % len(_PALETTE)]
+
+
+def _evaluation_of(r: dict) -> dict:
+    """What must match for two runs to be ranked against each other."""
+    mc = r.get("monte_carlo") or {}
+    seeds = r.get("seeds") or {}
+    return {
+        "evaluation version": r.get("evaluation_version"),
+        "criteria file": (r.get("criteria") or {}).get("sha256"),
+        "scenarios": sorted(r.get("scenarios") or []),
+        "Monte-Carlo campaign": (mc.get("N"), seeds.get("monte_carlo")) if mc else None,
+    }
+
+
+_PLURAL = {"evaluation version": "evaluation versions", "criteria file": "criteria files",
+           "scenarios": "scenario sets", "Monte-Carlo campaign": "Monte-Carlo campaigns (N, seed)"}
+
+
+def differences(runs: list[dict]) -> list[str]:
+    """Why these (complete) runs cannot be ranked against each other: one line per difference."""
+    done = [r for r in runs if r["_complete"]]
+    if len(done) < 2:
+        return []
+    first, base = done[0], _evaluation_of(done[0])
+    out = []
+    for r in done[1:]:
+        mine = _evaluation_of(r)
+        for key, value in mine.items():
+            if value != base[key]:
+                shown = {"criteria file": lambda run: f"{(run.get('criteria') or {}).get('source')} (sha256 "
+                                                      f"{str((run.get('criteria') or {}).get('sha256'))[:12]})"}
+                show = shown.get(key, lambda run, key=key: _evaluation_of(run)[key])
+                out.append(f"cannot rank runs of different {_PLURAL[key]}: {first['_source']} has {show(first)}, "
+                           f"{r['_source']} has {show(r)}")
+    return out
 
 
 def rank(runs: list[dict]) -> list[dict]:
+    """Complete runs by criteria passed, then by their smallest graded margin
+    (pass/fail-only criteria have none); then the runs that did not complete."""
     def key(r):
         s = r["summary"]
         sm = s["smallest_margin"]["margin"] if s.get("smallest_margin") else -np.inf
-        return (-s["criteria_passed"], -sm)
+        return (not r["_complete"], -s["criteria_passed"], -sm)
 
     return sorted(runs, key=key)
 
 
-def _margins_figure(ranked):
-    ids = list(dict.fromkeys(cid for r in ranked for cid in r["summary"]["worst_by_criterion"]))
-    fig, ax = plt.subplots(figsize=(12, max(4, 0.22 * len(ids))))
-    y = np.arange(len(ids))
-    h = 0.8 / max(len(ranked), 1)
-    for k, r in enumerate(ranked):
-        w = r["summary"]["worst_by_criterion"]
-        m = [np.nan if w.get(c, {}).get("margin") is None else np.clip(w[c]["margin"], -2, 2) for c in ids]
-        ax.barh(y + k * h, m, height=h, label=r["controller"].get("name", "?"))
-    ax.axvline(0, color="k", lw=0.8)
-    ax.set_yticks(y + 0.4 - h / 2, ids, fontsize=7)
-    ax.invert_yaxis()
-    ax.set_xlabel("worst-scenario margin (clipped to [-2, 2]; negative fails)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+def _graded(r: dict) -> list[tuple[str, float]]:
+    """(criterion, margin) of a run's worst-scenario records that have a margin to rank by, smallest first."""
+    graded = {x["criterion"]: x.get("graded", True) for x in r.get("records", [])}
+    out = [(cid, w["margin"]) for cid, w in r["summary"]["worst_by_criterion"].items()
+           if w.get("margin") is not None and graded.get(cid, True)]
+    return sorted(out, key=lambda p: p[1])
+
+
+def margins_figure(ranked: list[dict]):
+    """Each run's smallest margins, sorted, one panel per run in its colour;
+    margins beyond +-2 drawn at the edge with their value."""
+    done = [r for r in ranked if r["_complete"]]
+    if not done:
+        return None
+    fig, axes = plt.subplots(len(done), 1, figsize=(10, 0.28 * SMALLEST * len(done) + 0.9), squeeze=False)
+    for ax, r in zip(axes[:, 0], done):
+        pts = _graded(r)[:SMALLEST]
+        y = np.arange(len(pts))
+        m = np.array([p[1] for p in pts])
+        ax.barh(y, np.clip(m, -2, 2), color=[r["_color"] if v >= 0 else "#c62828" for v in m], height=0.7)
+        for yi, v in zip(y, m):
+            if abs(v) > 2:
+                ax.text(np.sign(v) * 2, yi, f" {v:.3g} ", va="center", ha="right" if v > 0 else "left", fontsize=7,
+                        color="w")
+        ax.set_yticks(y, [p[0] for p in pts], fontsize=7)
+        ax.invert_yaxis()
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_xlim(-2.05, 2.05)
+        ax.set_title(f"{r['_label']}: its {len(pts)} smallest margins", fontsize=9, color=r["_color"], loc="left")
+        ax.grid(True, axis="x", alpha=0.3)
+    axes[-1, 0].set_xlabel("margin at the worst scenario (clipped to [-2, 2]; negative fails)")
+    fig.subplots_adjust(left=0.28, right=0.97, top=1 - 0.35 / fig.get_figheight(),
+                        bottom=0.55 / fig.get_figheight(), hspace=0.55)
     return fig
 
 
 OVERLAYS = (("nominal", ("e_lat", "e_vert", "dVA")), ("crosswind", ("e_lat", "e_vert", "dVA")),
             ("altitude-step", ("h", "dVA")), ("airspeed-step", ("VA", "e_vert")), ("lateral-step", ("e_lat", "phi")))
+_UNITS = {"e_lat": "m", "e_vert": "m", "dVA": "m/s", "h": "m", "VA": "m/s", "phi": "deg"}
 
 
-def _overlay_figures(ranked):
-    """Key time histories of the runs overlaid, for the scenarios they share."""
+def _channel(h, scen, ch):
+    key = f"{scen}/0"
+    if ch == "dVA":
+        return h[f"{key}/VA"] - h[f"{key}/VA_ref"]
+    if ch == "h":
+        return -h[f"{key}/z"]
+    if ch == "phi":
+        return np.degrees(h[f"{key}/phi"])
+    return h[f"{key}/{ch}"]
+
+
+def overlay_figures(ranked: list[dict]) -> dict:
+    """Key time histories of the runs overlaid, for the scenarios they share,
+    each run in its colour, on a scale clipped to the bulk of the runs."""
+    from rcam_bench.report.figures import robust_ylim
+
     figs = {}
     for scen, channels in OVERLAYS:
         have = [r for r in ranked if f"{scen}/0/t" in r["_histories"]]
         if not have:
             continue
-        fig, axes = plt.subplots(1, len(channels), figsize=(4.2 * len(channels), 3.2))
-        for ax, ch in zip(np.atleast_1d(axes), channels):
+        fig, axes = plt.subplots(1, len(channels), figsize=(4.2 * len(channels), 3.4), squeeze=False)
+        for ax, ch in zip(axes[0], channels):
+            ys = []
             for r in have:
                 h = r["_histories"]
-                t = h[f"{scen}/0/t"]
-                y = {"dVA": lambda: h[f"{scen}/0/VA"] - h[f"{scen}/0/VA_ref"], "h": lambda: -h[f"{scen}/0/z"],
-                     "phi": lambda: np.degrees(h[f"{scen}/0/phi"])}.get(ch, lambda: h[f"{scen}/0/{ch}"])()
-                ax.plot(t, y, label=r["controller"].get("name", "?"))
+                y = _channel(h, scen, ch)
+                ys.append(y)
+                ax.plot(h[f"{scen}/0/t"], y, color=r["_color"], lw=1.2, label=r["_label"])
+            robust_ylim(ax, ys)
             ax.set_title(f"{scen}: {ch}", fontsize=9)
             ax.set_xlabel("t [s]")
+            ax.set_ylabel(f"{ch} [{_UNITS[ch]}]")
             ax.grid(True, alpha=0.3)
-        np.atleast_1d(axes)[0].legend(fontsize=7)
-        fig.tight_layout()
+        fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="upper center", ncol=min(len(have), 3), fontsize=7.5,
+                   frameon=False)
+        fig.subplots_adjust(left=0.07, right=0.98, wspace=0.3, bottom=0.16,
+                            top=1 - (0.35 + 0.18 * -(-len(have) // 3)) / 3.4)
         figs[scen] = png_base64(fig)
     return figs
 
 
-def write_compare(runs, out_dir: Path):
+def write_compare(runs, out_dir: Path, forced: list[str] | None = None):
+    """compare.html; ``forced``: the differences shown (side by side, marked) instead of refused."""
     ranked = rank(runs)
     ids = list(dict.fromkeys(cid for r in ranked for cid in r["summary"]["worst_by_criterion"]))
+    limits = {}
+    for r in ranked:
+        for rec in r["records"]:
+            if rec["criterion"] not in limits and rec.get("limit") is not None:
+                sense = ">=" if rec.get("bound") == "lower" else "<="
+                limits[rec["criterion"]] = f"{sense} {rec['limit']:g} {rec.get('unit', '')}"
     out_dir.mkdir(parents=True, exist_ok=True)
-    html = _env().get_template("compare.html.j2").render(runs=ranked, ids=ids,
-                                                        image=png_base64(_margins_figure(ranked)),
-                                                        overlays=_overlay_figures(ranked))
+    fig = margins_figure(ranked)
+    html = _env().get_template("compare.html.j2").render(
+        runs=ranked, ids=ids, limits=limits, image=None if fig is None else png_base64(fig),
+        overlays=overlay_figures(ranked), forced=forced or [])
     path = out_dir / "compare.html"
     path.write_text(html, encoding="utf-8")
     return path, ranked

@@ -34,18 +34,46 @@ def _quaternions(phi, theta, psi):
     return (enu_from_ned * ned_from_body).as_quat()
 
 
-def write_recording(results, data: dict, path: Path, spawn: bool = False) -> Path:
+VIEWER_START = 2.0
+"""Seconds a viewer must live to count as started (one that cannot open a window exits sooner)."""
+
+
+def open_viewer(path: Path, wait: float = VIEWER_START) -> str | None:
+    """Open the rerun viewer on a written recording, in its own session so
+    that it outlives rcam-bench; None when it runs, else one line saying why
+    no viewer could start and where the recording is. A viewer that fails
+    is reaped here: no process is left behind."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+
+    where = f"the recording is {path} (open it with `rerun {path}` where there is a display)"
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return f"note: no rerun viewer could start: there is no display (DISPLAY and WAYLAND_DISPLAY are unset); {where}"
+    exe = shutil.which("rerun", path=os.pathsep.join((os.path.dirname(sys.executable), os.environ.get("PATH", ""))))
+    if exe is None:
+        return f"note: no rerun viewer could start: no `rerun` executable is installed; {where}"
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen([exe, str(path)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                start_new_session=True)
+        try:
+            code = proc.wait(timeout=wait)
+        except subprocess.TimeoutExpired:
+            return None
+        err.seek(0)
+        lines = [ln.strip() for ln in err.read().decode(errors="replace").splitlines() if ln.strip()]
+    last = next((ln for ln in reversed(lines) if "error" in ln.lower()), lines[-1] if lines else "")
+    last = last if len(last) <= 120 else last.rsplit(": ", 1)[-1][:120]  # winit: "... X server"
+    return f"note: no rerun viewer could start (it exited with {code}: {last or 'no message'}); {where}"
+
+
+def write_recording(results, data: dict, path: Path) -> Path:
     import rerun as rr
     import rerun.blueprint as rrb
 
     rec = rr.RecordingStream("rcam-bench", recording_id=data.get("created_utc"))
-    if spawn:
-        try:
-            rec.spawn()
-        except Exception as exc:  # no viewer installed, or no display
-            import sys
-
-            print(f"note: could not open a rerun viewer ({exc}); the recording is still written", file=sys.stderr)
     rec.save(str(path))
     ref = results.path
     s = np.linspace(0, ref.gate, 1500)
