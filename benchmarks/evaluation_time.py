@@ -40,6 +40,7 @@ def once(args) -> dict:
         t2 = time.perf_counter()
         write_report(res, data, out, with_analysis=not args.no_analysis)
         parts["report"] = time.perf_counter() - t2
+        parts["report.html"] = f"{(out / 'report.html').stat().st_size / 1e6:.2f} MB"
     if not args.no_rerun:
         from rcam_bench.report.recording import write_recording
 

@@ -377,6 +377,7 @@ def evaluate(
         sha256_file,
         summary_lines,
         verdict_lines,
+        write_artifacts,
         write_failed_start,
         write_results,
     )
@@ -455,19 +456,10 @@ def evaluate(
             written, stopped = [], False
             try:
                 with interrupts.writing():
-                    if not no_report:
-                        from rcam_bench.report.evaluation import write_report
-
-                        say = None if quiet else (lambda line: typer.echo(line, err=True))
-                        if say:
-                            say("drawing the report ...")
-                        written.append(("report", write_report(results, data, folder.staging,
-                                                               with_analysis=not no_analysis, progress=say).name))
-                    if not no_rerun:
-                        from rcam_bench.report.recording import write_recording
-
-                        written.append(("recording", write_recording(
-                            results, data, folder.staging / "recording.rrd").name))
+                    write_artifacts(results, data, folder.staging, report=not no_report, analysis=not no_analysis,
+                                    recording=not no_rerun,
+                                    progress=None if quiet else (lambda line: typer.echo(line, err=True)),
+                                    written=written)
             except KeyboardInterrupt:
                 stopped = True  # a signal while writing: keep results.json, drop what was half written
                 for name in ("report.html", "analysis.html", "recording.rrd"):

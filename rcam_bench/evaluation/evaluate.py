@@ -104,6 +104,14 @@ class Results:
             "worst_by_criterion": by_crit,
         }
 
+    def write(self, folder, *, report: bool = True, analysis: bool = True, recording: bool = True) -> dict:
+        """Write the files ``rcam-bench evaluate --out folder`` writes (results.json,
+        junit.xml, histories.npz, report.html and analysis.html, recording.rrd),
+        replacing the folder whole and atomically; returns {label: path}."""
+        from rcam_bench.evaluation.output import write_run
+
+        return write_run(self, folder, report=report, analysis=analysis, recording=recording)
+
     def to_dict(self) -> dict:
         from rcam_bench import __version__
 

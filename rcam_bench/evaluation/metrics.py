@@ -77,16 +77,16 @@ def fraction(s: Samples, signal):
 
 def rise_time(s: Samples, signal):
     """Time from 10 % to 90 % of the step (first crossings). [s]"""
-    t, y = _step(s, signal)
+    t, y = normalised_step(s, signal)
     if t is None:
         return None
-    t10, t90 = _crossing(t, y, 0.1), _crossing(t, y, 0.9)
+    t10, t90 = crossing(t, y, 0.1), crossing(t, y, 0.9)
     return None if t10 is None or t90 is None else t90 - t10
 
 
 def settling_time(s: Samples, signal, band=0.05):
     """Time from the step until the response stays within +-band of the target. [s]"""
-    t, y = _step(s, signal)
+    t, y = normalised_step(s, signal)
     if t is None:
         return None
     outside = np.flatnonzero(np.abs(y - 1.0) > band)
@@ -100,13 +100,14 @@ def settling_time(s: Samples, signal, band=0.05):
 
 def overshoot(s: Samples, signal):
     """Peak beyond the target as a fraction of the step. [-]"""
-    t, y = _step(s, signal)
+    t, y = normalised_step(s, signal)
     if t is None:
         return None
     return float(max(0.0, np.max(y) - 1.0))
 
 
-def _step(s: Samples, signal):
+def normalised_step(s: Samples, signal):
+    """(t, response / target) from the step time on, or (None, None) without a step."""
     target, t_step = s.extra["target"], s.extra["step_time"]
     after = s.t >= t_step
     if not after.any() or target == 0:
@@ -114,7 +115,8 @@ def _step(s: Samples, signal):
     return s.t[after], s.signals[signal][after] / target
 
 
-def _crossing(t, y, level):
+def crossing(t, y, level):
+    """The time y first reaches ``level``, interpolated between samples, or None."""
     idx = np.flatnonzero(y >= level)
     if idx.size == 0:
         return None

@@ -24,6 +24,8 @@ ANALYSIS_CONDITIONS = ((80.0, 120000.0), (70.0, 120000.0))
 ANALYSIS_PAGE = "analysis.html"
 _HISTORY_SIGNALS = {name for name, _ in F.PATH_SERIES}
 _CONTROL_SIGNALS = ("rate_ratio_", "rate_limited", "position_limited")
+TIGHTEST = 6
+"""Passing records listed as the closest to failing."""
 
 
 def report_analyses(progress=None) -> list[dict]:
@@ -211,9 +213,14 @@ def build_report(results, data: dict, with_analysis: bool = True, progress=None)
                                                                     progress),
             })
     fails = failures(data, results.criteria.criteria)
+    graded = sorted((r for r in data["records"] if r["passed"] and r["margin"] is not None and r.get("graded", True)),
+                    key=lambda r: r["margin"])
+    tightest = [dict(r, where_text=where_text(r, _signal(by_id, r)), limit_text=limit_text(r),
+                     anchor=figure_of(r, by_id.get(r["criterion"]))) for r in graded[:TIGHTEST]]
     return _env().get_template("evaluation.html.j2").render(
         d=data, scenarios=sections, failures=fails, ended=ended_early(results), version=__version__,
-        analysis_page=ANALYSIS_PAGE if with_analysis else None, worst=fails[0] if fails else None)
+        analysis_page=ANALYSIS_PAGE if with_analysis else None, worst=fails[0] if fails else None,
+        tightest=tightest)
 
 
 def write_analysis_page(out_dir: Path, progress=None) -> Path:

@@ -450,13 +450,24 @@ def step_response(g: Group):
         c = limits["overshoot"]
         ax.axhline(target * (1 + c.limit / 100.0), color="#d32f2f", ls="--", lw=1,
                    label=f"overshoot limit {c.limit:g} %")
-    for key, color, text in (("rise", "b", "rise"), ("settling", "g", "settled")):
-        r = marks.get(key)
-        if r is not None and r["value"] is not None:
-            ax.axvline(S.MANOEUVRE_STEP_TIME + r["value"], color=color, ls=":",
-                       label=f"{text} {r['value']:.1f} s (limit {r['limit']:g} s)")
-        if key in limits:
-            ax.axvline(S.MANOEUVRE_STEP_TIME + limits[key].limit, color=color, ls="--", lw=0.8, alpha=0.6)
+    # The rise is timed from the 10 % to the 90 % crossing, as metrics.rise_time times it.
+    from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
+
+    st, sy = normalised_step(Samples(t=t, signals={name: y}, completed=True, extra=v.extra), name)
+    t10 = None if st is None else crossing(st, sy, 0.1)
+    t90 = None if st is None else crossing(st, sy, 0.9)
+    r = marks.get("rise")
+    if t10 is not None and t90 is not None:
+        ax.axvspan(t10, t90, color="b", alpha=0.08, lw=0,
+                   label=f"rise 10 to 90 %: {t90 - t10:.1f} s" + (f" (limit {r['limit']:g} s)" if r else ""))
+        if "rise" in limits:
+            ax.axvline(t10 + limits["rise"].limit, color="b", ls="--", lw=0.8, alpha=0.6)
+    r = marks.get("settling")
+    if r is not None and r["value"] is not None:
+        ax.axvline(S.MANOEUVRE_STEP_TIME + r["value"], color="g", ls=":",
+                   label=f"settled {r['value']:.1f} s (limit {r['limit']:g} s)")
+    if "settling" in limits:
+        ax.axvline(S.MANOEUVRE_STEP_TIME + limits["settling"].limit, color="g", ls="--", lw=0.8, alpha=0.6)
     r = marks.get("overshoot")
     if r is not None and r["value"] is not None:
         ax.axhline(target * (1 + r["value"] / 100.0), color="m", ls=":", label=f"overshoot {r['value']:.1f} %")

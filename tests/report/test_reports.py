@@ -166,20 +166,40 @@ def test_compare_ranks_and_lists_every_criterion(run, tmp_path):
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"), reason="needs Debian's chromium (.ci/run installs it)")
-def test_report_loads_in_headless_chromium(run, tmp_path):
-    out, _, _ = run
-    assert CHROMIUM, "CI must have chromium: .ci/run installs it"
-    shot = tmp_path / "report.png"
+ARTIFACTS = Path(os.environ.get("RCAM_BENCH_TEST_ARTIFACTS", Path(__file__).resolve().parents[1] / "artifacts"))
+"""Where the browser test leaves its screenshots for a person to look at (CI keeps the folder)."""
+
+
+def _screenshot(page: Path, shot: Path, profile: Path, size=(1280, 1000)):
     cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={tmp_path / 'profile'}", "--enable-logging=stderr", "--v=0", "--window-size=1200,2400",
-           f"--screenshot={shot}", (out / "report.html").as_uri()]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+           f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0", f"--window-size={size[0]},{size[1]}",
+           f"--screenshot={shot}", page.as_uri()]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     assert shot.is_file() and shot.stat().st_size > 10000, proc.stderr[-2000:]
     console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln and ("Error" in ln or "error" in ln)]
     assert not console, console
-    Path(out / "report-screenshot.png").write_bytes(shot.read_bytes())
+
+
+@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"), reason="needs Debian's chromium (.ci/run installs it)")
+def test_report_analysis_and_leaderboard_load_in_headless_chromium(run, tmp_path):
+    """Screenshots of the report's first screen and whole page, the analysis page and a leaderboard, without
+    console errors, kept in tests/artifacts/. The first screen must hold the verdict and the worst failure:
+    nothing but the summary comes before them."""
+    out, data, html = run
+    assert CHROMIUM, "CI must have chromium: .ci/run installs it"
+    assert html.index('id="verdict"') < html.index('id="worst-failure"') < html.index('id="failures"') \
+        < html.index('id="criteria-table"') < html.index("<figure")
+    res = runner.invoke(app, ["compare", str(out), str(out), "--out", str(tmp_path / "cmp")])
+    assert res.exit_code == 0, res.output
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    for page, name, size in ((out / "report.html", "report-first-screen.png", (1280, 1000)),
+                             (out / "report.html", "report-page.png", (1280, 9000)),
+                             (out / "analysis.html", "analysis-page.png", (1280, 6000)),
+                             (tmp_path / "cmp" / "compare.html", "compare-page.png", (1280, 4000))):
+        shot = tmp_path / name
+        _screenshot(page, shot, tmp_path / "profile", size)
+        shutil.copyfile(shot, ARTIFACTS / name)
 
 
 def test_a_second_report_reads_the_analysis_from_the_cache_and_no_analysis_leaves_it_out(run, tmp_path, monkeypatch):
@@ -205,3 +225,27 @@ def test_a_second_report_reads_the_analysis_from_the_cache_and_no_analysis_leave
     bare_html = (tmp_path / "bare" / "report.html").read_text()
     assert 'href="analysis.html"' not in bare_html and 'id="summary"' in bare_html
     assert not (tmp_path / "bare" / "analysis.html").exists()
+
+
+def _rerun_processes(path):
+    out = subprocess.run(["ps", "-eo", "pid,stat,args"], capture_output=True, text=True, check=True).stdout
+    return [ln for ln in out.splitlines() if str(path) in ln and "rerun" in ln]
+
+
+@pytest.mark.parametrize("display", [None, ":99"], ids=["no-display", "display-without-server"])
+def test_rerun_spawn_without_a_display_says_so_in_one_line_and_leaves_no_process(tmp_path, display):
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    if display:
+        env["DISPLAY"] = display
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "rcam_bench.cli", "evaluate", "controllers/classical.py", "--scenario",
+                           "altitude-step", "--no-report", "--quiet", "--rerun-spawn", "--out", str(out)],
+                          capture_output=True, text=True, env=env, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    notes = [ln for ln in proc.stderr.splitlines() if "rerun viewer" in ln]
+    assert len(notes) == 1 and str(out / "recording.rrd") in notes[0], proc.stderr
+    assert "grpc" not in proc.stderr.lower() and "Traceback" not in proc.stderr
+    assert len(proc.stderr.splitlines()) <= 4, proc.stderr  # the verdict lines and the note, nothing else
+    assert not _rerun_processes(out / "recording.rrd")
