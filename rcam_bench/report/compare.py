@@ -41,12 +41,17 @@ def load_results(items) -> list[dict]:
             schema = data.get("schema") if isinstance(data, dict) else None
             raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {schema!r})")
         data["_source"] = str(p)
-        ctl = data.get("controller") or {}
+        ctl = data.get("controller") if isinstance(data.get("controller"), dict) else {}
         ctl.setdefault("name", ctl.get("spec") or "?")
         ctl.setdefault("version", None)
         data["controller"] = ctl
-        data.setdefault("records", [])
-        summary = data.setdefault("summary", {})
+        for key, default in (("records", []), ("evaluation_version", None), ("criteria", {}), ("scenarios", []),
+                             ("seeds", {}), ("monte_carlo", None), ("errors", [])):
+            if key not in data or (default is not None and not isinstance(data[key], type(default))):
+                data[key] = default  # a placeholder or a damaged file: listed as not complete
+        if not isinstance(data.get("summary"), dict):
+            data["summary"] = {}
+        summary = data["summary"]
         summary.setdefault("worst_by_criterion", {})
         summary.setdefault("criteria_passed", 0)
         summary.setdefault("criteria_total", 0)

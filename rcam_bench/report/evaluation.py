@@ -16,6 +16,7 @@ import numpy as np
 from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.evaluation.criteria import MANOEUVRES
+from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.report import figures as F
 from rcam_bench.report.html import _env
 
@@ -126,8 +127,6 @@ def why_text(record: dict) -> str:
 
 def ended_early(results) -> list[dict]:
     """Aircraft whose flight ended before its gate or time limit: when, where and why."""
-    from rcam_bench.evaluation.evaluate import aircraft_signals
-
     out = []
     for f in results.flights:
         rec = f.record
@@ -137,14 +136,11 @@ def ended_early(results) -> list[dict]:
             reason = rec.end_reason[i]
             if reason in ("finished", "time limit"):
                 continue
-            t, sig = aircraft_signals(rec, i)
-            seg = int(sig["segment"][-1]) if f.name == "path" and t.size else -1
-            from rcam_bench.evaluation.path import SEGMENTS
-
-            out.append({"scenario": spec.scenario, "aircraft": spec.label, "reason": reason,
-                        "t": float(t[-1]) if t.size else 0.0,
+            k = int(rec.end_index[i])
+            seg = int(round(rec["segment"][k, i])) if f.name == "path" else -1
+            out.append({"scenario": spec.scenario, "aircraft": spec.label, "reason": reason, "t": float(rec.t[k]),
                         "segment": SEGMENTS[seg] if 0 <= seg < len(SEGMENTS) else None,
-                        "s": float(sig["s"][-1]) if f.name == "path" and t.size else None})
+                        "s": float(rec["s"][k, i]) if f.name == "path" else None})
     return out
 
 

@@ -117,3 +117,17 @@ def test_ties_skip_pass_fail_only_criteria(runs):
         sm = r["summary"]["smallest_margin"]
         graded = {x["criterion"]: x["graded"] for x in r["records"]}
         assert sm is None or graded[sm["criterion"]]
+
+
+def test_a_run_in_progress_or_a_damaged_results_file_is_listed_not_a_traceback(runs, tmp_path):
+    from rcam_bench.evaluation.output import failed_start_data
+
+    held = tmp_path / "held"
+    held.mkdir()
+    (held / "results.json").write_text(json.dumps(failed_start_data("run in progress", "x", "c.py",
+                                                                    phase="in progress")))
+    damaged = tmp_path / "damaged.json"
+    damaged.write_text(json.dumps({"schema": "rcam-bench-results/2", "summary": "x", "controller": 3, "records": 5}))
+    res = runner.invoke(app, ["compare", str(held), str(damaged), str(runs["template"]), "--out", str(tmp_path / "c")])
+    assert res.exit_code == 0, res.output
+    assert "did not complete: run in progress" in res.output and "did not complete: no reason recorded" in res.output
