@@ -377,7 +377,6 @@ def evaluate(
         sha256_file,
         summary_lines,
         verdict_lines,
-        write_artifacts,
         write_failed_start,
         write_results,
     )
@@ -456,6 +455,8 @@ def evaluate(
             written, stopped = [], False
             try:
                 with interrupts.writing():
+                    from rcam_bench.report.files import write_artifacts
+
                     write_artifacts(results, data, folder.staging, report=not no_report, analysis=not no_analysis,
                                     recording=not no_rerun,
                                     progress=None if quiet else (lambda line: typer.echo(line, err=True)),

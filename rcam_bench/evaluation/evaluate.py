@@ -107,8 +107,11 @@ class Results:
     def write(self, folder, *, report: bool = True, analysis: bool = True, recording: bool = True) -> dict:
         """Write the files ``rcam-bench evaluate --out folder`` writes (results.json,
         junit.xml, histories.npz, report.html and analysis.html, recording.rrd),
-        replacing the folder whole and atomically; returns {label: path}."""
-        from rcam_bench.evaluation.output import write_run
+        replacing the folder whole and atomically; returns {label: path}. (The
+        one call of the evaluation layer into the report layer, for the API's
+        convenience: the report package imports the evaluation, never the
+        other way round.)"""
+        from rcam_bench.report.files import write_run
 
         return write_run(self, folder, report=report, analysis=analysis, recording=recording)
 

@@ -10,9 +10,12 @@ def preload(report: bool = True, recording: bool = True) -> None:
 
     import rcam_bench.evaluation.output  # noqa: F401
     import rcam_bench.report.compare  # noqa: F401
+    import rcam_bench.report.files  # noqa: F401
 
     if report:
-        import rcam_bench.report.evaluation  # noqa: F401
+        import PIL.Image  # noqa: F401
+
+        import rcam_bench.report.evaluation  # noqa: F401  (and report.figures, analysis.plots)
         from rcam_bench.report.html import TEMPLATES, _env
 
         for name in TEMPLATES:

@@ -1,0 +1,53 @@
+"""Every file of a run: results.json, junit.xml and histories.npz (from
+:mod:`rcam_bench.evaluation.output`), report.html and analysis.html, and
+recording.rrd. The CLI and :meth:`Results.write` both write through here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rcam_bench.evaluation.evaluate import Results
+from rcam_bench.evaluation.output import OutputFolder, write_results
+
+
+def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool = True, analysis: bool = True,
+                    recording: bool = True, progress=None, written: list | None = None) -> list:
+    """report.html (with analysis.html beside it) and recording.rrd in
+    ``out_dir``; returns ``written``, the (label, file name) pairs, each
+    appended as soon as its file is complete (a caller that is interrupted
+    knows what is whole)."""
+    written = [] if written is None else written
+    if report:
+        from rcam_bench.report.evaluation import write_report  # matplotlib only when a report is drawn
+
+        if progress:
+            progress("drawing the report ...")
+        written.append(("report", write_report(results, data, out_dir, with_analysis=analysis,
+                                               progress=progress).name))
+        if analysis:
+            written.append(("analysis", "analysis.html"))
+    if recording:
+        from rcam_bench.report.recording import write_recording  # rerun only when a recording is written
+
+        written.append(("recording", write_recording(results, data, out_dir / "recording.rrd").name))
+    return written
+
+
+def write_run(results: Results, folder: Path, *, report: bool = True, analysis: bool = True,
+              recording: bool = True, progress=None) -> dict[str, Path]:
+    """Every file of ``rcam-bench evaluate --out folder``: results.json,
+    junit.xml, histories.npz, report.html and analysis.html, recording.rrd.
+    The folder is replaced whole and atomically, as the CLI does; returns
+    {label: path}."""
+    out = OutputFolder(folder)
+    try:
+        data = write_results(results, out.staging)
+        written = write_artifacts(results, data, out.staging, report=report, analysis=analysis,
+                                  recording=recording, progress=progress)
+    except BaseException:
+        out.discard()
+        raise
+    out.commit()
+    path = Path(folder)
+    return {"results": path / "results.json", "junit": path / "junit.xml", "histories": path / "histories.npz",
+            **{label: path / name for label, name in written}}
