@@ -16,9 +16,14 @@ results.json (schema "rcam-bench-results/2", for evaluation rcam-bench-v2):
   ``value`` and ``limit`` (in ``unit``), ``margin`` ((limit - value)/limit,
   or (value - limit)/limit for a ``bound`` of "lower"; negative fails),
   ``passed``, ``worst_aircraft``, ``aircraft`` (how many), ``note``,
-  ``per_aircraft`` values when the scenario has several, and ``graded``
-  (false for pass/fail-only criteria); the population records (mc.safety,
-  mc.tracking) add ``N``, ``failures`` and ``fraction``;
+  ``per_aircraft`` values when the scenario has several, ``graded``
+  (false for pass/fail-only criteria) and ``where``: when and where the
+  worst aircraft reached the value (``t``; on the path ``segment`` and
+  progress ``s``; ``signal_value``, the signal there in the criterion's
+  unit), null for metrics of a whole window; the population records
+  (mc.safety, mc.tracking) add ``N``, ``failures`` and ``fraction``, and
+  their ``where`` is the first failing aircraft's, with the member
+  ``criterion`` it failed;
 - ``monte_carlo`` (null without the scenario): per aircraft its index,
   draws, values, per-criterion pass and verdicts; per population its N,
   failures, fraction and Clopper-Pearson lower bound; per member criterion
