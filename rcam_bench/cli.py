@@ -251,7 +251,7 @@ def check(
     duration: Annotated[float, typer.Option("--duration", help="Length of the calm check flight [s].")] = 10.0,
 ):
     """Check a controller against the contract: fly it briefly, report every violation (exit 0 or 1)."""
-    from rcam_bench.plugins.checker import check_controller
+    from rcam_bench.evaluation.check import check_controller
     from rcam_bench.plugins.loader import parse_params
 
     report = check_controller(controller, parse_params(param), isolate=isolate, duration=duration)

@@ -58,7 +58,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from rcam_bench.model.signals import CONTROLS, MEASURED_OUTPUTS
+from rcam_bench.model.signals import CONTROLS, MEASURED_OUTPUTS, index
 
 EVALUATION_VERSION = "rcam-bench-v2"
 """Version of the evaluation definition that every result records."""
@@ -89,6 +89,8 @@ REFERENCES = ("VA_ref", "h_ref", "e_lat", "e_vert", "chi_ref", "gamma_ref", "chi
               "s")
 """References from the path point nearest each aircraft, in order; see
 :data:`REFERENCE_DOCS`."""
+REF = index(REFERENCES)
+"""Row of each reference in a (10, n) reference array."""
 
 REFERENCE_DOCS = {
     "VA_ref": "airspeed to hold [m/s]",

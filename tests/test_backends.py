@@ -15,7 +15,7 @@ from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
 from rcam_bench.errors import ParameterError
 from rcam_bench.evaluation.simulator import fly, simulate
 from rcam_bench.model import backend
-from rcam_bench.model.equations import evaluate
+from rcam_bench.model.equations import dynamics
 from rcam_bench.model.parameters import DEG, Aircraft
 from rcam_bench.model.trim import trim
 
@@ -47,9 +47,9 @@ def random_batch(n, seed=1):
 def test_derivatives_and_outputs_agree_to_1e12_on_random_states():
     x, u, ac = random_batch(2000)
     with backend.use("numpy"):
-        xdot_np, y_np = evaluate(x, u, ac, outputs=True)
+        xdot_np, y_np = dynamics(x, u, ac, outputs=True)
     with backend.use("numba"):
-        xdot_nb, y_nb = evaluate(x, u, ac, outputs=True)
+        xdot_nb, y_nb = dynamics(x, u, ac, outputs=True)
     assert np.all(np.isfinite(xdot_np))
     for a, b in ((xdot_np, xdot_nb), (y_np, y_nb)):
         scale = np.maximum(np.abs(a), 1e-3 * np.abs(a).max(axis=1, keepdims=True))
@@ -133,7 +133,7 @@ def test_cli_without_numba_exits_2_in_one_line_and_auto_falls_back(tmp_path):
     (fake / "__init__.py").write_text("raise ImportError('numba is broken here')\n")
     env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     cmd = [sys.executable, "-m", "rcam_bench.cli"]
-    bad = subprocess.run(cmd + ["evaluate", "controllers/classical.py", "--backend", "numba", "--out",
+    bad = subprocess.run(cmd + ["evaluate", str(ROOT / "controllers/classical.py"), "--backend", "numba", "--out",
                                 str(tmp_path / "out")], capture_output=True, text=True, env=env, timeout=120, cwd=ROOT)
     assert bad.returncode == 2
     lines = bad.stderr.strip().splitlines()

@@ -96,7 +96,7 @@ ROWS = [
      None),
     ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),
     ("trim-huge-airspeed", ["trim", "--va", "1e6"], 2, "thrust limit"),
-    ("unknown-backend", ["evaluate", "controllers/template.py", "--backend", "fortran"], 2,
+    ("unknown-backend", ["evaluate", str(ROOT / "controllers/template.py"), "--backend", "fortran"], 2,
      "the backend is one of auto, numba, numpy"),
     ("trim-mass-out-of-range", ["trim", "--mass", "200000"], 2, "outside table 2.1's range"),
 ]

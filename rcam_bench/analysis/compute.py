@@ -10,17 +10,18 @@ import control
 import numpy as np
 import scipy.optimize
 
-from rcam_bench.environment.windshear import Windshear, f_factor, still_air_pass
+from rcam_bench.environment.windshear import f_factor, still_air_pass
 from rcam_bench.evaluation.path import ApproachPath
-from rcam_bench.evaluation.scenarios import SHEAR, SHEAR_AXIS_ALTITUDE
+from rcam_bench.evaluation.scenarios import SHEAR, glide_segment, shear_on_glide_path
 from rcam_bench.model import parameters as P
+from rcam_bench.model.equations import drag_coefficient
 from rcam_bench.model.linearize import linearize
 from rcam_bench.model.signals import INPUTS, OUTPUTS
 from rcam_bench.model.trim import stall_speed, trim
 
 MASSES = (100000.0, 120000.0, 150000.0)
 XCGS = (0.15, 0.23, 0.31)
-T_MAX_TOTAL = 2 * P.ACTUATORS[3].max * P.M_THRUST_SCALE * P.G
+T_MAX_TOTAL = 2 * P.ACTUATORS[3].max * P.THRUST_PER_RAD
 """Full thrust of both engines (throttles at 10 deg). [N]"""
 NZ_TURN = 1.15
 BODE_PAIRS = (
@@ -106,10 +107,8 @@ def frequency_responses(va, mass, omega=None):
 
 def _level_thrust(speeds, mass):
     pt = trim(speeds, 0.0, mass=mass, strict=False)
-    thrust = pt.controls[3:5].sum(axis=0) * P.M_THRUST_SCALE * P.G
+    thrust = pt.controls[3:5].sum(axis=0) * P.THRUST_PER_RAD
     alpha = pt.output("alpha")
-    from rcam_bench.model.equations import drag_coefficient
-
     drag = 0.5 * P.RHO * speeds**2 * P.S_WING * drag_coefficient(alpha)
     return thrust, drag, pt.feasible
 
@@ -148,8 +147,7 @@ def turning(mass, va, speeds=None):
     """Minimum radius and maximum turn rate for nz <= 1.15 and CLmax, and the
     controls in a steady rate-one turn at va."""
     speeds = np.arange(50.0, 130.01, 1.0) if speeds is None else np.asarray(speeds, float)
-    W = mass * P.G
-    n_lift = 0.5 * P.RHO * speeds**2 * P.S_WING * P.CL_MAX / W
+    n_lift = (speeds / stall_speed(mass)) ** 2  # the load factor CLmax allows
     n = np.minimum(NZ_TURN, n_lift)
     k = np.sqrt(np.clip(n**2 - 1.0, 0.0, None))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -164,7 +162,7 @@ def turning(mass, va, speeds=None):
     return {
         "mass": mass, "VA": speeds.tolist(), "min_radius": _tolist(radius), "max_turn_rate": _tolist(rate),
         "radius_nz_limited": _tolist(radius_nz), "radius_lift_limited": _tolist(radius_lift),
-        "crossing_speed": float(np.sqrt(2 * NZ_TURN * W / (P.RHO * P.S_WING * P.CL_MAX))),
+        "crossing_speed": float(stall_speed(mass, NZ_TURN)),
         "rate_one_turn": {"VA": va, "turn_rate": rate_one, "controls": d["controls"], "phi": d["state"]["phi"],
                           "beta": d["outputs"]["beta"], "nz": d["outputs"]["nz"]},
     }
@@ -199,15 +197,11 @@ def engine_failure(mass, va):
 def windshear_profile(va=80.0):
     """Winds and F-factor met along the evaluation's glide path on a still-air pass."""
     path = ApproachPath()
-    st = path.starts
-    h_g1, _ = path.altitude(np.array([st[4]]))
-    start = np.array([path.final_start[0] + (st[4] - st[2]), path.final_start[1], -h_g1[0]])
-    length = (st[5] - st[4]) / np.cos(path.glide)
+    start, length = glide_segment(path)
     pos, t = still_air_pass(start, 0.0, path.glide, length, va, dt=0.1)
     out = {"altitude": _tolist(-pos[2]), "cases": []}
     for name, circ in SHEAR.items():
-        shear = Windshear.on_segment(start, 0.0, path.glide, length, axis_altitude=SHEAR_AXIS_ALTITUDE,
-                                     circulation=circ)
+        shear = shear_on_glide_path(path, circ)
         w = shear.wind_e(pos[:, None, :])[:, 0]
         F = f_factor(w, t, va, path.glide, 0.0)
         out["cases"].append({"scenario": name, "circulation": circ, "along_track": _tolist(w[0]),

@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 DEG = 180.0 / np.pi
+
+
+def subplots(nrows=1, ncols=1, *, figsize, **kwargs):
+    """A figure and its axes drawn outside pyplot: no global backend set, no
+    figure manager to close; a user's own matplotlib state is untouched."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
+def cmap(name):
+    return matplotlib.colormaps[name]
 
 
 def _legend_below(ax, ncol=2):
@@ -23,7 +33,7 @@ def _arr(v):
 def trim_curves(d):
     tc = d["trim_curves"]
     va = np.array(tc["VA"])
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axes = subplots(2, 2, figsize=(11, 7), sharex=True)
     for col, key in enumerate(("by_mass", "by_xcg")):
         for label, c in tc[key].items():
             axes[0, col].plot(va, _arr(c["dT"]) * DEG, label=label)
@@ -49,9 +59,9 @@ def pole_map(d):
     distinct colours), one marker per mode, named; the whole plane and,
     beside it, the slow modes near the origin. Legends sit outside."""
     cases = d["modes"]
-    colors = plt.get_cmap("tab20")(np.linspace(0, 1, 20))[: max(len(cases), 1)] if len(cases) <= 20 else \
-        plt.get_cmap("turbo")(np.linspace(0, 1, len(cases)))
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), gridspec_kw={"width_ratios": (1.3, 1)})
+    colors = cmap("tab20")(np.linspace(0, 1, 20))[: max(len(cases), 1)] if len(cases) <= 20 else \
+        cmap("turbo")(np.linspace(0, 1, len(cases)))
+    fig, axes = subplots(1, 2, figsize=(13, 5.2), gridspec_kw={"width_ratios": (1.3, 1)})
     slow = 0.0
     for color, case in zip(colors, cases):
         for m in case["modes"]:
@@ -103,7 +113,7 @@ def bode(d):
     pairs = fr["pairs"]
     cols = 2
     rows = int(np.ceil(len(pairs) / cols))
-    fig = plt.figure(figsize=(13, 4.4 * rows + 0.6))
+    fig = Figure(figsize=(13, 4.4 * rows + 0.6))
     outer = fig.add_gridspec(rows, cols, hspace=0.42, wspace=0.2, left=0.07, right=0.98,
                              top=1 - 0.6 / fig.get_figheight(), bottom=0.45 / fig.get_figheight())
     for k, p in enumerate(pairs):
@@ -125,7 +135,7 @@ def bode(d):
 
 def performance(d):
     p = d["performance"]
-    fig, axes = plt.subplots(1, 3, figsize=(14, 5.6))
+    fig, axes = subplots(1, 3, figsize=(14, 5.6))
     for q in d["performance_by_mass"]:
         va = np.array(q["VA"])
         label = f"{q['mass'] / 1000:.0f} t"
@@ -152,7 +162,7 @@ def performance(d):
 def turning(d):
     t = d["turning"]
     va = np.array(t["VA"])
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
+    fig, axes = subplots(1, 2, figsize=(11, 4.6))
     axes[0].plot(va, _arr(t["radius_nz_limited"]), "--", label="nz 1.15")
     axes[0].plot(va, _arr(t["radius_lift_limited"]), "--", label="CLmax 2.75")
     axes[0].plot(va, _arr(t["min_radius"]), "k", label="minimum radius")
@@ -174,7 +184,7 @@ def turning(d):
 def windshear(d):
     w = d["windshear"]
     h = np.array(w["altitude"])
-    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
+    fig, axes = subplots(1, 2, figsize=(11, 5))
     for c in w["cases"]:
         axes[0].plot(h, _arr(c["along_track"]), label=f"{c['scenario']} along track (+ tail)")
         axes[0].plot(h, _arr(c["down"]), "--", label=f"{c['scenario']} down")
@@ -193,7 +203,7 @@ def windshear(d):
 
 def backside(d):
     b = d["backside"]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = subplots(figsize=(7, 4))
     ax.plot(b["VA"], _arr(b["zero"]), "o-")
     ax.axhline(0, color="k", lw=0.8)
     if b["crossing_speed"]:
@@ -221,9 +231,9 @@ def png_base64(fig, dpi: float = 90) -> str:
     from PIL import Image
 
     fig.set_dpi(dpi)
-    fig.canvas.draw()
-    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
-    plt.close(fig)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    rgb = np.asarray(canvas.buffer_rgba())[..., :3]
     buf = io.BytesIO()
     Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(buf, format="PNG")
     return base64.b64encode(buf.getvalue()).decode("ascii")

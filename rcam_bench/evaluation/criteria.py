@@ -80,6 +80,9 @@ SIGNALS = (
 )
 POPULATION = "population"
 """The metric of a population criterion (not in METRICS: it scores aircraft, not samples)."""
+MARGIN = "margin"
+"""The metric of a robustness margin (not in METRICS: the margins flight's
+grid gives it, see ``evaluate.margins``; the signal names the margin)."""
 PASS_FAIL_METRICS = frozenset({"completed"})
 """Metrics whose value is only pass or fail: they have no margin to rank by."""
 UNITS = {"m": 1.0, "m/s": 1.0, "deg": 180.0 / np.pi, "g": 1.0, "s": 1.0, "%": 100.0, "-": 1.0}
@@ -295,8 +298,8 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
     for key in ("id", "description", "metric", "signal", "unit", "provenance"):
         if not isinstance(entry[key], str) or not entry[key].strip():
             raise CriteriaError(f"{here(key)}: {key} must be a non-empty string, received {entry[key]!r}")
-    if entry["metric"] not in METRICS and entry["metric"] != POPULATION:
-        raise CriteriaError(f"{here('metric')}: unknown metric {entry['metric']!r}{_suggest(entry['metric'], (*METRICS, POPULATION))}")
+    if entry["metric"] not in METRICS and entry["metric"] not in (POPULATION, MARGIN):
+        raise CriteriaError(f"{here('metric')}: unknown metric {entry['metric']!r}{_suggest(entry['metric'], (*METRICS, POPULATION, MARGIN))}")
     if entry["signal"] not in SIGNALS:
         raise CriteriaError(f"{here('signal')}: unknown signal {entry['signal']!r}{_suggest(entry['signal'], SIGNALS)}")
     if entry["unit"] not in UNITS:
@@ -332,6 +335,11 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
         raise CriteriaError(f"{here('limit')}: limit {limit!r} can never pass: {never}; check its sign and bound")
     if entry["metric"] in STEP_METRICS and not set(expanded) <= set(MANOEUVRES):
         raise CriteriaError(f"{here('metric')}: metric {entry['metric']!r} applies to the manoeuvres only")
+    is_margin = entry["metric"] == MARGIN
+    if is_margin != ("margins" in expanded) or (is_margin and expanded != ["margins"]):
+        raise CriteriaError(f"{here('metric')}: the margins scenario is scored with metric \"{MARGIN}\" only, and "
+                            f"metric \"{MARGIN}\" applies to scenarios = [\"margins\"] only (received metric "
+                            f"{entry['metric']!r} on {expanded})")
     members, confidence = (), None
     if entry["metric"] == POPULATION:
         members = entry.get("members")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcam_bench import interrupts
-from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REFERENCES
+from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
 from rcam_bench.errors import ControllerError, PluginLoadError
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
@@ -33,7 +33,6 @@ from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import stall_speed, trim
 
 RESULTS_SCHEMA = "rcam-bench-results/2"
-_R = {k: i for i, k in enumerate(REFERENCES)}
 RECORD_EVERY = 2  # record at 50 Hz, the controllers' rate
 
 
@@ -156,9 +155,9 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     t = rec.t[:k]
     VA = y[:, Y["VA"]]
     sig = {
-        "e_lat": refs[:, _R["e_lat"]],
-        "e_vert": refs[:, _R["e_vert"]],
-        "dVA": VA - refs[:, _R["VA_ref"]],
+        "e_lat": refs[:, REF["e_lat"]],
+        "e_vert": refs[:, REF["e_vert"]],
+        "dVA": VA - refs[:, REF["VA_ref"]],
         "ny": y[:, Y["ny"]],
         "phi": y[:, Y["phi"]],
         "beta": y[:, Y["beta"]],
@@ -166,7 +165,7 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
         "airspeed_over_stall": VA / stall_speed(rec.aircraft.mass[i]),
     }
     v_ground = np.hypot(y[:, Y["uV"]], y[:, Y["vV"]])
-    phi_ref = coordinated_bank(refs[:, _R["chi_dot_ref"]], v_ground)
+    phi_ref = coordinated_bank(refs[:, REF["chi_dot_ref"]], v_ground)
     sig["dnz"] = y[:, Y["nz"]] - 1.0 / np.cos(phi_ref)
     # Actuators: rates between records, limits, the failed engine excluded.
     pos = rec.states[:k, -len(INCREMENTS):, i]
@@ -184,8 +183,8 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     sig["rate_limited"] = np.nan_to_num(ratio, nan=0.0).max(axis=1) >= 0.98
     at_limit = ((pos <= lo + 1e-9) | (pos >= hi - 1e-9)) & ~dead
     sig["position_limited"] = at_limit.any(axis=1)
-    sig["segment"] = np.rint(refs[:, _R["segment"]]).astype(int)
-    sig["s"] = refs[:, _R["s"]]
+    sig["segment"] = np.rint(refs[:, REF["segment"]]).astype(int)
+    sig["s"] = refs[:, REF["s"]]
     sig["failed"] = failed.any(axis=1)
     return t, sig
 
@@ -442,7 +441,7 @@ def criterion_value(c: Criterion, view: AircraftView) -> tuple[float | None, str
     if c.metric == "completed":
         return (1.0 if view.done else 0.0), "", True
     samples = _samples(view.t, view.signals, c, view.done, view.at_gate, view.extra)
-    if c.signal not in samples.signals and c.metric not in ("gate_abs", "margin"):
+    if c.signal not in samples.signals and c.metric != "gate_abs":
         return None, f"signal {c.signal} not recorded", True
     if view.done:
         return METRICS[c.metric](samples, c.signal), "", True

@@ -127,11 +127,6 @@ def crossing(t, y, level):
     return float(t[i - 1] + (level - y[i - 1]) * (t[i] - t[i - 1]) / (y[i] - y[i - 1]))
 
 
-def margin_value(s: Samples, signal):
-    """A robustness margin computed by the margins run (delay or gain factor)."""
-    return s.extra.get(signal)
-
-
 METRICS: dict[str, Callable] = {
     "max_abs": max_abs,
     "max": maximum,
@@ -143,7 +138,6 @@ METRICS: dict[str, Callable] = {
     "rise_time": rise_time,
     "settling_time": settling_time,
     "overshoot": overshoot,
-    "margin": margin_value,
 }
 """Metric name -> function(samples, signal) -> value in SI (or None)."""
 

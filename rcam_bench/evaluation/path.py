@@ -20,13 +20,12 @@ from functools import cached_property
 
 import numpy as np
 
-from rcam_bench.controller import REFERENCES
+from rcam_bench.controller import REF, REFERENCES
 from rcam_bench.flightplan import BatchPlan, FlightPlan, chain
 from rcam_bench.model.parameters import DEG, G
 from rcam_bench.model.signals import Y
 
 SEGMENTS = ("L1", "T1", "L2", "D1", "G1")
-_R = {k: i for i, k in enumerate(REFERENCES)}
 
 
 @dataclass(frozen=True)
@@ -197,16 +196,16 @@ class PathReferences:
         kh, kv = at["curvature_h"], at["curvature_v"]
         v_ground = np.hypot(outputs[Y["uV"]], outputs[Y["vV"]])
         refs = np.empty((len(REFERENCES), x.size))
-        refs[_R["VA_ref"]] = self.VA_ref
-        refs[_R["h_ref"]] = h_ref
-        refs[_R["e_lat"]] = -(x - px) * np.sin(chi) + (y - py) * np.cos(chi)
-        refs[_R["e_vert"]] = h - h_ref
-        refs[_R["chi_ref"]] = chi
-        refs[_R["gamma_ref"]] = gamma
-        refs[_R["chi_dot_ref"]] = kh * v_ground
-        refs[_R["gamma_dot_ref"]] = kv * v_ground / np.cos(gamma)
-        refs[_R["segment"]] = self.path.segment(s)
-        refs[_R["s"]] = s
+        refs[REF["VA_ref"]] = self.VA_ref
+        refs[REF["h_ref"]] = h_ref
+        refs[REF["e_lat"]] = -(x - px) * np.sin(chi) + (y - py) * np.cos(chi)
+        refs[REF["e_vert"]] = h - h_ref
+        refs[REF["chi_ref"]] = chi
+        refs[REF["gamma_ref"]] = gamma
+        refs[REF["chi_dot_ref"]] = kh * v_ground
+        refs[REF["gamma_dot_ref"]] = kv * v_ground / np.cos(gamma)
+        refs[REF["segment"]] = self.path.segment(s)
+        refs[REF["s"]] = s
         return refs
 
     def flight_plan(self, n: int) -> BatchPlan:
@@ -215,8 +214,8 @@ class PathReferences:
 
     def status(self, t, outputs, refs):
         finished = self.progress >= self.path.gate
-        far_lat = np.abs(refs[_R["e_lat"]]) > self.divergence
-        far_vert = np.abs(refs[_R["e_vert"]]) > self.divergence
+        far_lat = np.abs(refs[REF["e_lat"]]) > self.divergence
+        far_vert = np.abs(refs[REF["e_vert"]]) > self.divergence
         return finished, {f"|e_lat| > {self.divergence:g} m": far_lat, f"|e_vert| > {self.divergence:g} m": far_vert}
 
     def engine_failures(self, t, outputs, refs):

@@ -22,12 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from rcam_bench.controller import REFERENCES
+from rcam_bench.controller import REF, REFERENCES
 from rcam_bench.flightplan import BatchPlan, FlightPlan, Segment, Step
 from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import TrimResult
 
-_R = {k: i for i, k in enumerate(REFERENCES)}
 
 
 class StraightLine:
@@ -70,13 +69,13 @@ class StraightLine:
         right = -dx * s + dy * c
         h_ref = self.origin[2] + along * np.tan(self.gamma) + dh
         refs = np.zeros((len(REFERENCES), n))
-        refs[_R["VA_ref"]] = self.va + dva
-        refs[_R["h_ref"]] = h_ref
-        refs[_R["e_lat"]] = right - dlat
-        refs[_R["e_vert"]] = h - h_ref
-        refs[_R["chi_ref"]] = self.course
-        refs[_R["gamma_ref"]] = self.gamma
-        refs[_R["s"]] = along
+        refs[REF["VA_ref"]] = self.va + dva
+        refs[REF["h_ref"]] = h_ref
+        refs[REF["e_lat"]] = right - dlat
+        refs[REF["e_vert"]] = h - h_ref
+        refs[REF["chi_ref"]] = self.course
+        refs[REF["gamma_ref"]] = self.gamma
+        refs[REF["s"]] = along
         return refs
 
     LENGTH = 50000.0

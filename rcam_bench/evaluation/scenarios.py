@@ -180,11 +180,13 @@ def monte_carlo_batch(n: int, seed: int, only: int | None = None) -> list[Aircra
     return specs
 
 
-def shear_axis_progress(path: ApproachPath) -> float:
-    """Progress s of the windshear vortices' axis: where G1 passes SHEAR_AXIS_ALTITUDE. [m]"""
-    g1 = path.starts[4]
-    h_g1, _ = path.altitude(np.array([g1]))
-    return float(g1 + (h_g1[0] - SHEAR_AXIS_ALTITUDE) / np.tan(-path.glide))
+def shear_zone(path: ApproachPath) -> tuple[float, float]:
+    """Progress s from the first vortex line of the windshear to the second
+    (the axis, where G1 passes SHEAR_AXIS_ALTITUDE, +- the vortex spacing). [m]"""
+    field = shear_on_glide_path(path, 1.0)
+    start, _ = glide_segment(path)
+    axis = path.starts[4] + float(field.x_axis[0] - start[0])  # G1 runs north: progress grows with x
+    return axis - float(field.spacing[0]), axis + float(field.spacing[0])
 
 
 def path_environment(specs, path: ApproachPath) -> Environment:
@@ -194,15 +196,24 @@ def path_environment(specs, path: ApproachPath) -> Environment:
     enabled = np.array([s.turbulence_seed is not None for s in specs])
     turb = DrydenTurbulence(seeds, W20=W20, enabled=enabled) if enabled.any() else None
     circulation = np.array([s.shear for s in specs])
-    shear = None
-    if (circulation > 0).any():
-        st = path.starts
-        h_g1, _ = path.altitude(np.array([st[4]]))
-        start = np.array([path.final_start[0] + (st[4] - st[2]), path.final_start[1], -h_g1[0]])
-        length = (st[5] - st[4]) / np.cos(path.glide)
-        shear = Windshear.on_segment(start, 0.0, path.glide, length, axis_altitude=SHEAR_AXIS_ALTITUDE,
-                                     circulation=circulation)
+    shear = shear_on_glide_path(path, circulation) if (circulation > 0).any() else None
     return Environment(n, steady_wind=steady, turbulence=turb, windshear=shear)
+
+
+def glide_segment(path: ApproachPath) -> tuple[np.ndarray, float]:
+    """(start in FE, length along the slope) of the glide path G1. [m]"""
+    st = path.starts
+    h_g1, _ = path.altitude(np.array([st[4]]))
+    start = np.array([path.final_start[0] + (st[4] - st[2]), path.final_start[1], -h_g1[0]])
+    return start, float((st[5] - st[4]) / np.cos(path.glide))
+
+
+def shear_on_glide_path(path: ApproachPath, circulation) -> Windshear:
+    """The windshear vortices of the windshear scenarios, their axis where G1
+    passes SHEAR_AXIS_ALTITUDE (:func:`shear_axis_progress`)."""
+    start, length = glide_segment(path)
+    return Windshear.on_segment(start, 0.0, path.glide, length, axis_altitude=SHEAR_AXIS_ALTITUDE,
+                                circulation=circulation)
 
 
 def manoeuvre_specs(names) -> list[AircraftSpec]:

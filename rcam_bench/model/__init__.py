@@ -6,7 +6,7 @@ from rcam_bench.model.signals import CONTROLS, INPUTS, MEASURED_OUTPUTS, OUTPUTS
 
 # Imported on first use: linearize needs python-control, trim scipy.
 _API = {
-    "derivatives": "equations", "evaluate": "equations", "outputs": "equations",
+    "dynamics": "equations",
     "LinearModel": "linearize", "Mode": "linearize", "linearize": "linearize", "Aircraft": "parameters",
     "TrimResult": "trim", "stall_speed": "trim", "trim": "trim",
 }
@@ -31,10 +31,8 @@ __all__ = [
     "LinearModel",
     "Mode",
     "TrimResult",
-    "derivatives",
-    "evaluate",
+    "dynamics",
     "linearize",
-    "outputs",
     "stall_speed",
     "trim",
 ]

@@ -1,6 +1,6 @@
 """The RCAM equations of motion (chapter 2 of the RCAM report), for a batch.
 
-One pure function, :func:`evaluate`, computes the state derivatives and,
+One pure function, :func:`dynamics`, computes the state derivatives and,
 on request, the 21 outputs of table 2.6 for n aircraft at once. Trim,
 linearisation, analysis and simulation all call it; nothing else in
 rcam-bench holds physics.
@@ -9,7 +9,7 @@ Conventions (NOTES.md): FE x north, y east, z down; FB x nose, y right
 wing, z down; FM (cg, aerodynamic centre and engine positions) x aft,
 y right, z up. Arrays are laid out (signals, n) in the order of
 :mod:`rcam_bench.model.signals`. The vectorised contract holds exactly:
-``evaluate(x, u, ac)[0][:, i] == evaluate(x[:, [i]], u[:, [i]], ac.take(i))[0][:, 0]``.
+``dynamics(x, u, ac)[0][:, i] == dynamics(x[:, [i]], u[:, [i]], ac.take(i))[0][:, 0]``.
 """
 
 from __future__ import annotations
@@ -20,10 +20,9 @@ from rcam_bench.errors import StateError
 from rcam_bench.model import backend
 from rcam_bench.model.backend import kernel, select
 from rcam_bench.model import parameters as P
-from rcam_bench.model.signals import INPUTS, OUTPUTS, STATES
+from rcam_bench.model.signals import OUTPUTS, STATES
 
 N_STATES = len(STATES)
-N_INPUTS = len(INPUTS)
 N_OUTPUTS = len(OUTPUTS)
 
 _HALF_RHO_S = 0.5 * P.RHO * P.S_WING
@@ -33,11 +32,10 @@ _ONE_MINUS_DEDA = 1.0 - P.DOWNWASH_GRADIENT
 _DEDA_ALPHA0 = P.DOWNWASH_GRADIENT * P.ALPHA0
 _CM_ALPHA = -P.CL_ALPHA_TAIL * P.S_TAIL * P.L_TAIL / (P.S_WING * P.CHORD)
 _C_CM_Q = P.CHORD * (-4.03 * P.S_TAIL * P.L_TAIL**2 / (P.S_WING * P.CHORD**2))
-_THRUST_PER_RAD = P.M_THRUST_SCALE * P.G
 _CN_BETA_SLOPE = 180.0 / (15.0 * np.pi)
 # Yaw moment of the engines about the FM origin per rad of throttle
 # difference: -(y_eng1 T1 + y_eng2 T2) with y_eng1 = -y_eng2.
-_YAW_PER_RAD = P.Y_ENGINE[1] * _THRUST_PER_RAD
+_YAW_PER_RAD = P.Y_ENGINE[1] * P.THRUST_PER_RAD
 
 
 def lift_coefficient_wing_body(alpha):
@@ -180,7 +178,7 @@ def rates(x, c, w, prm, xdot, y, with_outputs):
     # FB [x_cg - x_ac, -y_cg, z_cg] (NOTES.md).
     # Thrust along xB (eqs. 2.47-2.49): arm cg -> engine i in FB is
     # [., y_eng_i - y_cg, z_cg - z_eng], moment [0, arm_z T_i, -arm_y T_i].
-    thrust = (TH1 + TH2) * _THRUST_PER_RAD
+    thrust = (TH1 + TH2) * P.THRUST_PER_RAD
     fx_total = fx_a + thrust
     L = qbar_sc * Cl - y_cg * fz_a - z_cg * fy_a
     M = qbar_sc * Cm + z_cg * fx_a - ax * fz_a + (z_cg - P.Z_ENGINE) * thrust
@@ -242,7 +240,7 @@ def rates(x, c, w, prm, xdot, y, with_outputs):
         y[20] = fy_a / mg
 
 
-def evaluate(x, u, aircraft, outputs: bool = False):
+def dynamics(x, u, aircraft, outputs: bool = False):
     """State derivatives (and outputs) of the RCAM for a batch of aircraft.
 
     Parameters
@@ -260,11 +258,11 @@ def evaluate(x, u, aircraft, outputs: bool = False):
     xdot: array of shape (12, n).
     y: array of shape (21, n) (``signals.OUTPUTS``), only when ``outputs``.
     """
-    return evaluate_split(x, u[:5], u[5:], aircraft, outputs=outputs)
+    return dynamics_split(x, u[:5], u[5:], aircraft, outputs=outputs)
 
 
-def evaluate_split(x, controls, wind, aircraft, outputs: bool = False, out=None):
-    """:func:`evaluate` with the controls (5, n) and winds (6, n) passed apart,
+def dynamics_split(x, controls, wind, aircraft, outputs: bool = False, out=None):
+    """:func:`dynamics` with the controls (5, n) and winds (6, n) passed apart,
     and optionally writing the derivatives into ``out`` (12, n): the call of
     :func:`rates` on the default backend (:func:`rcam_bench.model.backend.use`)."""
     x = np.asarray(x, dtype=float)
@@ -288,16 +286,6 @@ def rates_columns(x, c, w, prm, xdot, y, with_outputs):
     """:func:`rates` for every column (aircraft) of 2-D arrays: the compiled backend's batch call."""
     for a in range(x.shape[1]):
         rates(x[:, a], c[:, a], w[:, a], prm[:, a], xdot[:, a], y[:, a], with_outputs)
-
-
-def derivatives(x, u, aircraft):
-    """State derivatives only: ``evaluate(x, u, aircraft)``. Shape (12, n)."""
-    return evaluate(x, u, aircraft)
-
-
-def outputs(x, u, aircraft):
-    """The 21 outputs of table 2.6, array of shape (21, n)."""
-    return evaluate(x, u, aircraft, outputs=True)[1]
 
 
 def check_finite(name: str, arr, names: tuple[str, ...]) -> None:

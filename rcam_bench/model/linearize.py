@@ -1,6 +1,6 @@
 """Linear models of the RCAM about a trim point (section B.2.3) and their modes.
 
-The Jacobians of :func:`equations.evaluate` are taken numerically, every
+The Jacobians of :func:`equations.dynamics` are taken numerically, every
 perturbation of the states and inputs flown as one batch of aircraft in a
 single call. Two methods:
 
@@ -20,7 +20,7 @@ import control
 import numpy as np
 
 from rcam_bench.errors import ParameterError
-from rcam_bench.model.equations import check_finite, evaluate
+from rcam_bench.model.equations import check_finite, dynamics
 from rcam_bench.model.signals import (
     INPUTS,
     LATERAL_INPUTS,
@@ -183,7 +183,7 @@ def linearize(trim: TrimResult, index: int = 0, method: str = "central", step: f
     for sgn in signs:
         cols.append(np.concatenate((x0, u0))[:, None] + sgn * np.diag(h))
     z = np.hstack(cols)
-    xdot, y = evaluate(z[:nx], z[nx:], point.aircraft, outputs=True)
+    xdot, y = dynamics(z[:nx], z[nx:], point.aircraft, outputs=True)
     f = np.vstack((xdot, y))
     m = nx + nu
     if method == "report":
@@ -196,8 +196,6 @@ def linearize(trim: TrimResult, index: int = 0, method: str = "central", step: f
     )
 
 
-_LON = ("q", "theta", "u_b", "w_b")
-_LAT = ("p", "r", "phi", "psi", "v_b")
 
 
 def modes(model: LinearModel) -> list[Mode]:
@@ -215,7 +213,7 @@ def modes(model: LinearModel) -> list[Mode]:
     """
     rigid = [s for s in RIGID_BODY_STATES if s in model.states]
     if model.method == "report":
-        groups = [[s for s in _LON if s in rigid], [s for s in _LAT if s in rigid]]
+        groups = [[s for s in LONGITUDINAL_STATES if s in rigid], [s for s in LATERAL_STATES if s in rigid]]
     else:
         groups = [rigid]
     va = float(model.trim.output("VA")[0])
@@ -230,8 +228,8 @@ def modes(model: LinearModel) -> list[Mode]:
             if lam[k].imag < -1e-12:
                 continue
             v = np.abs(vec[:, k] * scale) ** 2
-            lon = sum(v[j] for j, s in enumerate(group) if s in _LON)
-            lat = sum(v[j] for j, s in enumerate(group) if s in _LAT)
+            lon = sum(v[j] for j, s in enumerate(group) if s in LONGITUDINAL_STATES)
+            lat = sum(v[j] for j, s in enumerate(group) if s in LATERAL_STATES)
             beta = v[group.index("v_b")] if "v_b" in group else 0.0
             found.append((lam[k], "lon" if lon >= lat else "lat", beta / max(lat, 1e-300)))
     return _name_modes(found)

@@ -27,8 +27,6 @@ G = 9.81
 # --- geometry (table 2.1) -----------------------------------------------
 CHORD = 6.6
 """Mean aerodynamic chord c. [m]"""
-SPAN = 45.0
-"""Wing span b. [m]"""
 S_WING = 260.0
 """Wing planform area S. [m^2]"""
 S_TAIL = 64.0
@@ -57,10 +55,15 @@ DOWNWASH_GRADIENT = 0.25
 K_Q = 1.3
 """Pitch-rate correction factor kq of eq. 2.30. [-]"""
 CD0 = 0.13
+"""Zero-lift drag coefficient of eq. 2.36. [-]"""
 K_DRAG = 0.07
+"""Induced-drag factor k of eq. 2.36. [-]"""
 CL0_DRAG = 0.45
+"""Lift coefficient of least drag, CL0 of eq. 2.36. [-]"""
 CY_BETA = -1.6
+"""Side-force slope with sideslip, eq. 2.38. [1/rad]"""
 CY_DR = 0.24
+"""Side-force slope with rudder, eq. 2.38. [1/rad]"""
 
 # --- inertia (table 2.1, eq. 2.21) --------------------------------------
 PRINCIPAL_INERTIA_PER_MASS = (40.0, 64.0, 100.0)
@@ -71,6 +74,8 @@ PRINCIPAL_AXIS_ANGLE = -2.0 * DEG
 # --- engines (table 2.1, eq. 2.47) --------------------------------------
 M_THRUST_SCALE = 120000.0
 """Mass m120 that scales throttle to thrust, T = TH m120 g. [kg]"""
+THRUST_PER_RAD = M_THRUST_SCALE * G
+"""Thrust of one engine per rad of throttle, T = TH m120 g (eq. 2.47). [N/rad]"""
 Y_ENGINE = (-7.94, 7.94)
 """y of engines 1 (left) and 2 (right) in FM. [m]"""
 Z_ENGINE = -1.9

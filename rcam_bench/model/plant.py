@@ -17,7 +17,7 @@ import numpy as np
 from rcam_bench.errors import StateError
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import clamp, kernel, prange, select
-from rcam_bench.model.equations import check_finite, evaluate, rates
+from rcam_bench.model.equations import check_finite, dynamics, rates
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
 PLANT_STATES = STATES + tuple(f"{c}_pos" for c in CONTROLS)
@@ -200,6 +200,6 @@ def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
     pos = clip_positions(states[:, N_AC:].transpose(1, 0, 2).reshape(len(CONTROLS), k * n))
     w = winds.transpose(1, 0, 2).reshape(len(WINDS), k * n)
     ac = aircraft if aircraft.n == 1 else aircraft.take(np.tile(np.arange(n), k))
-    y = evaluate(x, np.concatenate((pos, w)), ac, outputs=True)[1]
+    y = dynamics(x, np.concatenate((pos, w)), ac, outputs=True)[1]
     return y.reshape(len(OUTPUTS), k, n).transpose(1, 0, 2)
 

@@ -86,6 +86,5 @@ def index(names: tuple[str, ...]) -> dict[str, int]:
     return {name: i for i, name in enumerate(names)}
 
 
-S = index(STATES)
-U = index(INPUTS)
 Y = index(OUTPUTS)
+"""Row of each output in a (21, n) output array."""

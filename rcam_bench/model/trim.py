@@ -9,7 +9,7 @@ the required inertial direction e is the positive root of
 the air-mass flight-path angle gamma_a and track chi_a that the aircraft
 must fly; the crab angle is chi - psi.
 
-The equilibrium itself is found numerically on :func:`equations.evaluate`
+The equilibrium itself is found numerically on :func:`equations.dynamics`
 with :func:`scipy.optimize.least_squares`, all aircraft of the batch in one
 solve (the Jacobian is block diagonal, so finite differences cost 10
 batched evaluations). Unknowns per aircraft: alpha, beta, phi, theta, psi,
@@ -27,7 +27,7 @@ import scipy.optimize
 
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import evaluate, rotate, rotate_back, rotation_body_from_vertical
+from rcam_bench.model.equations import dynamics, rotate, rotate_back, rotation_body_from_vertical
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
 LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
@@ -238,7 +238,7 @@ def trim(
     state[9], state[10], state[11] = c["x_e"], c["y_e"], -c["altitude"]
     problems = _check_limits(z, controls, res, c, failed, lateral, strict)
     wind6 = np.concatenate((wind, np.zeros((3, n))))
-    _, y = evaluate(state, np.concatenate((controls, wind6)), aircraft, outputs=True)
+    _, y = dynamics(state, np.concatenate((controls, wind6)), aircraft, outputs=True)
     if th_fixed is not None:
         gamma_a = y[OUTPUTS.index("gamma")].copy()
         V = y[OUTPUTS.index("V")].copy()
@@ -326,7 +326,7 @@ def _check_lift(VA, gamma_a, turn_rate, aircraft):
     bad = cl_req > P.CL_MAX
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        v_stall = np.sqrt(aircraft.mass[i] * P.G * load[i] / (0.5 * P.RHO * P.S_WING * P.CL_MAX))
+        v_stall = stall_speed(aircraft.mass[i], load[i])
         raise TrimInfeasibleError(
             f"aircraft {i}: lift limit: VA {VA[i]:.1f} m/s needs CL {cl_req[i]:.2f} > CLmax {P.CL_MAX}; "
             f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {v_stall:.1f} m/s",
@@ -339,7 +339,7 @@ def _check_thrust(VA, gamma_a, failed, aircraft):
     before solving (the solver would only report a residual)."""
     th_max = next(a.max for a in P.ACTUATORS if a.name == "TH1")
     engines = np.where(failed > 0, 1.0, 2.0)
-    thrust = engines * th_max * P.M_THRUST_SCALE * P.G
+    thrust = engines * th_max * P.THRUST_PER_RAD
     need = 0.5 * P.RHO * VA**2 * P.S_WING * P.CD0 + aircraft.mass * P.G * np.sin(gamma_a)
     bad = need > thrust
     if bad.any():
@@ -362,7 +362,7 @@ def _initial_guess(VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraf
     cl = aircraft.mass * P.G * np.cos(gamma_a) / np.cos(phi) / qbar_s
     alpha = np.minimum(P.ALPHA0 + (cl + 0.3) / P.CL_ALPHA_WB, 14.0 * P.DEG)
     drag = qbar_s * 0.2 + aircraft.mass * P.G * np.sin(gamma_a)
-    th = np.clip(drag / (P.M_THRUST_SCALE * P.G) / np.where(failed > 0, 1.0, 2.0), 0.6 * P.DEG, 12 * P.DEG)
+    th = np.clip(drag / P.THRUST_PER_RAD / np.where(failed > 0, 1.0, 2.0), 0.6 * P.DEG, 12 * P.DEG)
     z = np.zeros((_NZ, n))
     z[0], z[2], z[3], z[4] = alpha, phi, gamma_a + alpha, chi_a
     z[6], z[8] = -8.0 * P.DEG, th if th_fixed is None else th_fixed
@@ -389,7 +389,7 @@ def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft,
     state, controls, R, va_b, wb = _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft)
     n = VA.size
     u = np.concatenate((controls, wind, np.zeros((3, n))))
-    xdot = evaluate(state, u, aircraft)
+    xdot = dynamics(state, u, aircraft)
     p, q, r = state[0:3]
     # Air-relative acceleration in FB: d(va_B)/dt = dV_B/dt + omega x (R_BV W_E).
     acc = xdot[6:9] + np.stack((q * wb[2] - r * wb[1], r * wb[0] - p * wb[2], p * wb[1] - q * wb[0]))
@@ -449,5 +449,6 @@ def _check_limits(z, controls, res, c, failed, lateral, strict=True):
 
 
 def stall_speed(mass, load_factor=1.0):
-    """Airspeed at which the lift needed equals CLmax (2.75). [m/s]"""
+    """Airspeed at which the lift needed at ``load_factor`` equals CLmax (2.75,
+    figure 2.8). [m/s]"""
     return np.sqrt(np.asarray(mass) * P.G * load_factor / (0.5 * P.RHO * P.S_WING * P.CL_MAX))

@@ -294,9 +294,7 @@ class IsolatedRunner(_Budget):
         self._own_limits = own_limits()
         self._private = tempfile.mkdtemp(prefix="rcam-bench-controller-")
         self._conn, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        import rcam_bench
-
-        package_root = os.path.dirname(os.path.dirname(os.path.abspath(rcam_bench.__file__)))
+        package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         self._proc = subprocess.Popen(
             [sys.executable, "-I", "-c", _BOOT, str(child.fileno()), package_root],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, pass_fds=(child.fileno(),),

@@ -13,14 +13,11 @@ import json
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from rcam_bench.analysis.plots import png_base64  # noqa: E402
-from rcam_bench.errors import RcamBenchError  # noqa: E402
-from rcam_bench.report.html import _env  # noqa: E402
+from rcam_bench.analysis.plots import cmap, png_base64, subplots
+from rcam_bench.errors import RcamBenchError
+from rcam_bench.report.html import _env
 
 SMALLEST = 10
 """Margins per run in the margins chart: its smallest graded ones."""
@@ -69,7 +66,7 @@ def load_results(items) -> list[dict]:
     return runs
 
 
-_PALETTE = tuple(matplotlib.colors.to_hex(plt.get_cmap("tab10")(k)) for k in (0, 1, 2, 4, 5, 6, 7, 8, 9))
+_PALETTE = tuple(matplotlib.colors.to_hex(cmap("tab10")(k)) for k in (0, 1, 2, 4, 5, 6, 7, 8, 9))
 """One colour per run: tab10 without its red, which means "fails" everywhere else."""
 
 
@@ -148,7 +145,7 @@ def margins_figure(ranked: list[dict]):
     done = [r for r in ranked if r["_complete"]]
     if not done:
         return None
-    fig, axes = plt.subplots(len(done), 1, figsize=(10, 0.28 * SMALLEST * len(done) + 0.9), squeeze=False)
+    fig, axes = subplots(len(done), 1, figsize=(10, 0.28 * SMALLEST * len(done) + 0.9), squeeze=False)
     for ax, r in zip(axes[:, 0], done):
         pts = _graded(r)[:SMALLEST]
         y = np.arange(len(pts))
@@ -196,7 +193,7 @@ def overlay_figures(ranked: list[dict]) -> dict:
         have = [r for r in ranked if f"{scen}/0/t" in r["_histories"]]
         if not have:
             continue
-        fig, axes = plt.subplots(1, len(channels), figsize=(4.2 * len(channels), 3.4), squeeze=False)
+        fig, axes = subplots(1, len(channels), figsize=(4.2 * len(channels), 3.4), squeeze=False)
         for ax, ch in zip(axes[0], channels):
             ys = []
             for r in have:

@@ -13,17 +13,16 @@ from __future__ import annotations
 
 import warnings
 
-import matplotlib
+import numpy as np
+from matplotlib.transforms import blended_transform_factory
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.transforms import blended_transform_factory  # noqa: E402
-
-from rcam_bench.controller import INCREMENTS  # noqa: E402
-from rcam_bench.evaluation.criteria import UNITS  # noqa: E402
-from rcam_bench.evaluation.path import SEGMENTS  # noqa: E402
-from rcam_bench.model import parameters as P  # noqa: E402
+from rcam_bench.analysis.plots import subplots
+from rcam_bench.controller import INCREMENTS
+from rcam_bench.evaluation.criteria import UNITS
+from rcam_bench.evaluation.evaluate import aircraft_view
+from rcam_bench.evaluation.path import SEGMENTS
+from rcam_bench.evaluation.scenarios import shear_zone
+from rcam_bench.model import parameters as P
 
 DEG = 180.0 / np.pi
 POINTS = 1500
@@ -59,8 +58,6 @@ class Group:
     """
 
     def __init__(self, flight, idx, scenario, criteria, records, path):
-        from rcam_bench.evaluation.evaluate import aircraft_view
-
         self.flight, self.rec, self.idx, self.scenario = flight, flight.record, list(idx), scenario
         self.specs = [flight.specs[i] for i in self.idx]
         self.views = [aircraft_view(flight, i, flight.specs[i]) for i in self.idx]
@@ -92,13 +89,8 @@ class Group:
         return float(s) if np.isfinite(s) else None
 
     def shear_zone(self) -> tuple[float, float] | None:
-        """The progress span of the windshear vortices (within 1 km of their axis), or None."""
-        if self.specs[self.worst].shear <= 0:
-            return None
-        from rcam_bench.evaluation.scenarios import shear_axis_progress
-
-        axis = shear_axis_progress(self.path)
-        return axis - 1000.0, axis + 1000.0
+        """The progress span between the two windshear vortex lines, or None."""
+        return shear_zone(self.path) if self.specs[self.worst].shear > 0 else None
 
     def limits(self, signal):
         """The criteria that bound ``signal`` sample by sample (max, min, max |x|)."""
@@ -285,7 +277,7 @@ def legend(ax, loc="upper left"):
 
 def errors_along_path(g: Group):
     """e_lat and e_vert against progress s, at the scale of the errors."""
-    fig, axes = plt.subplots(2, 1, figsize=(12, 6.4), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(12, 6.4), sharex=True)
     grid = np.linspace(0.0, g.path.gate, 2500)
     seg = np.asarray(g.path.segment(grid)).astype(int)
     fp = g.failure_progress()
@@ -325,7 +317,7 @@ def mark_end(ax, g: Group, x, y):
 def ground_track(g: Group):
     """The ground track and the altitude profile against the reference."""
     path = g.path
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, axes = subplots(1, 2, figsize=(12, 4.5))
     s = np.linspace(0, path.gate, 2000)
     px, py, _ = path.ground(s)
     h_ref, _ = path.altitude(s)
@@ -366,7 +358,7 @@ def ground_track(g: Group):
 def histories(g: Group, series=SERIES):
     """The scored signals against time, with their limits, segments and events."""
     rows = -(-len(series) // 2)
-    fig, axes = plt.subplots(rows, 2, figsize=(12, 2.3 * rows + 0.6), sharex=True)
+    fig, axes = subplots(rows, 2, figsize=(12, 2.3 * rows + 0.6), sharex=True)
     wv = g.worst_view
     on_path = wv.kind == "path"
     t_fail = None
@@ -406,7 +398,7 @@ def histories(g: Group, series=SERIES):
 
 def controls(g: Group):
     """Surface positions and rates against their limits."""
-    fig, axes = plt.subplots(5, 2, figsize=(12, 10), sharex=True)
+    fig, axes = subplots(5, 2, figsize=(12, 10), sharex=True)
     ts = [v.t for v in g.views]
     for j, (a, name) in enumerate(zip(P.ACTUATORS, INCREMENTS)):
         pos = [g.rec.channel(f"{name}_pos", i) * DEG for i in g.idx]
@@ -440,7 +432,7 @@ def step_response(g: Group):
     label = {"altitude_response": "h - h0 [m]", "airspeed_response": "VA - 80 [m/s]",
              "lateral_response": "lateral displacement [m]"}[name]
     t, y, target = v.t, v.signals[name], v.extra["target"]
-    fig, ax = plt.subplots(figsize=(9, 3.6))
+    fig, ax = subplots(figsize=(9, 3.6))
     ax.plot(t, y, label="response")
     ax.step([0, S.MANOEUVRE_STEP_TIME, t[-1]], [0, target, target], "k--", where="post", label="reference")
     ax.axhspan(0.95 * target, 1.05 * target, color="g", alpha=0.1, label="5 % band")
@@ -489,7 +481,7 @@ def monte_carlo_distributions(mc: dict, criteria):
     ids = [cid for cid in mc["criteria"] if cid in by_id]
     cols = 3
     rows = max(1, -(-len(ids) // cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(12, 2.7 * rows + 0.8), squeeze=False)
+    fig, axes = subplots(rows, cols, figsize=(12, 2.7 * rows + 0.8), squeeze=False)
     for ax, cid in zip(axes.ravel(), ids):
         c, e = by_id[cid], mc["criteria"][cid]
         vals = np.array([a["values"][cid] for a in mc["aircraft"] if a["values"][cid] is not None], dtype=float)
@@ -526,7 +518,7 @@ def margins_chart(stable: dict, records: list[dict]):
 
     rec = {r["criterion"]: r for r in records}
     groups = ["delay", *S.LOOP_GROUPS]
-    fig, axes = plt.subplots(len(groups), 1, figsize=(10, 1.25 * len(groups) + 0.9))
+    fig, axes = subplots(len(groups), 1, figsize=(10, 1.25 * len(groups) + 0.9))
     for ax, group in zip(axes, groups):
         pts = sorted((float(k.split()[1]), v) for k, v in stable.items() if k.split()[0] == group)
         xs = np.array([p[0] for p in pts])

@@ -10,7 +10,6 @@ import pytest
 from typer.testing import CliRunner
 
 from rcam_bench.analysis import SECTIONS, analyze
-from rcam_bench.analysis import compute as C
 from rcam_bench.cli import app
 from rcam_bench.model import parameters as P
 from rcam_bench.model.trim import trim

@@ -15,6 +15,9 @@ from typer.testing import CliRunner
 import rcam_bench
 from rcam_bench.cli import app
 
+REPO = Path(__file__).resolve().parents[2]
+"""The repository: tests name its files from here, whatever the working folder."""
+
 runner = CliRunner()
 HOSTILE = Path(__file__).parents[1] / "plugins" / "hostile"
 
@@ -26,7 +29,7 @@ def schema():
 @pytest.fixture(scope="module")
 def template_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("template")
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--out", str(out), "--quiet", "--no-report",
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--out", str(out), "--quiet", "--no-report",
                               "--no-rerun", "--monte-carlo", "8"])
     return res, out, json.loads((out / "results.json").read_text())
 
@@ -52,7 +55,7 @@ def test_template_runs_the_whole_evaluation_and_fails(template_run):
     assert data["criteria"]["count"] == 63 and len(data["criteria"]["sha256"]) == 64
     assert data["evaluation_version"] == "rcam-bench-v2" and data["monte_carlo"]["N"] == 8
     assert data["seeds"]["turbulence"] == 1
-    assert data["command_line"].startswith("rcam-bench evaluate controllers/template.py")
+    assert data["command_line"].startswith(f"rcam-bench evaluate {REPO / 'controllers/template.py'}")
 
 
 def test_records_one_per_criterion_and_scenario(template_run):
@@ -109,16 +112,16 @@ def test_bad_plugin_and_bad_criteria_exit_2_and_still_write_results(tmp_path):
     assert "defines 2 controller classes" in data["errors"][0]["message"]
     crit = tmp_path / "c.toml"
     crit.write_text('schema = "rcam-bench-criteria/1"\n[[criterion]]\nid = "x"\nmetric = "nope"\n')
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--criteria", str(crit), "--out", str(out)])
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--criteria", str(crit), "--out", str(out)])
     assert res.exit_code == 2 and "missing key(s)" in res.output
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominall", "--out", str(out)])
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--scenario", "nominall", "--out", str(out)])
     assert res.exit_code == 2 and "unknown scenario 'nominall'; did you mean 'nominal'?" in res.output
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--monte-carlo", "-3", "--out", str(out)])
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--monte-carlo", "-3", "--out", str(out)])
     assert res.exit_code == 2 and "--monte-carlo -3: N must be 0" in res.output
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--monte-carlo", "8", "--scenario", "nominal",
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--monte-carlo", "8", "--scenario", "nominal",
                               "--out", str(out)])
     assert res.exit_code == 2 and "--monte-carlo 8 has no effect" in res.output
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--monte-carlo", "8",
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--monte-carlo", "8",
                               "--monte-carlo-aircraft", "8", "--out", str(out)])
     assert res.exit_code == 2 and "the campaign's aircraft are 0 to 7" in res.output
 
@@ -138,7 +141,7 @@ provenance = "test"
 ''')
     from rcam_bench.plugins.loader import load_controller
 
-    controller, _ = load_controller("controllers/template.py")
+    controller, _ = load_controller(str(REPO / "controllers/template.py"))
     results = rcam_bench.evaluate(controller, criteria=crit)
     assert results.scenarios == ["altitude-step"]
     assert len(results.records) == 1 and results.records[0]["passed"]
@@ -163,7 +166,7 @@ def test_cascade_flies_the_whole_evaluation(tmp_path):
     """The bundled cascade autopilot completes every scenario; the figures
     are those quoted in the README (it is a baseline, not a passing design)."""
     out = tmp_path / "cascade"
-    res = runner.invoke(app, ["evaluate", "controllers/cascade.py", "--out", str(out), "--quiet", "--no-report",
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/cascade.py"), "--out", str(out), "--quiet", "--no-report",
                               "--no-rerun", "--monte-carlo", "16"])
     data = json.loads((out / "results.json").read_text())
     jsonschema.validate(data, schema())

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,9 @@ from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import fly
 from rcam_bench.model.trim import trim
 from rcam_bench.plugins.loader import load_controller
+
+REPO = Path(__file__).resolve().parents[2]
+"""The repository: tests name its files from here, whatever the working folder."""
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +143,7 @@ def test_a_diverging_aircraft_ends_alone(batch):
 
 
 def test_template_holds_wings_level(batch):
-    controller, _ = load_controller("controllers/template.py")
+    controller, _ = load_controller(str(REPO / "controllers/template.py"))
     disturbed = batch.state.copy()
     disturbed[3] += np.radians(10.0)  # start banked 10 deg
     rec = fly(batch, controller, 30.0, state=disturbed)

@@ -9,7 +9,7 @@ from scipy.integrate import solve_ivp
 from rcam_bench.errors import StateError
 from rcam_bench.evaluation.simulator import simulate
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import evaluate
+from rcam_bench.model.equations import dynamics
 from rcam_bench.model.plant import PLANT_STATES, plant_derivatives
 from rcam_bench.model.signals import CONTROLS
 from rcam_bench.model.trim import trim
@@ -92,9 +92,9 @@ def test_vectorised_contract_of_the_equations():
     point = trim(np.linspace(60, 95, 6), 0.0, mass=np.linspace(100000.0, 150000.0, 6))
     x = point.state + rng.normal(scale=0.05, size=point.state.shape)
     u = np.concatenate((point.controls, rng.normal(scale=3.0, size=(6, 6))))
-    xdot, y = evaluate(x, u, point.aircraft, outputs=True)
+    xdot, y = dynamics(x, u, point.aircraft, outputs=True)
     for i in range(6):
-        xi, yi = evaluate(x[:, [i]], u[:, [i]], point.aircraft.take(i), outputs=True)
+        xi, yi = dynamics(x[:, [i]], u[:, [i]], point.aircraft.take(i), outputs=True)
         # Equal to round-off (einsum may sum in another order for other sizes).
         np.testing.assert_allclose(xdot[:, i], xi[:, 0], rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(y[:, i], yi[:, 0], rtol=1e-13, atol=1e-15)

@@ -7,7 +7,7 @@ import pytest
 
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import evaluate
+from rcam_bench.model.equations import dynamics
 from rcam_bench.model.trim import stall_speed, trim
 
 DEG = P.DEG
@@ -28,7 +28,7 @@ def test_nominal_trim_matches_table_c1(nominal, table_c1):
 
 def _accelerations(point):
     u = np.concatenate((point.controls, point.wind))
-    return evaluate(point.state, u, point.aircraft)
+    return dynamics(point.state, u, point.aircraft)
 
 
 def test_trim_is_an_equilibrium(nominal):

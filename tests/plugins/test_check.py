@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from typer.testing import CliRunner
 
 from rcam_bench.cli import app
+
+REPO = Path(__file__).resolve().parents[2]
+"""The repository: tests name its files from here, whatever the working folder."""
 
 runner = CliRunner()
 
@@ -14,14 +19,14 @@ def check(*args):
 
 
 def test_template_passes():
-    res = check("controllers/template.py")
+    res = check(str(REPO / "controllers/template.py"))
     assert res.exit_code == 0, res.output
     assert "passed: no contract violations found" in res.output
     assert "time per step call: median" in res.output
 
 
 def test_template_passes_isolated():
-    res = check("controllers/template.py", "--isolate", "--duration", "2")
+    res = check(str(REPO / "controllers/template.py"), "--isolate", "--duration", "2")
     assert res.exit_code == 0, res.output
 
 

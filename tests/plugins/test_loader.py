@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hashlib
 import sys
 import textwrap
@@ -11,7 +13,10 @@ import pytest
 from rcam_bench.errors import ControllerError, PluginLoadError
 from rcam_bench.plugins.loader import load_controller, parse_params
 
-TEMPLATE = "controllers/template.py"
+REPO = Path(__file__).resolve().parents[2]
+"""The repository: tests name its files from here, whatever the working folder."""
+
+TEMPLATE = str(REPO / "controllers/template.py")
 
 
 def test_file_with_one_class():

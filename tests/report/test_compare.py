@@ -29,14 +29,14 @@ def runs(tmp_path_factory):
     assert 'limit = 0.5\nunit = "m/s"' in text
     crit.write_text(text.replace('limit = 0.5\nunit = "m/s"', 'limit = 5.0\nunit = "m/s"'))
     out = {}
-    for name, spec, criteria in (("template", "controllers/template.py", None),
-                                 ("classical", "controllers/classical.py", None),
-                                 ("relaxed", "controllers/template.py", crit)):
+    for name, spec, criteria in (("template", str(ROOT / "controllers/template.py"), None),
+                                 ("classical", str(ROOT / "controllers/classical.py"), None),
+                                 ("relaxed", str(ROOT / "controllers/template.py"), crit)):
         res = rcam_bench.evaluate(spec, scenarios=["altitude-step"], criteria=criteria)
         write_results(res, base / name / "run")
         out[name] = base / name / "run"
     bad = base / "bad" / "run"
-    res = runner.invoke(app, ["evaluate", "tests/plugins/hostile/two_classes.py", "--out", str(bad), "--quiet"])
+    res = runner.invoke(app, ["evaluate", str(ROOT / "tests/plugins/hostile/two_classes.py"), "--out", str(bad), "--quiet"])
     assert res.exit_code == 2, res.output
     out["bad"] = bad
     return out

@@ -14,13 +14,16 @@ from typer.testing import CliRunner
 
 from rcam_bench.cli import app
 
+REPO = Path(__file__).resolve().parents[2]
+"""The repository: tests name its files from here, whatever the working folder."""
+
 runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    res = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--scenario",
+    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--scenario", "nominal", "--scenario",
                               "engine-failure", "--scenario", "corners", "--scenario", "altitude-step", "--out", str(out),
                               "--quiet"])
     assert res.exit_code == 1, res.output
@@ -211,7 +214,7 @@ def test_a_second_report_reads_the_analysis_from_the_cache_and_no_analysis_leave
         raise AssertionError("the analysis was recomputed although the cache holds it")
 
     monkeypatch.setattr(report, "analyze", no_recomputing)
-    again = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--out",
+    again = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--scenario", "nominal", "--out",
                                 str(tmp_path / "again"), "--quiet", "--no-rerun"])
     assert again.exit_code == 1, again.output
     page = (out / "analysis.html").read_text()
@@ -219,7 +222,7 @@ def test_a_second_report_reads_the_analysis_from_the_cache_and_no_analysis_leave
     for va in (80, 70):
         section = re.search(rf'id="a{va}-speeds".*?</table>', page, re.S).group(0)
         assert section in cached_page
-    bare = runner.invoke(app, ["evaluate", "controllers/template.py", "--scenario", "nominal", "--out",
+    bare = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--scenario", "nominal", "--out",
                                str(tmp_path / "bare"), "--quiet", "--no-rerun", "--no-analysis"])
     assert bare.exit_code == 1, bare.output
     bare_html = (tmp_path / "bare" / "report.html").read_text()
@@ -240,7 +243,7 @@ def test_rerun_spawn_without_a_display_says_so_in_one_line_and_leaves_no_process
     if display:
         env["DISPLAY"] = display
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "rcam_bench.cli", "evaluate", "controllers/classical.py", "--scenario",
+    proc = subprocess.run([sys.executable, "-m", "rcam_bench.cli", "evaluate", str(REPO / "controllers/classical.py"), "--scenario",
                            "altitude-step", "--no-report", "--quiet", "--rerun-spawn", "--out", str(out)],
                           capture_output=True, text=True, env=env, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -9,7 +9,7 @@ import rcam_bench.evaluation.advance as advance
 import rcam_bench.evaluation.evaluate as scoring
 import rcam_bench.model.equations as equations
 
-ORIGINALS = {"evaluate_split": equations.evaluate_split, "advance": advance.PlantBatch.advance,
+ORIGINALS = {"dynamics_split": equations.dynamics_split, "advance": advance.PlantBatch.advance,
              "rates": equations.rates, "score": scoring.score}
 
 
@@ -30,20 +30,20 @@ def _zero_rates(x, c, w, prm, xdot, y, with_outputs):
 
 
 def _fake_evaluate(x, controls, wind, aircraft, outputs=False, out=None):
-    res = ORIGINALS["evaluate_split"](x, controls, wind, aircraft, outputs=outputs, out=out)
+    res = ORIGINALS["dynamics_split"](x, controls, wind, aircraft, outputs=outputs, out=out)
     if outputs:
         res[1][:] = 0.0  # every output reads zero
     return res
 
 
-equations.evaluate_split = _fake_evaluate
+equations.dynamics_split = _fake_evaluate
 equations.rates = _zero_rates
 advance.PlantBatch.advance = _frozen_advance
 scoring.score = _generous_score
 
 
 def restore():
-    equations.evaluate_split = ORIGINALS["evaluate_split"]
+    equations.dynamics_split = ORIGINALS["dynamics_split"]
     equations.rates = ORIGINALS["rates"]
     advance.PlantBatch.advance = ORIGINALS["advance"]
     scoring.score = ORIGINALS["score"]
