@@ -7,6 +7,7 @@ every ``--json`` output.
 from __future__ import annotations
 
 import functools
+import inspect
 import json
 import math
 from enum import Enum
@@ -86,6 +87,41 @@ METHOD_OPT = Annotated[
 ]
 
 
+def _trim_condition(
+    va: VA_OPT = 70.0,
+    gamma: GAMMA_OPT = 0.0,
+    mass: MASS_OPT = P.NOMINAL_MASS,
+    xcg: XCG_OPT = P.NOMINAL_CG[0],
+    ycg: YCG_OPT = P.NOMINAL_CG[1],
+    zcg: ZCG_OPT = P.NOMINAL_CG[2],
+    wind: WIND_OPT = "0,0,0",
+    track: TRACK_OPT = 0.0,
+    turn_rate: TURN_OPT = 0.0,
+    altitude: ALT_OPT = 1000.0,
+    engine_failed: FAIL_OPT = 0,
+    lateral: LAT_OPT = Lateral.zero_sideslip,
+):
+    """The trim options shared by trim, linearize and modes: this signature is theirs (:func:`_trim_command`)."""
+
+
+def _trim_command(func):
+    """Register a command that starts from a trim point: its options are the
+    trim condition's (:func:`_trim_condition`, written once) and then its own;
+    ``func(point, condition, **own)`` receives the trimmed point and the
+    condition as given."""
+    condition = inspect.signature(_trim_condition, eval_str=True).parameters
+    own = [q for name, q in inspect.signature(func, eval_str=True).parameters.items()
+           if name not in ("point", "condition")]
+
+    @functools.wraps(func)
+    def wrapper(**kwargs):
+        given = {k: kwargs.pop(k) for k in condition}
+        return func(_trim_point(**given), given, **kwargs)
+
+    wrapper.__signature__ = inspect.Signature([*condition.values(), *own])
+    return _command(wrapper)
+
+
 def _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral):
     return _trim(
         VA=va,
@@ -131,32 +167,18 @@ def _fmt_value(value: float, angle: bool) -> str:
     return f"{math.degrees(value):12.4f} deg" if angle else f"{value:12.4f}"
 
 
-@_command
-def trim(
-    va: VA_OPT = 70.0,
-    gamma: GAMMA_OPT = 0.0,
-    mass: MASS_OPT = P.NOMINAL_MASS,
-    xcg: XCG_OPT = P.NOMINAL_CG[0],
-    ycg: YCG_OPT = P.NOMINAL_CG[1],
-    zcg: ZCG_OPT = P.NOMINAL_CG[2],
-    wind: WIND_OPT = "0,0,0",
-    track: TRACK_OPT = 0.0,
-    turn_rate: TURN_OPT = 0.0,
-    altitude: ALT_OPT = 1000.0,
-    engine_failed: FAIL_OPT = 0,
-    lateral: LAT_OPT = Lateral.zero_sideslip,
-    as_json: JSON_OPT = False,
-):
+@_trim_command
+def trim(point, condition: dict, as_json: JSON_OPT = False):
     """Trim the aircraft: controls, states and outputs at equilibrium."""
-    point = _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral)
+    c = condition
     d = point.to_dict()
     if as_json:
         _echo_json(d)
         return
     typer.echo(
-        f"Trim: VA {va:g} m/s, gamma {gamma:g} deg, track {track:g} deg, turn rate {turn_rate:g} deg/s, "
-        f"mass {mass:g} kg, cg [{xcg:g}, {ycg:g}, {zcg:g}] c, wind [{wind}] m/s"
-        + (f", engine {engine_failed} failed" if engine_failed else "")
+        f"Trim: VA {c['va']:g} m/s, gamma {c['gamma']:g} deg, track {c['track']:g} deg, turn rate "
+        f"{c['turn_rate']:g} deg/s, mass {c['mass']:g} kg, cg [{c['xcg']:g}, {c['ycg']:g}, {c['zcg']:g}] c, "
+        f"wind [{c['wind']}] m/s" + (f", engine {c['engine_failed']} failed" if c["engine_failed"] else "")
     )
     typer.echo(f"  ground speed {d['ground_speed']:.3f} m/s, crab angle {math.degrees(d['crab_angle']):.3f} deg, "
                f"residual {d['residual']:.1e}")
@@ -174,26 +196,15 @@ def trim(
         typer.echo(f"  {k:<6}{_fmt_value(v, k in ANGLE_OUTPUTS)}")
 
 
-@_command
+@_trim_command
 def linearize(
-    va: VA_OPT = 70.0,
-    gamma: GAMMA_OPT = 0.0,
-    mass: MASS_OPT = P.NOMINAL_MASS,
-    xcg: XCG_OPT = P.NOMINAL_CG[0],
-    ycg: YCG_OPT = P.NOMINAL_CG[1],
-    zcg: ZCG_OPT = P.NOMINAL_CG[2],
-    wind: WIND_OPT = "0,0,0",
-    track: TRACK_OPT = 0.0,
-    turn_rate: TURN_OPT = 0.0,
-    altitude: ALT_OPT = 1000.0,
-    engine_failed: FAIL_OPT = 0,
-    lateral: LAT_OPT = Lateral.zero_sideslip,
+    point,
+    condition: dict,
     method: METHOD_OPT = Method.central,
     part: Annotated[Part, typer.Option("--part", help="Whole model or a sub-model.")] = Part.full,
     as_json: JSON_OPT = False,
 ):
     """Linearise about a trim point: A, B, C, D with named signals (SI, radians)."""
-    point = _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral)
     model = _linearize(point, method=method.value)
     if part is Part.longitudinal:
         model = model.longitudinal()
@@ -202,7 +213,8 @@ def linearize(
     if as_json:
         _echo_json(model.to_dict())
         return
-    typer.echo(f"Linear model ({part.value}, {method.value} differences) at VA {va:g} m/s, gamma {gamma:g} deg; "
+    typer.echo(f"Linear model ({part.value}, {method.value} differences) at VA {condition['va']:g} m/s, gamma "
+               f"{condition['gamma']:g} deg; "
                "SI units and radians; --json for C and D")
     for label, mat, rows, cols in (("A", model.A, model.states, model.states), ("B", model.B, model.states, model.inputs)):
         typer.echo(f"{label}:")
@@ -211,30 +223,15 @@ def linearize(
             typer.echo(f"{name:>8}" + "".join(f"{_clean(v):10.4f}" for v in row))
 
 
-@_command
-def modes(
-    va: VA_OPT = 70.0,
-    gamma: GAMMA_OPT = 0.0,
-    mass: MASS_OPT = P.NOMINAL_MASS,
-    xcg: XCG_OPT = P.NOMINAL_CG[0],
-    ycg: YCG_OPT = P.NOMINAL_CG[1],
-    zcg: ZCG_OPT = P.NOMINAL_CG[2],
-    wind: WIND_OPT = "0,0,0",
-    track: TRACK_OPT = 0.0,
-    turn_rate: TURN_OPT = 0.0,
-    altitude: ALT_OPT = 1000.0,
-    engine_failed: FAIL_OPT = 0,
-    lateral: LAT_OPT = Lateral.zero_sideslip,
-    method: METHOD_OPT = Method.central,
-    as_json: JSON_OPT = False,
-):
+@_trim_command
+def modes(point, condition: dict, method: METHOD_OPT = Method.central, as_json: JSON_OPT = False):
     """Modes of the linearised aircraft: eigenvalue, damping, frequency, time constant."""
-    point = _trim_point(va, gamma, mass, xcg, ycg, zcg, wind, track, turn_rate, altitude, engine_failed, lateral)
     found = _linearize(point, method=method.value).modes()
     if as_json:
         _echo_json([m.to_dict() for m in found])
         return
-    typer.echo(f"Modes at VA {va:g} m/s, gamma {gamma:g} deg, mass {mass:g} kg ({method.value} linearisation)")
+    typer.echo(f"Modes at VA {condition['va']:g} m/s, gamma {condition['gamma']:g} deg, mass {condition['mass']:g} kg "
+               f"({method.value} linearisation)")
     typer.echo(f"{'mode':<26}{'real':>10}{'imag':>10}{'damping':>9}{'omega0':>9}{'tau [s]':>9}")
     for m in found:
         damp = "-" if m.damping is None or m.imag == 0 else f"{m.damping:.4f}"

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from rcam_bench.evaluation.scenarios import LOOP_GROUPS as EVALUATION_GROUPS
 from rcam_bench.model import parameters as P_
 from rcam_bench.model.linearize import LinearModel, linearize
 from rcam_bench.model.trim import trim
@@ -48,8 +49,9 @@ RIGID_STATES = ("p", "q", "r", "phi", "theta", "psi", "u_b", "v_b", "w_b", "y_e"
 FREQUENCY_POINTS = 4000
 """Frequencies on which loop margins are computed (log-spaced from 1e-3 rad/s)."""
 
-LOOP_GROUPS = {"elevator": "dT", "throttles": "TH", "aileron": "dA", "rudder": "dR"}
-"""The evaluation's gain-margin loop groups and the plant input each scales."""
+LOOP_GROUPS = {group: channels[0] if len(channels) == 1 else "TH" for group, channels in EVALUATION_GROUPS.items()}
+"""The evaluation's gain-margin loop groups and the plant input each scales
+("TH": both throttles together)."""
 
 
 def linear_model(VA: float = 80.0, gamma: float = 0.0, mass: float = P_.NOMINAL_MASS,

@@ -26,6 +26,14 @@ def _legend_below(ax, ncol=2):
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=ncol, frameon=False)
 
 
+def _against_airspeed(axes, ncol):
+    """Airspeed on x, a grid, and each panel's legend below it."""
+    for ax in axes:
+        ax.set_xlabel("VA [m/s]")
+        ax.grid(True, alpha=0.3)
+        _legend_below(ax, ncol=ncol)
+
+
 def _arr(v):
     return np.array([np.nan if x is None else x for x in v], dtype=float)
 
@@ -150,10 +158,7 @@ def performance(d):
     axes[1].plot(va, _arr(p["power_available"]) / 1e6, "r", label="power available")
     axes[1].set_ylabel("[MW]")
     axes[2].set_ylabel("gamma [deg] (full thrust / idle)")
-    for ax in axes:
-        ax.set_xlabel("VA [m/s]")
-        ax.grid(True, alpha=0.3)
-        _legend_below(ax, ncol=1)
+    _against_airspeed(axes, ncol=1)
     fig.suptitle("Steady-flight performance, three masses")
     fig.tight_layout()
     return fig
@@ -172,10 +177,7 @@ def turning(d):
     axes[1].plot(va, _arr(t["max_turn_rate"]) * DEG, "k")
     axes[1].axhline(3.0, color="g", ls="--", label="rate one")
     axes[1].set_ylabel("max turn rate [deg/s]")
-    for ax in axes:
-        ax.set_xlabel("VA [m/s]")
-        ax.grid(True, alpha=0.3)
-        _legend_below(ax, ncol=3)
+    _against_airspeed(axes, ncol=3)
     fig.suptitle("Turning performance")
     fig.tight_layout()
     return fig

@@ -29,6 +29,7 @@ from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, c
 from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
+from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
 from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import stall_speed, trim
 
@@ -172,9 +173,8 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     failed = np.asarray(rec.failed[:k, :, i])
     rates = np.vstack((np.zeros((1, pos.shape[1])), np.diff(pos, axis=0) / np.diff(t)[:, None])) if k > 1 \
         else np.zeros_like(pos)
-    lim_rate = np.array([a.rate for a in P.ACTUATORS])
-    lo, hi = np.array([a.min for a in P.ACTUATORS]), np.array([a.max for a in P.ACTUATORS])
-    ratio = np.abs(rates) / lim_rate
+    lo, hi = POSITION_MIN, POSITION_MAX
+    ratio = np.abs(rates) / RATE_LIMITS
     dead = np.zeros_like(pos, dtype=bool)
     dead[:, 3:5] = failed
     ratio[dead] = np.nan

@@ -39,7 +39,7 @@ from rcam_bench.model import parameters as P
 from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch
 from rcam_bench.model.backend import resolve
 from rcam_bench.model.equations import check_finite
-from rcam_bench.model.plant import PLANT_STATES, batch_outputs, initial_plant_state
+from rcam_bench.model.plant import PLANT_DT, PLANT_STATES, batch_outputs, initial_plant_state
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
 from rcam_bench.model.trim import TrimResult
 
@@ -100,7 +100,7 @@ class FlightRecord:
     end_reason: list
     events: list = field(default_factory=list)
     error: ControllerError | None = None
-    dt: float = 0.01
+    dt: float = PLANT_DT
     record_every: int = 1
     wall_time: float = 0.0
     controller_time: float | None = None
@@ -282,7 +282,7 @@ def fly(
     t_final,
     *,
     state=None,
-    dt: float = 0.01,
+    dt: float = PLANT_DT,
     references=None,
     wind=None,
     delays=None,
@@ -461,7 +461,7 @@ def fly(
     return record
 
 
-def simulate(state, controls, aircraft, t_final, dt=0.01, increments=None, wind=None,
+def simulate(state, controls, aircraft, t_final, dt=PLANT_DT, increments=None, wind=None,
              engine_failure_time=None, record_every=1, backend: str | None = None) -> FlightRecord:
     """Fly a batch open loop with given command histories.
 

@@ -24,10 +24,16 @@ PLANT_STATES = STATES + tuple(f"{c}_pos" for c in CONTROLS)
 """Aircraft states, then actuator/engine positions [rad]."""
 N_AC = len(STATES)
 
+PLANT_DT = 0.01
+"""The plant's RK4 step in the evaluation; controller sample times and delays are multiples of it. [s]"""
 _TAU_INV = np.array([1.0 / a.tau for a in P.ACTUATORS])
-_RATE = np.array([a.rate for a in P.ACTUATORS])
-_POS_MIN = np.array([a.min for a in P.ACTUATORS])
-_POS_MAX = np.array([a.max for a in P.ACTUATORS])
+RATE_LIMITS = np.array([a.rate for a in P.ACTUATORS])
+"""Rate limit of each actuator and engine, in CONTROLS order (table 2.3). [rad/s]"""
+POSITION_MIN = np.array([a.min for a in P.ACTUATORS])
+"""Lower position limit of each actuator and engine, in CONTROLS order (table 2.3). [rad]"""
+POSITION_MAX = np.array([a.max for a in P.ACTUATORS])
+"""Upper position limit of each actuator and engine, in CONTROLS order (table 2.3). [rad]"""
+_RATE, _POS_MIN, _POS_MAX = RATE_LIMITS, POSITION_MIN, POSITION_MAX
 # The same as plain floats, which the compiled kernels fold in as constants.
 _TAU_INV_0, _TAU_INV_1, _TAU_INV_2, _TAU_INV_3, _TAU_INV_4 = (float(v) for v in _TAU_INV)
 _RATE_0, _RATE_1, _RATE_2, _RATE_3, _RATE_4 = (float(v) for v in _RATE)
