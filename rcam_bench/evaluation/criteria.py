@@ -9,7 +9,7 @@ A file holds a header and one ``[[criterion]]`` table per criterion::
     id = "track.e_lat.straight"
     description = "max |e_lat| on the straight segments"
     metric = "max_abs"          # see rcam_bench.evaluation.metrics.METRICS
-    signal = "e_lat"            # see SIGNALS
+    signal = "e_lat"            # see rcam_bench.evaluation.signals
     scenarios = ["deterministic"]   # scenario names or groups (SCENARIO_GROUPS)
     segments = ["L1", "L2", "D1", "G1"]   # optional, default all
     window = "before-failure"   # optional: all | before-failure | after-failure
@@ -56,6 +56,7 @@ import numpy as np
 from rcam_bench.controller import EVALUATION_VERSION
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
+from rcam_bench.evaluation.signals import SIGNALS, kinds_for
 from rcam_bench.evaluation.path import SEGMENTS
 
 SCHEMA = "rcam-bench-criteria/1"
@@ -71,13 +72,6 @@ SCENARIO_GROUPS = {
     "manoeuvres": MANOEUVRES,
 }
 
-SIGNALS = (
-    "e_lat", "e_vert", "dVA", "dnz", "ny", "phi", "beta", "alpha", "airspeed_over_stall",
-    "rate_limited", "position_limited", "rate_ratio_dA", "rate_ratio_dT", "rate_ratio_dR",
-    "rate_ratio_TH1", "rate_ratio_TH2", "altitude_response", "airspeed_response", "lateral_response",
-    "run", "delay_margin", "gain_low_elevator", "gain_high_elevator", "gain_low_throttles", "gain_high_throttles",
-    "gain_low_aileron", "gain_high_aileron", "gain_low_rudder", "gain_high_rudder", "aircraft",
-)
 POPULATION = "population"
 """The metric of a population criterion (not in METRICS: it scores aircraft, not samples)."""
 MARGIN = "margin"
@@ -340,6 +334,11 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
         raise CriteriaError(f"{here('metric')}: the margins scenario is scored with metric \"{MARGIN}\" only, and "
                             f"metric \"{MARGIN}\" applies to scenarios = [\"margins\"] only (received metric "
                             f"{entry['metric']!r} on {expanded})")
+    kind, readable = SIGNALS[entry["signal"]].kind, kinds_for(entry["metric"])
+    if kind not in readable:
+        fits = [name for name, sig in SIGNALS.items() if sig.kind in readable]
+        raise CriteriaError(f"{here('signal')}: metric {entry['metric']!r} cannot read signal {entry['signal']!r} "
+                            f"(a {kind} signal); it reads {', '.join(fits[:6])}{', ...' if len(fits) > 6 else ''}")
     members, confidence = (), None
     if entry["metric"] == POPULATION:
         members = entry.get("members")

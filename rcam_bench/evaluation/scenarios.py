@@ -16,6 +16,7 @@ from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS
 from rcam_bench.evaluation.path import ApproachPath
+from rcam_bench.evaluation.signals import LOOP_GROUPS
 
 VA_REF = 80.0
 CROSSWIND = (-10.61, -10.61, 0.0)
@@ -28,7 +29,6 @@ FAILURE_INTO_L2 = 1000.0
 TIME_FACTOR = 1.3
 DELAY_GRID = tuple(np.round(np.arange(0.0, 0.5001, 0.05), 2))
 GAIN_GRID = (0.25, 0.35, 0.5, 0.71, 1.0, 1.41, 2.0, 2.83, 4.0)
-LOOP_GROUPS = {"elevator": ("dT",), "throttles": ("TH1", "TH2"), "aileron": ("dA",), "rudder": ("dR",)}
 MANOEUVRE_STEP_TIME = 10.0
 MANOEUVRE_DURATION = 120.0
 MARGIN_DURATION = 120.0

@@ -17,14 +17,13 @@ from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.evaluation.criteria import MANOEUVRES
 from rcam_bench.evaluation.path import SEGMENTS
+from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
 from rcam_bench.report.html import _env
 
 ANALYSIS_CONDITIONS = ((80.0, 120000.0), (70.0, 120000.0))
 """(VA [m/s], mass [kg]) of the report's open-loop analysis sections."""
 ANALYSIS_PAGE = "analysis.html"
-_HISTORY_SIGNALS = {name for name, _ in F.PATH_SERIES}
-_CONTROL_SIGNALS = ("rate_ratio_", "rate_limited", "position_limited")
 TIGHTEST = 6
 """Passing records listed as the closest to failing."""
 
@@ -59,22 +58,14 @@ def _plain(value):
 # --- what failed, where and why ------------------------------------------------------
 
 def figure_of(record: dict, criterion) -> str:
-    """The anchor of the figure that shows a record's signal."""
+    """The anchor of the figure that shows a record's signal (the figure its
+    :mod:`~rcam_bench.evaluation.signals` declaration names)."""
     scen = record["scenario"]
-    if scen == "margins":
-        return f"fig-{scen}-margins"
-    if scen == "monte-carlo":
-        return f"fig-{scen}-distributions"
-    signal = "" if criterion is None else criterion.signal
-    if scen in MANOEUVRES:
-        return f"fig-{scen}-{'response' if signal.endswith('_response') else 'histories'}"
-    if signal in ("e_lat", "e_vert"):
-        return f"fig-{scen}-errors"
-    if signal.startswith(_CONTROL_SIGNALS):
-        return f"fig-{scen}-controls"
-    if signal in _HISTORY_SIGNALS:
-        return f"fig-{scen}-histories"
-    return f"fig-{scen}-track"
+    signal = SIGNALS.get("" if criterion is None else criterion.signal)
+    figure = "track" if signal is None else signal.figure
+    if scen in MANOEUVRES and figure != "response":
+        figure = "histories"  # a manoeuvre has its response and its signals
+    return f"fig-{scen}-{figure}"
 
 
 def where_text(record: dict, signal: str | None = None) -> str:
