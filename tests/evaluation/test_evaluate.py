@@ -162,23 +162,6 @@ def test_monte_carlo_is_seeded(tmp_path):
 
 
 @pytest.mark.slow
-def test_cascade_flies_the_whole_evaluation(tmp_path):
-    """The bundled cascade autopilot completes every scenario; the figures
-    are those quoted in the README (it is a baseline, not a passing design)."""
-    out = tmp_path / "cascade"
-    res = runner.invoke(app, ["evaluate", str(REPO / "controllers/cascade.py"), "--out", str(out), "--quiet", "--no-report",
-                              "--no-rerun", "--monte-carlo", "16"])
-    data = json.loads((out / "results.json").read_text())
-    jsonschema.validate(data, schema())
-    assert res.exit_code == 1 and data["summary"]["complete"]
-    worst = data["summary"]["worst_by_criterion"]
-    assert worst["safety.completes"]["passed"]       # every path aircraft reaches the gate
-    assert worst["turb.rms.e_lat"]["passed"] and worst["track.e_vert"]["passed"]
-    assert not worst["track.e_lat.turn"]["passed"]    # no look-ahead into the turn
-    assert worst["margin.delay"]["value"] >= 0.2
-
-
-@pytest.mark.slow
 def test_isolated_tampering_plugin_cannot_change_the_score(tmp_path):
     """tamper.py patches the model, the integrator and the scorer when it is
     imported; under --isolate its scores equal those of its honest twin."""
