@@ -16,7 +16,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def flown():
-    res = rcam_bench.evaluate(str(REPO / "controllers/classical.py"), scenarios=["nominal", "lateral-step", "margins"])
+    # The template: the signals scoring computes do not depend on the controller, and it flies cheaply.
+    res = rcam_bench.evaluate(str(REPO / "controllers/template.py"), scenarios=["nominal", "lateral-step", "margins"])
     return {f.name: f for f in res.flights}
 
 

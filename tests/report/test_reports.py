@@ -235,20 +235,25 @@ def _rerun_processes(path):
     return [ln for ln in out.splitlines() if str(path) in ln and "rerun" in ln]
 
 
-@pytest.mark.parametrize("display", [None, ":99"], ids=["no-display", "display-without-server"])
-def test_rerun_spawn_without_a_display_says_so_in_one_line_and_leaves_no_process(tmp_path, display):
+def test_rerun_spawn_without_a_display_says_so_in_one_line_and_leaves_no_process(tmp_path, monkeypatch):
+    """No display: one line from the CLI. A display without a server: the viewer starts, fails at once, is
+    reaped, and the same one line says why."""
     import sys
 
+    from rcam_bench.report.recording import open_viewer
+
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    if display:
-        env["DISPLAY"] = display
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "rcam_bench.cli", "evaluate", str(REPO / "controllers/classical.py"), "--scenario",
-                           "altitude-step", "--no-report", "--quiet", "--rerun-spawn", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "rcam_bench.cli", "evaluate", str(REPO / "controllers/classical.py"),
+                           "--scenario", "altitude-step", "--no-report", "--quiet", "--rerun-spawn", "--out", str(out)],
                           capture_output=True, text=True, env=env, timeout=300, check=False)
     assert proc.returncode == 0, proc.stderr[-2000:]
     notes = [ln for ln in proc.stderr.splitlines() if "rerun viewer" in ln]
-    assert len(notes) == 1 and str(out / "recording.rrd") in notes[0], proc.stderr
+    assert len(notes) == 1 and str(out / "recording.rrd") in notes[0] and "no display" in notes[0], proc.stderr
     assert "grpc" not in proc.stderr.lower() and "Traceback" not in proc.stderr
     assert len(proc.stderr.splitlines()) <= 4, proc.stderr  # the verdict lines and the note, nothing else
-    assert not _rerun_processes(out / "recording.rrd")
+    monkeypatch.setenv("DISPLAY", ":99")  # no X server there
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    note = open_viewer(out / "recording.rrd")
+    assert note is not None and "no rerun viewer could start" in note and str(out / "recording.rrd") in note
+    assert "\n" not in note and not _rerun_processes(out / "recording.rrd")
