@@ -79,5 +79,9 @@ def plant_backend(request):
 
 
 def pytest_generate_tests(metafunc):
+    """Both backends for the model's and the environment's tests; whole flights (marked slow) on the
+    compiled one only, since numpy flies one aircraft at some 16 aircraft-seconds per second and
+    tests/test_backends.py flies the numpy reference against it (shear, turbulence, failure, a batch)."""
     if metafunc.definition.path.parent in _BOTH_BACKENDS:
-        metafunc.parametrize("plant_backend", ["numpy", "numba"], indirect=True)
+        slow = metafunc.definition.get_closest_marker("slow") is not None
+        metafunc.parametrize("plant_backend", ["numba"] if slow else ["numpy", "numba"], indirect=True)

@@ -68,7 +68,7 @@ def figure_of(record: dict, criterion) -> str:
     return f"fig-{scen}-{figure}"
 
 
-def where_text(record: dict, signal: str | None = None) -> str:
+def where_text(record: dict, signal=None) -> str:
     """When and where the record's worst aircraft reached its value, in words."""
     w = record.get("where")
     if not w:
@@ -84,7 +84,8 @@ def where_text(record: dict, signal: str | None = None) -> str:
     text = " ".join(parts)
     sv = w.get("signal_value")
     if sv is not None and record.get("value") is not None and abs(sv - record["value"]) > 1e-9 * max(1.0, abs(sv)):
-        text += f" ({signal or 'the signal'} = {sv:.3g} {record['unit']})"
+        name, unit = (signal.signal, signal.unit) if signal is not None else ("the signal", record["unit"])
+        text += f" ({name} = {sv:.3g} {unit})"
     return text
 
 
@@ -104,9 +105,10 @@ def failures(data: dict, criteria) -> list[dict]:
                  anchor=figure_of(r, by_id.get(r["criterion"]))) for r in bad]
 
 
-def _signal(by_id: dict, record: dict) -> str | None:
-    c = by_id.get((record.get("where") or {}).get("criterion") or record["criterion"])
-    return None if c is None else c.signal
+def _signal(by_id: dict, record: dict):
+    """The criterion whose signal the record's place names: the record's own, or for a population
+    record the member criterion its first failing aircraft failed (its signal and unit)."""
+    return by_id.get((record.get("where") or {}).get("criterion") or record["criterion"])
 
 
 def why_text(record: dict) -> str:

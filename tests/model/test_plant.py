@@ -32,12 +32,8 @@ def doublet(n, amplitude=(0.5 * DEG, 0.5 * DEG, 0.5 * DEG, 0.0, 0.0)):
 
 
 @pytest.mark.slow
-def test_trimmed_aircraft_stays_in_trim(nominal):
-    """300 s on the compiled backend; 60 s on numpy, the reference, which runs one aircraft at some 16
-    aircraft-seconds per second (the backends' agreement is tested on its own)."""
-    from rcam_bench.model.backend import default_backend
-
-    res = fly(nominal, 300.0 if default_backend() == "numba" else 60.0, record_every=100)
+def test_trimmed_aircraft_stays_in_trim_for_300_s(nominal):
+    res = fly(nominal, 300.0, record_every=100)
     h = -res["z_e"][:, 0]
     assert np.abs(h - 1000.0).max() < 1.0
     assert np.abs(res["VA"][:, 0] - 70.0).max() < 0.05
