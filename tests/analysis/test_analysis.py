@@ -24,7 +24,13 @@ def analysis():
 
 
 def test_stall_speed(analysis):
-    assert analysis.speeds["stall"] == pytest.approx(np.sqrt(2 * W / (P.RHO * P.S_WING * P.CL_MAX)))
+    """The analysis quotes the model's stall speed: level trim just above it, refused just below."""
+    from rcam_bench.errors import TrimInfeasibleError
+
+    vs = analysis.speeds["stall"]
+    assert trim(1.01 * vs, 0.0, mass=MASS).residual < 1e-8
+    with pytest.raises(TrimInfeasibleError):
+        trim(0.99 * vs, 0.0, mass=MASS)
 
 
 def test_minimum_drag_speed(analysis):
@@ -45,7 +51,14 @@ def test_minimum_drag_speed(analysis):
 def test_turn_radius_curves_cross_where_lift_runs_out(analysis):
     t = analysis.sections["turning"]
     cross = t["crossing_speed"]
-    assert cross == pytest.approx(np.sqrt(2 * 1.15 * W / (P.RHO * P.S_WING * P.CL_MAX)))
+    # At the crossing speed CLmax allows exactly 1.15 g: a level 1.15 g turn trims just above it and is
+    # refused for its lift just below (the model's own turn trim, not the formula).
+    k = np.sqrt(1.15**2 - 1.0)
+    from rcam_bench.errors import TrimInfeasibleError
+
+    assert trim(1.01 * cross, 0.0, mass=MASS, turn_rate=P.G * k / (1.01 * cross), strict=False).feasible.all()
+    with pytest.raises(TrimInfeasibleError):
+        trim(0.97 * cross, 0.0, mass=MASS, turn_rate=P.G * k / (0.97 * cross))
     va = np.array(t["VA"])
     nz = np.array([np.nan if v is None else v for v in t["radius_nz_limited"]])
     lift = np.array([np.nan if v is None else v for v in t["radius_lift_limited"]])

@@ -87,6 +87,7 @@ def test_zero_order_hold_and_delay_are_exact(batch):
         assert dA_cmd[arrive, i] == pytest.approx(np.radians(1.0))
     # The held increment itself changes only at sample times.
     changes = np.flatnonzero(np.diff(rec["dA_inc"][:, 0]) != 0) + 1
+    assert changes.size >= 1  # the step is held: an empty selection would pass the check below
     assert np.allclose(rec.t[changes] % 0.02, 0.0, atol=1e-9) or np.allclose((rec.t[changes] % 0.02) - 0.02, 0.0, atol=1e-9)
 
 

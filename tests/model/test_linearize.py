@@ -129,14 +129,25 @@ def test_modes_match_table_4_1(nominal, table_4_1, method):
         assert got["phugoid"].damping == pytest.approx(0.082, abs=0.002)
 
 
-def test_mode_quantities(nominal):
+def test_mode_quantities_agree_with_python_control(nominal):
+    """Frequency and damping of each named mode against control.damp of the rigid-body system; the time
+    constant of a real mode against the time its free response takes to fall to 1/e (from the matrix
+    exponential of its 1x1 block, scipy.linalg.expm)."""
+    import scipy.linalg
+
+    model = linearize(nominal)
+    rigid = [STATES.index(s) for s in STATES if not s.endswith("_e")]
+    with np.errstate(invalid="ignore"):  # the heading integrator's zero pole: 0/0 damping, unused
+        wn, zeta, poles = control.damp(control.ss(model.A[np.ix_(rigid, rigid)], np.zeros((len(rigid), 1)),
+                                                  np.eye(len(rigid)), 0), doprint=False)
     for m in linearize(nominal).modes():
         if m.frequency == 0:
             assert m.damping is None and m.time_constant is None
             continue
-        assert m.frequency == pytest.approx(abs(complex(m.real, m.imag)))
-        assert m.damping == pytest.approx(-m.real / m.frequency)
-        assert m.time_constant == pytest.approx(-1.0 / m.real)
+        k = int(np.argmin(np.abs(poles - complex(m.real, abs(m.imag)))))
+        assert m.frequency == pytest.approx(wn[k], rel=1e-9) and m.damping == pytest.approx(zeta[k], rel=1e-9)
+        if m.imag == 0:
+            assert scipy.linalg.expm(np.array([[m.real * m.time_constant]]))[0, 0] == pytest.approx(np.exp(-1.0))
 
 
 def test_modes_are_named_across_the_envelope():

@@ -130,9 +130,23 @@ def test_forward_cg_needs_more_nose_up_tailplane():
     assert fwd.controls[1, 0] < aft.controls[1, 0]
 
 
-def test_stall_speed_is_where_clmax_is_needed():
+def test_stall_speed_is_where_the_lift_curve_runs_out():
+    """CLmax is the peak of the model's own wing-body lift curve (eq. 2.28, figure 2.8: 2.75 at 18 deg,
+    found here by a bounded search), and the stall speed is where level trim stops being possible: just
+    above it trims, just below it is refused for its lift."""
+    import scipy.optimize
+
+    from rcam_bench.model.equations import lift_coefficient_wing_body
+
+    peak = scipy.optimize.minimize_scalar(lambda a: -float(lift_coefficient_wing_body(a)), bounds=(0.0, 0.5),
+                                          method="bounded", options={"xatol": 1e-9})
+    assert -peak.fun == pytest.approx(P.CL_MAX, rel=1e-3) and np.degrees(peak.x) == pytest.approx(18.0, abs=0.1)
     vs = stall_speed(120000.0)
-    assert 0.5 * P.RHO * vs**2 * P.S_WING * P.CL_MAX == pytest.approx(120000.0 * P.G)
+    assert vs == pytest.approx(51.8, abs=0.05)  # sqrt(2 m g / (rho S CLmax)), here as a number
+    assert trim(1.01 * vs, 0.0).residual < 1e-8
+    with pytest.raises(TrimInfeasibleError) as err:
+        trim(0.99 * vs, 0.0)
+    assert err.value.limits == ("CLmax",)
 
 
 # --- bad input -------------------------------------------------------------
