@@ -31,8 +31,8 @@ _KQ_LT = P.K_Q * P.L_TAIL
 _ONE_MINUS_DEDA = 1.0 - P.DOWNWASH_GRADIENT
 _DEDA_ALPHA0 = P.DOWNWASH_GRADIENT * P.ALPHA0
 _CM_ALPHA = -P.CL_ALPHA_TAIL * P.S_TAIL * P.L_TAIL / (P.S_WING * P.CHORD)
-_C_CM_Q = P.CHORD * (-4.03 * P.S_TAIL * P.L_TAIL**2 / (P.S_WING * P.CHORD**2))
-_CN_BETA_SLOPE = 180.0 / (15.0 * np.pi)
+_C_CM_Q = P.CHORD * (P.CM_Q * P.S_TAIL * P.L_TAIL**2 / (P.S_WING * P.CHORD**2))
+_CN_BETA_SLOPE = 180.0 / (P.CYAW_BETA_FADE_DEG * np.pi)
 # Yaw moment of the engines about the FM origin per rad of throttle
 # difference: -(y_eng1 T1 + y_eng2 T2) with y_eng1 = -y_eng2.
 _YAW_PER_RAD = P.Y_ENGINE[1] * P.THRUST_PER_RAD
@@ -170,9 +170,9 @@ def rates(x, c, w, prm, xdot, y, with_outputs):
 
     # Moments about the aerodynamic centre, in FB, normalised with c (eq. 2.40).
     c_va = P.CHORD * inv_va
-    Cl = -1.4 * beta + c_va * (-11.0 * p + 5.0 * r) - 0.6 * dA + 0.22 * dR
-    Cm = -0.59 + _CM_ALPHA * (alpha_eps + dT) + _C_CM_Q * q_va
-    Cn = (1.0 - _CN_BETA_SLOPE * alpha) * beta + c_va * (1.7 * p - 11.5 * r) - 0.63 * dR
+    Cl = P.CROLL_BETA * beta + c_va * (P.CROLL_P * p + P.CROLL_R * r) + P.CROLL_DA * dA + P.CROLL_DR * dR
+    Cm = P.CM0 + _CM_ALPHA * (alpha_eps + dT) + _C_CM_Q * q_va
+    Cn = (1.0 - _CN_BETA_SLOPE * alpha) * beta + c_va * (P.CYAW_P * p + P.CYAW_R * r) + P.CYAW_DR * dR
     qbar_sc = qbar_s * P.CHORD
     # Transfer to the cg: M_cg = M_ac + arm x F_A, with the arm cg -> ac in
     # FB [x_cg - x_ac, -y_cg, z_cg] (NOTES.md).

@@ -65,6 +65,30 @@ CY_BETA = -1.6
 CY_DR = 0.24
 """Side-force slope with rudder, eq. 2.38. [1/rad]"""
 
+# Moment coefficients about the aerodynamic centre, normalised with c (eq. 2.40).
+CROLL_BETA = -1.4
+"""Rolling moment per rad of sideslip. [1/rad]"""
+CROLL_P = -11.0
+"""Rolling moment per unit of p c / VA (roll damping). [-]"""
+CROLL_R = 5.0
+"""Rolling moment per unit of r c / VA. [-]"""
+CROLL_DA = -0.6
+"""Rolling moment per rad of aileron. [1/rad]"""
+CROLL_DR = 0.22
+"""Rolling moment per rad of rudder. [1/rad]"""
+CM0 = -0.59
+"""Pitching moment at zero tail incidence. [-]"""
+CM_Q = -4.03
+"""Pitch damping factor: Cm_q = CM_Q S_t l_t^2 / (S c^2) per unit of q c / VA. [-]"""
+CYAW_BETA_FADE_DEG = 15.0
+"""The yaw stiffness (1 - alpha / 15 deg) beta fades out at this angle of attack. [deg]"""
+CYAW_P = 1.7
+"""Yawing moment per unit of p c / VA. [-]"""
+CYAW_R = -11.5
+"""Yawing moment per unit of r c / VA (yaw damping). [-]"""
+CYAW_DR = -0.63
+"""Yawing moment per rad of rudder. [1/rad]"""
+
 # --- inertia (table 2.1, eq. 2.21) --------------------------------------
 PRINCIPAL_INERTIA_PER_MASS = (40.0, 64.0, 100.0)
 """Principal moments of inertia per unit mass. [m^2]"""

@@ -72,7 +72,7 @@ def test_zero_sideslip_engine_out_balances_yaw_with_the_rudder(analysis):
     qsc = 0.5 * P.RHO * 80.0**2 * P.S_WING * P.CHORD
     # The live right engine against the failed one idling at 0.5 deg.
     engine = P.Y_ENGINE[1] * (e["TH2"] - P.ENGINE_FAILURE_THROTTLE) * P.M_THRUST_SCALE * P.G
-    rudder = qsc * (-0.63) * e["dR"]
+    rudder = qsc * P.CYAW_DR * e["dR"]
     # The rudder's side force acts at the aerodynamic centre, 0.11 c ahead of the cg.
     side = (0.23 - 0.12) * P.CHORD * 0.5 * P.RHO * 80.0**2 * P.S_WING * P.CY_DR * e["dR"]
     assert rudder + side == pytest.approx(engine, rel=1e-6)
@@ -87,7 +87,7 @@ def test_vmc_is_where_full_rudder_balances_full_single_engine_thrust(analysis):
     assert np.degrees(pt.controls[4, 0]) == pytest.approx(10.0)
     # Yaw balance at zero sideslip: rudder (with its side force's arm) against the live engine.
     T = (np.radians(10.0) - P.ENGINE_FAILURE_THROTTLE) * P.M_THRUST_SCALE * P.G  # live minus idling engine
-    k = P.S_WING * (0.63 * P.CHORD - (0.23 - 0.12) * P.CHORD * P.CY_DR) * np.radians(30.0)
+    k = P.S_WING * (-P.CYAW_DR * P.CHORD - (0.23 - 0.12) * P.CHORD * P.CY_DR) * np.radians(30.0)
     assert vmc == pytest.approx(np.sqrt(2 * P.Y_ENGINE[1] * T / (P.RHO * k)), rel=1e-4)
 
 
