@@ -23,6 +23,7 @@ from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
 from rcam_bench.errors import ControllerError, PluginLoadError
 from rcam_bench.evaluation import scenarios as S
+from rcam_bench.evaluation.scenarios import FlightKind
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
@@ -41,7 +42,7 @@ RECORD_EVERY = 2  # record at 50 Hz, the controllers' rate
 class Flight:
     """One batched flight of the evaluation and what it flew."""
 
-    name: str
+    name: FlightKind
     specs: list
     record: FlightRecord | None = None
     error: dict | None = None
@@ -131,7 +132,7 @@ class Results:
             "scenarios": self.scenarios,
             "seeds": self.seeds,
             "flights": [{
-                "name": f.name, "wall_time_s": round(f.wall_time, 3), "error": f.error,
+                "name": str(f.name), "wall_time_s": round(f.wall_time, 3), "error": f.error,
                 "aircraft": [dict(s.to_dict(), end_reason=(f.record.end_reason[i] if f.record else "not flown"),
                                   end_time=(float(f.record.time(i)[-1]) if f.record else None))
                              for i, s in enumerate(f.specs)],
@@ -270,12 +271,12 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
     plans = []
     path_names = [s for s in wanted if s in PATH_SCENARIOS]
     if path_names:
-        plans.append(("path", S.path_batch(path_names, path, monte_carlo, seed, monte_carlo_aircraft)))
+        plans.append((FlightKind.PATH, S.path_batch(path_names, path, monte_carlo, seed, monte_carlo_aircraft)))
     man = [s for s in wanted if s in MANOEUVRES]
     if man:
-        plans.append(("manoeuvres", S.manoeuvre_specs(man)))
-    if "margins" in wanted:
-        plans.append(("margins", S.margin_specs()))
+        plans.append((FlightKind.MANOEUVRES, S.manoeuvre_specs(man)))
+    if FlightKind.MARGINS in wanted:
+        plans.append((FlightKind.MARGINS, S.margin_specs()))
 
     identity = None
     isolation = {"mode": "in-process", "note": "the controller ran inside the scorer: for trusted code only"}
@@ -355,7 +356,7 @@ def _merge_isolation(so_far: dict, flight: dict, name: str) -> dict:
 
 def _fly(name, specs, runner, path, progress, backend) -> FlightRecord:
     n = len(specs)
-    if name == "path":
+    if name == FlightKind.PATH:
         env = S.path_environment(specs, path)
         point = trim(S.VA_REF, 0.0, mass=[s.mass for s in specs], xcg=[s.xcg for s in specs],
                      zcg=[s.zcg for s in specs], track=np.pi / 2, wind_e=env.steady_wind, altitude=path.h0)
@@ -365,7 +366,7 @@ def _fly(name, specs, runner, path, progress, backend) -> FlightRecord:
         t_final = S.TIME_FACTOR * S.nominal_duration(path)
         return fly(point, runner, t_final, references=refs, wind=env, delays=[s.delay for s in specs],
                    record_every=RECORD_EVERY, progress=progress, label="path scenarios", backend=backend)
-    if name == "manoeuvres":
+    if name == FlightKind.MANOEUVRES:
         point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
         steps = [s.extra["step"] for s in specs]
         refs = StraightLine(VA_ref=S.VA_REF, step_time=S.MANOEUVRE_STEP_TIME,
@@ -405,14 +406,14 @@ def aircraft_view(f: Flight, i: int, spec) -> AircraftView:
     t, sig = aircraft_signals(rec, i)
     reason = rec.end_reason[i]
     end_t = float(t[-1]) if t.size else 0.0
-    if f.name == "path":
+    if f.name == FlightKind.PATH:
         done = reason == "finished"
         reached = int(sig["segment"].max()) if sig["segment"].size else -1
         completed = frozenset(range(len(SEGMENTS))) if done else frozenset(range(max(reached, 0)))
         at_gate = {k: v[-1] for k, v in sig.items() if np.ndim(v) == 1} if done else None
         return AircraftView(t, sig, "path", done, reason, end_t, completed, at_gate)
     extra = {}
-    if f.name == "manoeuvres":
+    if f.name == FlightKind.MANOEUVRES:
         step = spec.extra["step"]
         extra = {"step_time": S.MANOEUVRE_STEP_TIME}
         h0 = -rec.trim.state[11, i]
@@ -688,7 +689,7 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
                 views.setdefault(s.scenario, []).append((None, s))
             continue
         own = {i: aircraft_view(f, i, s) for i, s in enumerate(f.specs)}
-        if f.name == "margins":
+        if f.name == FlightKind.MARGINS:
             margin_values = margins(own, f.specs)
         for i, s in enumerate(f.specs):
             views.setdefault(s.scenario, []).append((own[i], s))

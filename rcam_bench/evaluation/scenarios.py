@@ -9,6 +9,7 @@ extra delays and of gain factors per loop group, 47 aircraft).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -33,6 +34,15 @@ MANOEUVRE_STEP_TIME = 10.0
 MANOEUVRE_DURATION = 120.0
 MARGIN_DURATION = 120.0
 MARGIN_OFFSET = 5.0
+
+
+class FlightKind(StrEnum):
+    """The batched flights of an evaluation: each flies its scenarios' aircraft together, and scoring
+    reads each kind its own way (a path to its gate, steps over a fixed time, the margins grid)."""
+
+    PATH = "path"
+    MANOEUVRES = "manoeuvres"
+    MARGINS = "margins"
 
 
 class ScenarioError(RcamBenchError):
@@ -66,7 +76,7 @@ class AircraftSpec:
 
 
 def check_scenarios(names) -> list[str]:
-    known = PATH_SCENARIOS + MANOEUVRES + ("margins",)
+    known = PATH_SCENARIOS + MANOEUVRES + (FlightKind.MARGINS.value,)
     for s in names:
         if s not in known:
             import difflib

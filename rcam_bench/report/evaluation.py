@@ -17,6 +17,7 @@ from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.evaluation.criteria import MANOEUVRES
 from rcam_bench.evaluation.path import SEGMENTS
+from rcam_bench.evaluation.scenarios import FlightKind
 from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
 from rcam_bench.report.html import _env
@@ -130,10 +131,10 @@ def ended_early(results) -> list[dict]:
             if reason in ("finished", "time limit"):
                 continue
             k = int(rec.end_index[i])
-            seg = int(round(rec["segment"][k, i])) if f.name == "path" else -1
+            seg = int(round(rec["segment"][k, i])) if f.name == FlightKind.PATH else -1
             out.append({"scenario": spec.scenario, "aircraft": spec.label, "reason": reason, "t": float(rec.t[k]),
                         "segment": SEGMENTS[seg] if 0 <= seg < len(SEGMENTS) else None,
-                        "s": float(rec["s"][k, i]) if f.name == "path" else None})
+                        "s": float(rec["s"][k, i]) if f.name == FlightKind.PATH else None})
     return out
 
 
@@ -142,7 +143,7 @@ def ended_early(results) -> list[dict]:
 def _scenario_figures(results, data, flight, scen, idx, records, say) -> list[dict]:
     png = analysis_plots.png_base64
     crit = results.criteria.criteria
-    if flight.name == "margins":
+    if flight.name == FlightKind.MARGINS:
         from rcam_bench.evaluation.evaluate import aircraft_view, margins
 
         m = margins({i: aircraft_view(flight, i, s) for i, s in enumerate(flight.specs)}, flight.specs)
@@ -151,7 +152,7 @@ def _scenario_figures(results, data, flight, scen, idx, records, say) -> list[di
                  "png": png(F.margins_chart(m["stable"], records))}]
     g = F.Group(flight, idx, scen, crit, records, results.path)
     out = []
-    if flight.name == "path":
+    if flight.name == FlightKind.PATH:
         if say and len(idx) > F.BAND:
             say(f"drawing {scen} ({len(idx)} aircraft) ...")
         out.append({"id": f"fig-{scen}-errors", "caption": "Tracking errors against progress along the path, with "
@@ -168,7 +169,7 @@ def _scenario_figures(results, data, flight, scen, idx, records, say) -> list[di
                     "png": png(F.controls(g))})
         out.append({"id": f"fig-{scen}-track", "caption": "Ground track and altitude profile.",
                     "png": png(F.ground_track(g))})
-    elif flight.name == "manoeuvres":
+    elif flight.name == FlightKind.MANOEUVRES:
         out.append({"id": f"fig-{scen}-response", "caption": "The step response and the marks its criteria read.",
                     "png": png(F.step_response(g))})
         out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits.",
