@@ -31,6 +31,9 @@ from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
 from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
+from rcam_bench.model.backend import resolve, use
+from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
+from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import stall_speed, trim
 
@@ -230,8 +233,6 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     plugin that cannot be loaded at all raises
     :class:`~rcam_bench.errors.PluginLoadError`.
     """
-    from rcam_bench.model.backend import resolve, use
-
     with use(resolve(backend)) as plant_backend:  # trims and flights alike
         return _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
                          step_timeout, limits, strict, monte_carlo_aircraft, plant_backend)
@@ -239,9 +240,6 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
 
 def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
               step_timeout, limits, strict, monte_carlo_aircraft, plant_backend) -> Results:
-    from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
-    from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
-
     start = time.perf_counter()
     isolate = isolate or strict
     protect_scorer()

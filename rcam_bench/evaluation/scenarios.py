@@ -14,6 +14,7 @@ from enum import StrEnum
 import numpy as np
 
 from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
+from rcam_bench.controller import INCREMENTS
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS
 from rcam_bench.evaluation.path import ApproachPath
@@ -242,8 +243,6 @@ def margin_specs() -> list[AircraftSpec]:
 
 
 def gain_matrix(specs) -> np.ndarray:
-    from rcam_bench.controller import INCREMENTS
-
     g = np.ones((len(INCREMENTS), len(specs)))
     for i, s in enumerate(specs):
         group = s.extra.get("grid")

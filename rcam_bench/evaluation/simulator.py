@@ -40,6 +40,7 @@ from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch
 from rcam_bench.model.backend import resolve
 from rcam_bench.model.equations import check_finite
 from rcam_bench.model.plant import PLANT_DT, PLANT_STATES, batch_outputs, initial_plant_state
+from rcam_bench.plugins.runner import InProcessRunner
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
 from rcam_bench.model.trim import TrimResult
 
@@ -222,8 +223,6 @@ def _as_runner(controller):
     """A runner for a controller object (runners pass through)."""
     if hasattr(controller, "identity") and hasattr(controller, "close"):
         return controller
-    from rcam_bench.plugins.runner import InProcessRunner
-
     return InProcessRunner.for_object(controller, step_timeout=None, run_timeout=None)
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from rcam_bench.analysis.plots import cmap, png_base64, subplots
 from rcam_bench.errors import RcamBenchError
+from rcam_bench.report.figures import robust_ylim
 from rcam_bench.report.html import _env
 
 SMALLEST = 10
@@ -186,8 +187,6 @@ def _channel(h, scen, ch):
 def overlay_figures(ranked: list[dict]) -> dict:
     """Key time histories of the runs overlaid, for the scenarios they share,
     each run in its colour, on a scale clipped to the bulk of the runs."""
-    from rcam_bench.report.figures import robust_ylim
-
     figs = {}
     for scen, channels in OVERLAYS:
         have = [r for r in ranked if f"{scen}/0/t" in r["_histories"]]

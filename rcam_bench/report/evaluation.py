@@ -13,8 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rcam_bench import __version__
 from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
+from rcam_bench.analysis.cache import cached
+from rcam_bench.evaluation.evaluate import aircraft_view, margins
 from rcam_bench.evaluation.criteria import MANOEUVRES
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import FlightKind
@@ -31,8 +34,6 @@ TIGHTEST = 6
 
 def report_analyses(progress=None) -> list[dict]:
     """The analysis sections (data and figures), from the user cache when it holds them."""
-    from rcam_bench.analysis.cache import cached
-
     def compute():
         if progress:
             progress("computing the open-loop analysis (once per version; cached for later reports) ...")
@@ -144,8 +145,6 @@ def _scenario_figures(results, data, flight, scen, idx, records, say) -> list[di
     png = analysis_plots.png_base64
     crit = results.criteria.criteria
     if flight.name == FlightKind.MARGINS:
-        from rcam_bench.evaluation.evaluate import aircraft_view, margins
-
         m = margins({i: aircraft_view(flight, i, s) for i, s in enumerate(flight.specs)}, flight.specs)
         return [{"id": f"fig-{scen}-margins", "caption": "Stability over the extra delay and each loop group's gain "
                  "factor: the measured stable range shaded, the required margin dashed.",
@@ -180,8 +179,6 @@ def _scenario_figures(results, data, flight, scen, idx, records, say) -> list[di
 def build_report(results, data: dict, with_analysis: bool = True, progress=None) -> str:
     """The report as one HTML string (``data`` is results.json's content);
     ``progress`` is called with a line of text before slow steps."""
-    from rcam_bench import __version__
-
     records_by_scen: dict[str, list] = {}
     for r in data["records"]:
         records_by_scen.setdefault(r["scenario"], []).append(r)
@@ -215,8 +212,6 @@ def build_report(results, data: dict, with_analysis: bool = True, progress=None)
 
 def write_analysis_page(out_dir: Path, progress=None) -> Path:
     """analysis.html: the open-loop analysis at the report's conditions (from the cache)."""
-    from rcam_bench import __version__
-
     path = out_dir / ANALYSIS_PAGE
     html = _env().get_template("analysis.html.j2").render(analyses=report_analyses(progress), version=__version__)
     path.write_text(html, encoding="utf-8")

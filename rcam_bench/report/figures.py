@@ -18,8 +18,10 @@ from matplotlib.transforms import blended_transform_factory
 
 from rcam_bench.analysis.plots import subplots
 from rcam_bench.controller import INCREMENTS
+from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS
 from rcam_bench.evaluation.evaluate import aircraft_view
+from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import shear_zone
 from rcam_bench.model import parameters as P
@@ -424,8 +426,6 @@ def controls(g: Group):
 
 def step_response(g: Group):
     """A manoeuvre's response against its reference, with the marks its criteria read."""
-    from rcam_bench.evaluation import scenarios as S
-
     v = g.views[0]
     name = next(k for k in ("altitude_response", "airspeed_response", "lateral_response")
                 if np.isfinite(v.signals[k]).any())
@@ -443,8 +443,6 @@ def step_response(g: Group):
         ax.axhline(target * (1 + c.limit / 100.0), color="#d32f2f", ls="--", lw=1,
                    label=f"overshoot limit {c.limit:g} %")
     # The rise is timed from the 10 % to the 90 % crossing, as metrics.rise_time times it.
-    from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
-
     st, sy = normalised_step(Samples(t=t, signals={name: y}, completed=True, extra=v.extra), name)
     t10 = None if st is None else crossing(st, sy, 0.1)
     t90 = None if st is None else crossing(st, sy, 0.9)
@@ -514,8 +512,6 @@ def margins_chart(stable: dict, records: list[dict]):
     """Stable and unstable grid points over the extra delay and over each
     loop group's gain factor, the measured margin shaded, the required
     margin drawn."""
-    from rcam_bench.evaluation import scenarios as S
-
     rec = {r["criterion"]: r for r in records}
     groups = ["delay", *S.LOOP_GROUPS]
     fig, axes = subplots(len(groups), 1, figsize=(10, 1.25 * len(groups) + 0.9))

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import jinja2
 
+from rcam_bench import __version__
 from rcam_bench.analysis import Analysis, plots
 
 DEG = 180.0 / math.pi
@@ -35,8 +36,6 @@ def render_analysis(analysis: Analysis) -> str:
     """The analysis report as one self-contained HTML string."""
     data = analysis.to_dict()
     images = {name: plots.png_base64(fig(data)) for name, fig in plots.FIGURES.items()}
-    from rcam_bench import __version__
-
     return _env().get_template("analysis.html.j2").render(
         analyses=[{"d": data, "images": images, "prefix": "", "title": None}], version=__version__)
 
