@@ -223,6 +223,11 @@ FIGURES = {"trim_curves": trim_curves, "modes": pole_map, "frequency_responses":
            "performance": performance, "turning": turning, "windshear": windshear, "backside": backside}
 
 
+def images(d) -> dict[str, str]:
+    """Every figure of an analysis (:data:`FIGURES`), drawn from its data, as base64 PNGs."""
+    return {name: png_base64(figure(d)) for name, figure in FIGURES.items()}
+
+
 def png_base64(fig, dpi: float = 90) -> str:
     """The figure as a base64 PNG of at most 256 colours (Pillow's fast
     octree quantisation): a third of the bytes of a full-colour PNG, so a

@@ -56,8 +56,8 @@ import numpy as np
 from rcam_bench.controller import EVALUATION_VERSION
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
-from rcam_bench.evaluation.signals import SIGNALS, kinds_for
 from rcam_bench.evaluation.path import SEGMENTS
+from rcam_bench.evaluation.signals import SIGNALS, kinds_for
 
 SCHEMA = "rcam-bench-criteria/1"
 

@@ -10,11 +10,10 @@ and the other flights still run; nothing computed is dropped.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 import datetime as _dt
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,19 +22,19 @@ from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
 from rcam_bench.errors import ControllerError, PluginLoadError
 from rcam_bench.evaluation import scenarios as S
-from rcam_bench.evaluation.scenarios import FlightKind
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
 from rcam_bench.evaluation.references import StraightLine
+from rcam_bench.evaluation.scenarios import FlightKind
 from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
-from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
 from rcam_bench.model.backend import resolve, use
-from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
-from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
+from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
 from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import stall_speed, trim
+from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
+from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 
 RESULTS_SCHEMA = "rcam-bench-results/2"
 RECORD_EVERY = 2  # record at 50 Hz, the controllers' rate

@@ -28,7 +28,6 @@ from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import TrimResult
 
 
-
 class StraightLine:
     """Straight-path references from each aircraft's trim point.
 

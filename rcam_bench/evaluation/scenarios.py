@@ -13,8 +13,8 @@ from enum import StrEnum
 
 import numpy as np
 
-from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
 from rcam_bench.controller import INCREMENTS
+from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS
 from rcam_bench.evaluation.path import ApproachPath

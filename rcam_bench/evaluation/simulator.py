@@ -32,17 +32,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, REFERENCES, ControllerInfo
 from rcam_bench import interrupts
+from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, REFERENCES, ControllerInfo
 from rcam_bench.errors import ControllerError, StateError
-from rcam_bench.model import parameters as P
 from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch
+from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve
 from rcam_bench.model.equations import check_finite
 from rcam_bench.model.plant import PLANT_DT, PLANT_STATES, batch_outputs, initial_plant_state
-from rcam_bench.plugins.runner import InProcessRunner
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
 from rcam_bench.model.trim import TrimResult
+from rcam_bench.plugins.runner import InProcessRunner
 
 _MEAS_ROWS = np.array([OUTPUTS.index(k) for k in MEASUREMENTS])
 

@@ -35,7 +35,7 @@ def _env() -> jinja2.Environment:
 def render_analysis(analysis: Analysis) -> str:
     """The analysis report as one self-contained HTML string."""
     data = analysis.to_dict()
-    images = {name: plots.png_base64(fig(data)) for name, fig in plots.FIGURES.items()}
+    images = plots.images(data)
     return _env().get_template("analysis.html.j2").render(
         analyses=[{"d": data, "images": images, "prefix": "", "title": None}], version=__version__)
 
