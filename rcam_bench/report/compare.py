@@ -10,6 +10,7 @@ folder and controller.
 from __future__ import annotations
 
 import json
+from importlib import resources
 from pathlib import Path
 
 import matplotlib
@@ -38,6 +39,10 @@ def load_results(items) -> list[dict]:
         if not isinstance(data, dict) or not str(data.get("schema", "")).startswith("rcam-bench-results/"):
             schema = data.get("schema") if isinstance(data, dict) else None
             raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {schema!r})")
+        problem = _schema_problem(data)
+        if problem:
+            raise RcamBenchError(f"{str(p)!r} does not match the results schema ({problem}): it was not written by "
+                                 "rcam-bench or was changed since; re-run the evaluation")
         data["_source"] = str(p)
         ctl = data.get("controller") if isinstance(data.get("controller"), dict) else {}
         ctl.setdefault("name", ctl.get("spec") or "?")
@@ -69,6 +74,18 @@ def load_results(items) -> list[dict]:
 
 _PALETTE = tuple(matplotlib.colors.to_hex(cmap("tab10")(k)) for k in (0, 1, 2, 4, 5, 6, 7, 8, 9))
 """One colour per run: tab10 without its red, which means "fails" everywhere else."""
+
+
+def _schema_problem(data: dict) -> str | None:
+    """The first place where ``data`` breaks results.schema.json (jsonschema), or None."""
+    import jsonschema
+
+    schema = json.loads(resources.files("rcam_bench.evaluation").joinpath("results.schema.json").read_text())
+    error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(data))
+    if error is None:
+        return None
+    where = "/".join(str(k) for k in error.absolute_path) or "the top level"
+    return f"at {where}: {error.message}"
 
 
 def _name_runs(runs: list[dict]) -> None:

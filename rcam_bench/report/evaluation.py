@@ -17,8 +17,8 @@ from rcam_bench import __version__
 from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
-from rcam_bench.evaluation.evaluate import aircraft_view, margins
 from rcam_bench.evaluation.criteria import MANOEUVRES
+from rcam_bench.evaluation.evaluate import aircraft_view, margins
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import FlightKind
 from rcam_bench.evaluation.signals import SIGNALS
@@ -40,7 +40,7 @@ def report_analyses(progress=None) -> list[dict]:
         out = []
         for va, mass in ANALYSIS_CONDITIONS:
             a = json.loads(json.dumps(analyze(va, mass).to_dict(), default=_plain))
-            images = {k: analysis_plots.png_base64(f(a)) for k, f in analysis_plots.FIGURES.items()}
+            images = analysis_plots.images(a)
             out.append({"d": a, "images": images, "prefix": f"a{int(va)}-", "title": f"{va:g} m/s"})
         return out
 

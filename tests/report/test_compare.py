@@ -119,15 +119,25 @@ def test_ties_skip_pass_fail_only_criteria(runs):
         assert sm is None or graded[sm["criterion"]]
 
 
-def test_a_run_in_progress_or_a_damaged_results_file_is_listed_not_a_traceback(runs, tmp_path):
+def test_a_run_in_progress_is_listed_and_a_damaged_results_file_refused_in_one_line(runs, tmp_path):
     from rcam_bench.evaluation.output import failed_start_data
 
     held = tmp_path / "held"
     held.mkdir()
     (held / "results.json").write_text(json.dumps(failed_start_data("run in progress", "x", "c.py",
                                                                     phase="in progress")))
-    damaged = tmp_path / "damaged.json"
-    damaged.write_text(json.dumps({"schema": "rcam-bench-results/2", "summary": "x", "controller": 3, "records": 5}))
-    res = runner.invoke(app, ["compare", str(held), str(damaged), str(runs["template"]), "--out", str(tmp_path / "c")])
+    res = runner.invoke(app, ["compare", str(held), str(runs["template"]), "--out", str(tmp_path / "c")])
     assert res.exit_code == 0, res.output
-    assert "did not complete: run in progress" in res.output and "did not complete: no reason recorded" in res.output
+    assert "did not complete: run in progress" in res.output
+    good = json.loads((runs["template"] / "results.json").read_text())
+    for name, change, where in (
+            ("types", {"summary": "x", "controller": 3, "records": 5}, "at summary"),
+            ("record", {"records": [{"bogus": 1}]}, "at records/0: 'criterion' is a required property"),
+            ("worst", {"summary": dict(good["summary"], worst_by_criterion={"x": {"value": "a lot"}})},
+             "at summary/worst_by_criterion/x")):
+        damaged = tmp_path / f"{name}.json"
+        damaged.write_text(json.dumps(dict(good, **change)))
+        res = runner.invoke(app, ["compare", str(damaged), str(runs["template"]), "--out", str(tmp_path / name)])
+        assert res.exit_code == 2, res.output
+        assert "does not match the results schema" in res.output and where in res.output, res.output
+        assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1
