@@ -36,6 +36,8 @@ RUNNING, NONFINITE, BANK, GROUND, STOPPED = 0, 1, 2, 3, 4
 END_TEXT = {NONFINITE: "diverged: non-finite state", BANK: "diverged: |phi| > 90 deg",
             GROUND: "diverged: below the ground (h < 0)"}
 _PHI_LIMIT = np.pi / 2
+SCRATCH = 135
+"""Working memory of one aircraft in :func:`advance_columns` before its delay line (floats)."""
 
 
 @kernel
@@ -70,19 +72,24 @@ def wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w):
 @kernel
 def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                     turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                    rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow):
-    """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module)."""
+                    rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, scratch):
+    """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module).
+    ``scratch`` (n, SCRATCH + L * 5) is each aircraft's working memory, so that the
+    loop allocates nothing (an allocation per aircraft and call cost more than its steps)."""
     n = X.shape[1]
     L = buf.shape[0]
     per_step = inc.shape[0] > 1
     for a in prange(n):
-        xa = X[:, a].copy()
-        xn = np.empty(17)
-        work = np.empty((5, 17))
-        cmd = np.empty(5)
-        w = np.zeros(6)
-        s = ts[:, a].copy()
-        bufa = buf[:, :, a].copy()  # the aircraft's own delay line, kept local while it flies
+        row = scratch[a]
+        xa, xn, cmd, w, s = row[0:17], row[17:34], row[34:39], row[39:45], row[45:50]
+        work = row[50:135].reshape((5, 17))
+        bufa = row[SCRATCH:SCRATCH + L * 5].reshape((L, 5))  # the aircraft's own delay line while it flies
+        for k in range(17):
+            xa[k] = X[k, a]
+        for k in range(5):
+            s[k] = ts[k, a]
+            for j in range(L):
+                bufa[j, k] = buf[j, k, a]
         act = active[a]
         for st in range(m):
             i = i0 + st
@@ -147,9 +154,12 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                 end_code[a] = code
                 end_step[a] = i0 + m
         active[a] = act
-        buf[:, :, a] = bufa
-        X[:, a] = xa
-        ts[:, a] = s
+        for k in range(17):
+            X[k, a] = xa[k]
+        for k in range(5):
+            ts[k, a] = s[k]
+            for j in range(L):
+                buf[j, k, a] = bufa[j, k]
         # What the controller measures next: the outputs at the new state, in its wind.
         wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w)
         wnow[:, a] = w
@@ -162,8 +172,9 @@ advance_columns.parallel = True
 
 def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                  turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                 rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow):
-    """:func:`advance_columns` step by step over the whole batch (the numpy backend)."""
+                 rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, scratch):
+    """:func:`advance_columns` step by step over the whole batch (the numpy backend;
+    ``scratch`` is not used)."""
     n = X.shape[1]
     L = buf.shape[0]
     cols = np.arange(n)
@@ -301,6 +312,7 @@ class PlantBatch:
         self.wind = np.zeros((len(WINDS), n))
         self.backend = backend_name
         self._loop = backend.compiled("advance_columns") if backend_name == "numba" else advance_rows
+        self._scratch = np.zeros((n, SCRATCH + self.buf.shape[0] * len(CONTROLS)) if backend_name == "numba" else (1, 1))
         self._started = False
         self.i = 0
 
@@ -332,7 +344,7 @@ class PlantBatch:
                    self.steady, self.sh, self.shear_on, self.ts, noise, self.W20, self.turb_on, self.prm, self.dt,
                    self.stop_step, self.active, self.end_step, self.end_code, self.end_index, self.record_every,
                    self.rec_X, self.rec_inc, self.rec_cmd, self.rec_w, self.rec_fail, self.record_wind,
-                   self.record_fail, self.y, self.wind)
+                   self.record_fail, self.y, self.wind, self._scratch)
         self.i += m
         return self.y, self.wind
 

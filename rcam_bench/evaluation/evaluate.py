@@ -1,11 +1,12 @@
 """``rcam_bench.evaluate``: fly the evaluation, score it, keep everything.
 
-A whole evaluation is three batched flights (the path scenarios, the
-manoeuvres, the margins). Each flight's time histories become named
+A whole evaluation is three flights (the path scenarios, the manoeuvres,
+the margins) flown as one batch: one controller, reset once, every
+aircraft ending at its own time. Each flight's time histories become named
 signals per aircraft (:func:`aircraft_signals`), every criterion is
 computed from them with its metric, and the worst aircraft of a scenario
-gives the scenario's value. A controller failure in one flight is recorded
-and the other flights still run; nothing computed is dropped.
+gives the scenario's value. A controller failure stops the batch; what was
+flown until then is scored and kept.
 """
 
 from __future__ import annotations
@@ -25,14 +26,14 @@ from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
-from rcam_bench.evaluation.references import StraightLine
+from rcam_bench.evaluation.references import Stacked, StraightLine
 from rcam_bench.evaluation.scenarios import FlightKind
 from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve, use
 from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
 from rcam_bench.model.signals import Y
-from rcam_bench.model.trim import stall_speed, trim
+from rcam_bench.model.trim import TrimResult, stall_speed, trim
 from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
 from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 
@@ -277,55 +278,55 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
 
     identity = None
     isolation = {"mode": "in-process", "note": "the controller ran inside the scorer: for trusted code only"}
-    flights, errors = [], []
+    flights = [Flight(name, specs) for name, specs in plans]
+    errors: list[dict] = []
     timing = {"load_s": 0.0, "fly_s": 0.0, "score_s": 0.0}
-    for name, specs in plans:
-        flight = Flight(name, specs)
-        flights.append(flight)
-        if interrupts.requested():
-            flight.error = {"phase": "interrupted", "message": f"not flown: the run was interrupted "
-                                                               f"({interrupts.signal_name()})", "detail": ""}
-            continue
+    runner = None
+    # Every flight of the evaluation in one batch: one controller, reset once.
+    if flights and interrupts.requested():
+        for f in flights:
+            f.error = {"phase": "interrupted", "message": f"not flown: the run was interrupted "
+                                                         f"({interrupts.signal_name()})", "detail": ""}
+    elif flights:
         t0 = time.perf_counter()
         try:
             runner = new_runner()
         except ControllerError as exc:
-            flight.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
-            errors.append(dict(flight.error, flight=name))
-            continue
-        except PluginLoadError as exc:
-            if identity is None:  # nothing flown yet: the run cannot start
-                raise
-            flight.error = {"phase": "load", "message": str(exc), "detail": ""}
-            errors.append(dict(flight.error, flight=name))
-            continue
-        identity = identity or runner.identity.to_dict()
+            for f in flights:
+                f.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
+                errors.append(dict(f.error, flight=str(f.name)))
+    if runner is not None:
+        identity = runner.identity.to_dict()
         try:
             t_fly = time.perf_counter()
-            flight.record = _fly(name, specs, runner, path, progress, plant_backend)
-            timing["fly_s"] += time.perf_counter() - t_fly
-            timing["load_s"] += t_fly - t0
+            record = _fly(flights, runner, path, progress, plant_backend)
+            timing["fly_s"] = time.perf_counter() - t_fly
+            timing["load_s"] = t_fly - t0
         finally:
             runner.close()
             left = [] if isolate else kill_descendants(run_tick)
-        flight.wall_time = time.perf_counter() - t0
-        err = flight.record.error
-        if err is not None:
-            flight.error = {"phase": err.phase, "t": err.t, "message": str(err), "detail": err.detail}
-            errors.append(dict(flight.error, flight=name))
-        elif flight.record.interrupted_at is not None:
-            t_int = flight.record.interrupted_at
-            flight.error = {"phase": "interrupted", "t": t_int, "detail": "",
-                            "message": f"interrupted ({interrupts.signal_name()}) at t = {t_int:.2f} s"}
-            errors.append(dict(flight.error, flight=name))
+        error = None
+        if record.error is not None:
+            err = record.error
+            error = {"phase": err.phase, "t": err.t, "message": str(err), "detail": err.detail}
+        elif record.interrupted_at is not None:
+            t_int = record.interrupted_at
+            error = {"phase": "interrupted", "t": t_int, "detail": "",
+                     "message": f"interrupted ({interrupts.signal_name()}) at t = {t_int:.2f} s"}
+        for f, cols in zip(flights, _columns(flights)):
+            f.record = record.columns(cols)
+            f.wall_time = record.wall_time
+            if error is not None:
+                f.error = dict(error)
+                errors.append(dict(error, flight=str(f.name)))
         if isolate:
-            isolation = _merge_isolation(isolation, runner.record(), name)
+            isolation = runner.record()
             problems = runner.violations
         else:
             problems = [f"the controller left {len(left)} process(es) running (pid {', '.join(map(str, left))}): "
                         "killed"] if left else []
         for problem in problems:
-            errors.append({"flight": name, "phase": "sandbox", "message": f"sandbox: {problem}"})
+            errors.append({"flight": "evaluation", "phase": "sandbox", "message": f"sandbox: {problem}"})
 
     t_score = time.perf_counter()
     records, mc = score(flights, crit, wanted, path)
@@ -339,46 +340,55 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
                    backend=plant_backend, timing=timing)
 
 
-def _merge_isolation(so_far: dict, flight: dict, name: str) -> dict:
-    """One isolation record for the run: the protections (the same for every
-    flight's process) and each flight's output and violations."""
-    own = {"output": flight.get("output"), "violations": flight.get("violations", [])}
-    if so_far.get("mode") == "isolated":
-        merged = dict(so_far)
-    else:
-        merged = {k: v for k, v in flight.items() if k not in own}
-    merged["flights"] = {**so_far.get("flights", {}), name: own}
-    return merged
+def _columns(flights) -> list[slice]:
+    """Each flight's aircraft in the evaluation's batch, in order."""
+    ends = np.cumsum([0] + [len(f.specs) for f in flights])
+    return [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
 
 
-def _fly(name, specs, runner, path, progress, backend) -> FlightRecord:
+def _part(kind: FlightKind, specs, path: ApproachPath) -> dict:
+    """One flight's share of the batch: trim point, start state, reference
+    source and time limit."""
     n = len(specs)
-    if name == FlightKind.PATH:
-        env = S.path_environment(specs, path)
+    if kind == FlightKind.PATH:
         point = trim(S.VA_REF, 0.0, mass=[s.mass for s in specs], xcg=[s.xcg for s in specs],
-                     zcg=[s.zcg for s in specs], track=np.pi / 2, wind_e=env.steady_wind, altitude=path.h0)
+                     zcg=[s.zcg for s in specs], track=np.pi / 2, wind_e=np.array([s.wind for s in specs], float).T,
+                     altitude=path.h0)
         fail = np.full((2, n), np.inf)
         fail[0] = [s.fail_engine1_progress for s in specs]
         refs = PathReferences(path, S.VA_REF, start_progress=0.0, failure_progress=fail)
-        t_final = S.TIME_FACTOR * S.nominal_duration(path)
-        return fly(point, runner, t_final, references=refs, wind=env, delays=[s.delay for s in specs],
-                   record_every=RECORD_EVERY, progress=progress, label="path scenarios", backend=backend)
-    if name == FlightKind.MANOEUVRES:
-        point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
+        return {"point": point, "state": point.state, "references": refs,
+                "t_final": S.TIME_FACTOR * S.nominal_duration(path)}
+    point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
+    if kind == FlightKind.MANOEUVRES:
         steps = [s.extra["step"] for s in specs]
         refs = StraightLine(VA_ref=S.VA_REF, step_time=S.MANOEUVRE_STEP_TIME,
                             dVA=[st.get("dVA", 0.0) for st in steps], dh=[st.get("dh", 0.0) for st in steps],
                             dlateral=[st.get("dlateral", 0.0) for st in steps])
-        return fly(point, runner, S.MANOEUVRE_DURATION, references=refs, record_every=RECORD_EVERY,
-                   progress=progress, label="manoeuvres", backend=backend)
+        return {"point": point, "state": point.state, "references": refs, "t_final": S.MANOEUVRE_DURATION,
+                "gains": np.ones((len(INCREMENTS), n))}
     # margins: level, calm, starting 5 m right of and 5 m above the path.
-    point = trim(np.full(n, S.VA_REF), 0.0, track=0.0, altitude=1000.0)
     state = point.state.copy()
     state[10] += S.MARGIN_OFFSET      # east = right of a northbound path
     state[11] -= S.MARGIN_OFFSET      # z down: 5 m up
-    return fly(point, runner, S.MARGIN_DURATION, state=state, references=StraightLine(VA_ref=S.VA_REF),
-               delays=[s.delay for s in specs], gains=S.gain_matrix(specs), record_every=RECORD_EVERY,
-               progress=progress, label="margins", backend=backend)
+    return {"point": point, "state": state, "references": StraightLine(VA_ref=S.VA_REF),
+            "t_final": S.MARGIN_DURATION}
+
+
+def _fly(flights, runner, path, progress, backend) -> FlightRecord:
+    """Fly every flight of the evaluation as one batch, each aircraft to its
+    own time limit (the path's environment holds the path aircraft's wind;
+    the others fly calm)."""
+    parts = [_part(f.name, f.specs, path) for f in flights]
+    specs = [s for f in flights for s in f.specs]
+    cols = _columns(flights)
+    t_final = np.concatenate([np.full(len(f.specs), p["t_final"]) for f, p in zip(flights, parts)])
+    return fly(TrimResult.concatenate(p["point"] for p in parts), runner, t_final,
+               state=np.concatenate([p["state"] for p in parts], axis=1),
+               references=Stacked([(c, p["references"]) for c, p in zip(cols, parts)]),
+               wind=S.path_environment(specs, path), delays=[s.delay for s in specs],
+               gains=S.gain_matrix(specs), record_every=RECORD_EVERY,
+               progress=progress, label="flying", backend=backend)
 
 
 # --- scoring ------------------------------------------------------------------

@@ -15,7 +15,9 @@ A reference source has
 :class:`StraightLine` is the simplest: a straight path through each
 aircraft's trim position along its trim track and flight-path angle, with
 optional steps of airspeed, altitude or lateral offset at a given time
-(the standard manoeuvres of evaluation.md section 3).
+(the standard manoeuvres of evaluation.md section 3). :class:`Stacked`
+puts sources side by side, each serving its own aircraft of one batch (the
+evaluation flies its path scenarios, manoeuvres and margins together).
 """
 
 from __future__ import annotations
@@ -95,3 +97,51 @@ class StraightLine:
                 cache[key] = FlightPlan((seg,), float(self.va[i]), step)
             plans.append(cache[key])
         return BatchPlan(plans)
+
+
+class Stacked:
+    """Reference sources side by side in one batch: ``parts`` is a list of
+    (slice of aircraft, source). Each source sees only its own aircraft's
+    outputs and trim points, so its references are those it gives flying
+    alone; ``status`` and ``engine_failures`` of a source that lacks them
+    never end an aircraft nor fail an engine."""
+
+    names = REFERENCES
+
+    def __init__(self, parts):
+        self.parts = [(sl, src) for sl, src in parts]
+        self.n = max((sl.stop for sl, _ in self.parts), default=0)
+
+    def reset(self, trim: TrimResult) -> None:
+        for sl, src in self.parts:
+            src.reset(trim.take(sl))
+
+    def __call__(self, t: float, outputs: np.ndarray) -> np.ndarray:
+        refs = np.zeros((len(REFERENCES), outputs.shape[1]))
+        for sl, src in self.parts:
+            refs[:, sl] = src(t, outputs[:, sl])
+        return refs
+
+    def flight_plan(self, n: int):
+        """Every aircraft's plan from its source (None if a source has none)."""
+        if not all(hasattr(src, "flight_plan") for _, src in self.parts):
+            return None
+        return BatchPlan([p for sl, src in self.parts for p in src.flight_plan(sl.stop - sl.start).plans])
+
+    def status(self, t, outputs, refs):
+        n = outputs.shape[1]
+        finished, failures = np.zeros(n, dtype=bool), {}
+        for sl, src in self.parts:
+            if hasattr(src, "status"):
+                done, fails = src.status(t, outputs[:, sl], refs[:, sl])
+                finished[sl] = done
+                for reason, mask in fails.items():
+                    failures.setdefault(reason, np.zeros(n, dtype=bool))[sl] = mask
+        return finished, failures
+
+    def engine_failures(self, t, outputs, refs):
+        out = np.zeros((2, outputs.shape[1]), dtype=bool)
+        for sl, src in self.parts:
+            if hasattr(src, "engine_failures"):
+                out[:, sl] = src.engine_failures(t, outputs[:, sl], refs[:, sl])
+        return out

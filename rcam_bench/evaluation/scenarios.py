@@ -1,9 +1,9 @@
 """The scenarios of evaluation.md sections 2, 3 and 5 as batches of aircraft.
 
-Three batched flights make a whole evaluation: every path scenario
-together (one aircraft per scenario, 16 corners, N Monte-Carlo aircraft),
-the three manoeuvres together, and the robustness margins (a grid of
-extra delays and of gain factors per loop group, 47 aircraft).
+Three flights make a whole evaluation: every path scenario (one aircraft
+per scenario, 16 corners, N Monte-Carlo aircraft), the three manoeuvres,
+and the robustness margins (a grid of extra delays and of gain factors per
+loop group, 47 aircraft). They fly side by side in one batch.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ MARGIN_OFFSET = 5.0
 
 
 class FlightKind(StrEnum):
-    """The batched flights of an evaluation: each flies its scenarios' aircraft together, and scoring
+    """The flights of an evaluation (flown side by side in one batch); scoring
     reads each kind its own way (a path to its gate, steps over a fixed time, the margins grid)."""
 
     PATH = "path"

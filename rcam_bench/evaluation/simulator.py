@@ -146,6 +146,25 @@ class FlightRecord:
             f"the references {REFERENCES}, the winds {WINDS} and <control>_cmd / <control>_inc"
         )
 
+    def columns(self, cols: slice) -> FlightRecord:
+        """The aircraft of ``cols`` (a slice) as a record of their own: views
+        of this one's arrays up to the last of their ends, their events
+        renumbered from 0; the wall and controller times are the batch's."""
+        idx = range(self.n)[cols]
+        if idx.step != 1:
+            raise ValueError("columns: expected a slice with step 1")
+        k = int(self.end_index[cols].max()) + 1 if len(idx) else 1
+        events = [Event(e.t, e.aircraft - idx.start, e.kind, e.detail) for e in self.events if e.aircraft in idx]
+        return FlightRecord(
+            t=self.t[:k], states=self.states[:k, :, cols], increments=self.increments[:k, :, cols],
+            commands=self.commands[:k, :, cols], references=self.references[:k, :, cols],
+            winds=self.winds[:k, :, cols], failed=self.failed[:k, :, cols], aircraft=self.aircraft.take(cols),
+            trim=None if self.trim is None else self.trim.take(cols), end_index=self.end_index[cols],
+            end_reason=self.end_reason[cols], events=events, error=self.error, dt=self.dt,
+            record_every=self.record_every, wall_time=self.wall_time, controller_time=self.controller_time,
+            interrupted_at=self.interrupted_at, backend=self.backend,
+            _outputs=None if self._outputs is None else self._outputs[:k, :, cols])
+
     def channel(self, name: str, i: int) -> np.ndarray:
         """Aircraft i's channel up to its end, shape (k_i,)."""
         return self[name][: self.end_index[i] + 1, i]

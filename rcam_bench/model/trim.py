@@ -103,6 +103,24 @@ class TrimResult:
             problems=None if self.problems is None else [self.problems[i] for i in idx],
         )
 
+    @classmethod
+    def concatenate(cls, points) -> TrimResult:
+        """One batch of trim points made of several, in order."""
+        points = list(points)
+
+        def joined(name):
+            parts = [getattr(p, name) for p in points]
+            return np.concatenate(parts, axis=-1)
+
+        feasible = None if any(p.feasible is None for p in points) else joined("feasible")
+        problems = None if any(p.problems is None for p in points) else [q for p in points for q in p.problems]
+        return cls(state=joined("state"), controls=joined("controls"), wind=joined("wind"), outputs=joined("outputs"),
+                   aircraft=P.Aircraft.concatenate([p.aircraft for p in points]),
+                   ground_speed=joined("ground_speed"), crab_angle=joined("crab_angle"), gamma_air=joined("gamma_air"),
+                   track_air=joined("track_air"), turn_rate=joined("turn_rate"),
+                   failed_engine=joined("failed_engine"), residual=joined("residual"), feasible=feasible,
+                   problems=problems)
+
     def to_dict(self, i: int = 0) -> dict:
         """Aircraft i as plain floats, SI units and radians."""
         return {

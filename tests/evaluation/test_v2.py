@@ -87,6 +87,25 @@ def test_monte_carlo_aircraft_is_reproduced_alone_whatever_the_batch():
     np.testing.assert_array_equal(a.flights[0].record.states[:, :, 4], b.flights[0].record.states[:, :, i])
 
 
+def test_one_batch_for_every_flight_equals_each_flight_alone():
+    """The path, a manoeuvre and the margins fly in one batch (one controller,
+    reset once); each flight's records and values are those it has alone."""
+    both = rcam_bench.evaluate(TEMPLATE, scenarios=["nominal", "altitude-step", "margins"])
+    alone = {s: rcam_bench.evaluate(TEMPLATE, scenarios=[s]) for s in ("nominal", "altitude-step", "margins")}
+    assert [f.name for f in both.flights] == ["path", "manoeuvres", "margins"]
+    assert both.flights[0].record.wall_time == both.flights[2].record.wall_time  # one flight of the batch
+    for f, scen in zip(both.flights, ("nominal", "altitude-step", "margins")):
+        g = alone[scen].flights[0]
+        np.testing.assert_array_equal(f.record.end_index, g.record.end_index)
+        assert f.record.end_reason == g.record.end_reason
+        np.testing.assert_array_equal(f.record.states, g.record.states)
+        np.testing.assert_array_equal(f.record.increments, g.record.increments)
+        assert [r for r in both.records if r["scenario"] == scen] == alone[scen].records
+    # each flight's record ends where its own aircraft end, not at the batch's last
+    assert both.flights[2].record.t[-1] == pytest.approx(120.0)
+    assert both.flights[0].record.t[-1] == alone["nominal"].flights[0].record.t[-1] < 100.0
+
+
 @pytest.mark.slow
 def test_a_reference_controller_reproduces_a_monte_carlo_aircraft_alone_bit_for_bit():
     """lqi.py closes its loops through per-aircraft matrix products: aircraft 4
