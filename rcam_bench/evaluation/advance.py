@@ -242,6 +242,13 @@ def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, s
     rates(X, clipped_positions(X), w, prm, work[0], y, True)
 
 
+def record_array(k: int, channels: int, n: int, dtype=float) -> np.ndarray:
+    """Zeros of shape (k, channels, n) laid out aircraft by aircraft in memory
+    (a view of (n, k, channels)): the compiled loop writes each aircraft's
+    records into its own contiguous block, and scoring reads them back so."""
+    return np.zeros((n, k, channels), dtype=dtype).transpose(1, 2, 0)
+
+
 class PlantBatch:
     """A batch's plant, environment, ends and records, advanced by either backend.
 
@@ -303,11 +310,11 @@ class PlantBatch:
         k_max = steps // record_every + 1
         self.k_max = k_max
         self.rec_t = np.arange(k_max) * record_every * dt
-        self.rec_X = np.zeros((k_max, 17, n))
-        self.rec_inc = np.zeros((k_max, len(CONTROLS), n))
-        self.rec_cmd = np.zeros((k_max, len(CONTROLS), n))
-        self.rec_w = np.zeros((k_max, len(WINDS), n)) if self.record_wind else np.zeros((1, len(WINDS), n))
-        self.rec_fail = np.zeros((k_max, 2, n), dtype=bool) if record_fail else np.zeros((1, 2, n), dtype=bool)
+        self.rec_X = record_array(k_max, 17, n)
+        self.rec_inc = record_array(k_max, len(CONTROLS), n)
+        self.rec_cmd = record_array(k_max, len(CONTROLS), n)
+        self.rec_w = record_array(k_max if self.record_wind else 1, len(WINDS), n)
+        self.rec_fail = record_array(k_max if record_fail else 1, 2, n, dtype=bool)
         self.y = np.zeros((len(OUTPUTS), n))
         self.wind = np.zeros((len(WINDS), n))
         self.backend = backend_name

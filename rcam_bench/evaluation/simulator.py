@@ -35,7 +35,7 @@ import numpy as np
 from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, REFERENCES, ControllerInfo
 from rcam_bench.errors import ControllerError, StateError
-from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch
+from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch, record_array
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve
 from rcam_bench.model.equations import check_finite
@@ -381,7 +381,7 @@ def fly(
     const_refs = references is None
     k_max = plant.k_max
     rec_ref = np.broadcast_to(np.zeros((len(REFERENCES), n)), (k_max, len(REFERENCES), n)) if const_refs else \
-        np.empty((k_max, len(REFERENCES), n))
+        record_array(k_max, len(REFERENCES), n)
 
     ends = _Ends(n)
     error = None

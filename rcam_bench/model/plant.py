@@ -158,16 +158,16 @@ def initial_plant_state(state, controls):
 @kernel
 def outputs_columns(states, winds, prm, y):
     """The outputs (k, 21, n) of recorded histories states (k, 17, n) in winds
-    (k or 1, 6, n), sample by sample (the compiled form of :func:`batch_outputs`;
-    neighbouring aircraft share cache lines, so they are the inner loop)."""
+    (k or 1, 6, n), aircraft by aircraft (the compiled form of :func:`batch_outputs`;
+    records are laid out aircraft by aircraft, so the samples are the inner loop)."""
     k, _, n = states.shape
     per_sample = winds.shape[0] > 1
-    for i in prange(k):
+    for a in prange(n):
         xdot = np.empty(17)
         xa = np.empty(17)
         wa = np.empty(6)
         ya = np.empty(21)
-        for a in range(n):
+        for i in range(k):
             for r in range(17):
                 xa[r] = states[i, r, a]
             for r in range(6):
@@ -197,10 +197,11 @@ def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
         from rcam_bench.model.backend import compiled, threads_for
 
         threads_for(k * n)
-        y = np.empty((k, len(OUTPUTS), n))
-        w = winds[:1] if winds.strides[0] == 0 else np.ascontiguousarray(winds)
+        # In the records' layout, aircraft by aircraft (a view of (n, k, 21)); read in place.
+        y = np.empty((n, k, len(OUTPUTS))).transpose(1, 2, 0)
+        w = winds[:1] if winds.strides[0] == 0 else winds
         prm = aircraft.packed if aircraft.n == n else aircraft.take(np.zeros(n, dtype=int)).packed
-        compiled("outputs_columns")(np.ascontiguousarray(states), np.ascontiguousarray(w), np.ascontiguousarray(prm), y)
+        compiled("outputs_columns")(states, w, np.ascontiguousarray(prm), y)
         return y
     x = states[:, :N_AC].transpose(1, 0, 2).reshape(N_AC, k * n)
     pos = clip_positions(states[:, N_AC:].transpose(1, 0, 2).reshape(len(CONTROLS), k * n))
