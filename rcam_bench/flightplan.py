@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -106,6 +107,10 @@ class FlightPlan:
         ends = np.array([seg.s_start for seg in self.segments[1:]])
         return np.searchsorted(ends, np.asarray(s, float), side="right")
 
+    @cached_property
+    def _table(self) -> _Table:
+        return _Table(self.segments)
+
     def at(self, s) -> dict[str, np.ndarray]:
         """The plan at distances ``s`` along its ground track.
 
@@ -120,14 +125,8 @@ class FlightPlan:
         """
         s = np.asarray(s, dtype=float)
         k = self.segment_index(s)
-        out = {name: np.zeros(s.shape) for name in ("x", "y", "h", "course", "gamma", "curvature_h", "curvature_v")}
-        for i, seg in enumerate(self.segments):
-            m = k == i
-            if not m.any():
-                continue
-            u = s[m] - seg.s_start
-            for name, value in _evaluate(seg, u).items():
-                out[name][m] = value
+        out = self._table.evaluate(k.ravel(), s.ravel())
+        out = {name: v.reshape(s.shape) for name, v in out.items()}
         out["segment"] = k
         return out
 
@@ -142,29 +141,66 @@ class FlightPlan:
         return cls(segs, float(d.get("VA_ref", 80.0)), step)
 
 
-def _evaluate(seg: Segment, u: np.ndarray) -> dict[str, np.ndarray]:
-    """One segment at ground distances u from its start."""
-    x0, y0, h0 = seg.start
-    chi0 = seg.course
-    zero = np.zeros_like(u)
-    if seg.kind == "turn":
-        d, R = seg.turn, seg.radius
-        chi = chi0 + d * u / R
-        cx, cy = x0 - d * R * math.sin(chi0), y0 + d * R * math.cos(chi0)
-        return {"x": cx + d * R * np.sin(chi), "y": cy - d * R * np.cos(chi), "h": h0 + u * math.tan(seg.gamma_start),
-                "course": chi, "gamma": zero + seg.gamma_start, "curvature_h": zero + d / R, "curvature_v": zero}
-    x, y = x0 + u * math.cos(chi0), y0 + u * math.sin(chi0)
-    if seg.kind == "pitch-over":
-        R, g0 = seg.radius, seg.gamma_start
-        d = 1.0 if seg.gamma_end > g0 else -1.0
-        lo, hi = sorted((seg.gamma_start, seg.gamma_end))
-        gamma = np.clip(np.arcsin(np.clip(math.sin(g0) + d * u / R, -1.0, 1.0)), lo, hi)
-        h = h0 + d * R * (math.cos(g0) - np.cos(gamma))
-        inside = (u >= 0) & (u <= seg.length)
-        return {"x": x, "y": y, "h": h, "course": zero + chi0, "gamma": gamma,
-                "curvature_h": zero, "curvature_v": np.where(inside, d / R, 0.0)}
-    return {"x": x, "y": y, "h": h0 + u * math.tan(seg.gamma_start), "course": zero + chi0,
-            "gamma": zero + seg.gamma_start, "curvature_h": zero, "curvature_v": zero}
+_STRAIGHT, _TURN, _PITCH = (KINDS.index(k) for k in KINDS)
+
+
+class _Table:
+    """Segments as columns of numbers, so that a batch at distances s along
+    plans of several segments is evaluated in one pass: each distance takes
+    its segment's row, every kind's formula runs over the batch, and each
+    distance keeps its own kind's. The geometry of every segment kind is
+    written here once."""
+
+    def __init__(self, segments):
+        rows = []
+        for seg in segments:
+            x0, y0, h0 = seg.start
+            chi0 = seg.course
+            kind = KINDS.index(seg.kind)
+            d = seg.turn if kind == _TURN else 0
+            R = seg.radius if kind == _TURN else 1.0
+            dp = (1.0 if seg.gamma_end > seg.gamma_start else -1.0) if kind == _PITCH else 0.0
+            Rp = seg.radius if kind == _PITCH else 1.0
+            lo, hi = sorted((seg.gamma_start, seg.gamma_end))
+            rows.append((kind, seg.s_start, x0, y0, h0, chi0, math.cos(chi0), math.sin(chi0), math.tan(seg.gamma_start),
+                         seg.gamma_start, d, R, d * R, x0 - d * R * math.sin(chi0), y0 + d * R * math.cos(chi0),
+                         d / R, dp, Rp, dp * Rp, math.sin(seg.gamma_start), math.cos(seg.gamma_start), lo, hi,
+                         seg.length, dp / Rp))
+        self.columns = np.array(rows, dtype=float).T  # (25, segments)
+        self.s_start = self.columns[1]
+
+    def evaluate(self, rows, s) -> dict[str, np.ndarray]:
+        """The segments ``rows`` (n,) at distances ``s`` (n,) along their plans."""
+        return self.along(rows, s - self.s_start[rows])
+
+    def along(self, rows, u) -> dict[str, np.ndarray]:
+        """The segments ``rows`` (n,) at distances ``u`` (n,) from their starts."""
+        (kind, _, x0, y0, h0, chi0, cos0, sin0, tan_g0, g0, d, R, dR, cx, cy, kh, dp, Rp, dRp, sin_g0, cos_g0, lo, hi,
+         length, kv) = self.columns[:, rows]  # one gather for every column
+        zero = np.zeros_like(u)
+        # straight and pitch-over: a straight ground track
+        x = x0 + u * cos0
+        y = y0 + u * sin0
+        h = h0 + u * tan_g0
+        course = zero + chi0
+        gamma = zero + g0
+        curvature_h = zero
+        curvature_v = zero
+        turn = kind == _TURN
+        if turn.any():
+            chi = chi0 + d * u / R
+            x = np.where(turn, cx + dR * np.sin(chi), x)
+            y = np.where(turn, cy - dR * np.cos(chi), y)
+            course = np.where(turn, chi, course)
+            curvature_h = np.where(turn, zero + kh, zero)
+        pitch = kind == _PITCH
+        if pitch.any():
+            gp = np.clip(np.arcsin(np.clip(sin_g0 + dp * u / Rp, -1.0, 1.0)), lo, hi)
+            h = np.where(pitch, h0 + dRp * (cos_g0 - np.cos(gp)), h)
+            gamma = np.where(pitch, gp, gamma)
+            curvature_v = np.where(pitch & (u >= 0) & (u <= length), kv, zero)
+        return {"x": x, "y": y, "h": h, "course": course, "gamma": gamma, "curvature_h": curvature_h,
+                "curvature_v": curvature_v}
 
 
 def chain(specs, start=(0.0, 0.0, 0.0), course: float = 0.0, VA_ref: float = 80.0, step: Step | None = None
@@ -185,7 +221,7 @@ def chain(specs, start=(0.0, 0.0, 0.0), course: float = 0.0, VA_ref: float = 80.
         else:
             length = float(spec["length"]) if "length" in spec else radius * float(spec["angle"])
         seg = Segment(spec["id"], kind, pos, chi, length, radius, turn, g0, g1, s, s + length)
-        end = _evaluate(seg, np.array([length]))
+        end = _Table([seg]).along(np.zeros(1, dtype=int), np.array([length]))
         segs.append(seg)
         pos = (float(end["x"][0]), float(end["y"][0]), float(end["h"][0]))
         chi, gamma, s = float(end["course"][0]), g1, s + length
@@ -220,13 +256,28 @@ class BatchPlan:
         """(plan, aircraft indices) for each distinct plan."""
         return list(self._groups.values())
 
-    def at(self, s) -> dict[str, np.ndarray]:
-        s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
-        out: dict[str, np.ndarray] = {}
+    @cached_property
+    def _table(self) -> tuple[_Table, list[tuple[FlightPlan, np.ndarray, int]]]:
+        """Every distinct plan's segments in one table, and (plan, aircraft, first row) per plan."""
+        groups, segments = [], []
         for plan, idx in self._groups.values():
-            part = plan.at(s[idx])
-            for k, v in part.items():
-                out.setdefault(k, np.zeros(len(self.plans), dtype=v.dtype))[idx] = v
+            groups.append((plan, idx, len(segments)))
+            segments += plan.segments
+        return _Table(segments), groups
+
+    def at(self, s) -> dict[str, np.ndarray]:
+        """Each aircraft's plan at its own distance, shape (n,) (see :meth:`FlightPlan.at`)."""
+        s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
+        table, groups = self._table
+        if len(groups) == 1:
+            return groups[0][0].at(s)
+        k = np.empty(len(self.plans), dtype=np.int64)
+        rows = np.empty(len(self.plans), dtype=np.int64)
+        for plan, idx, first in groups:
+            k[idx] = plan.segment_index(s[idx])
+            rows[idx] = first + k[idx]
+        out = table.evaluate(rows, s)
+        out["segment"] = k
         return out
 
     def to_dict(self) -> dict:

@@ -14,7 +14,12 @@ def subplots(nrows=1, ncols=1, *, figsize, **kwargs):
     """A figure and its axes drawn outside pyplot: no global backend set, no
     figure manager to close; a user's own matplotlib state is untouched."""
     fig = Figure(figsize=figsize)
-    return fig, fig.subplots(nrows, ncols, **kwargs)
+    axes = fig.subplots(nrows, ncols, **kwargs)
+    for ax in np.atleast_1d(axes).flat:
+        # At most 6 ticks an axis: matplotlib builds every tick as several artists, and
+        # ticks are most of a figure's drawing time.
+        ax.locator_params(nbins=5)
+    return fig, axes
 
 
 def cmap(name):

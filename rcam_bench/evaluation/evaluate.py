@@ -21,7 +21,7 @@ import numpy as np
 
 from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
-from rcam_bench.errors import ControllerError, PluginLoadError
+from rcam_bench.errors import ControllerError
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
@@ -50,6 +50,13 @@ class Flight:
     record: FlightRecord | None = None
     error: dict | None = None
     wall_time: float = 0.0
+    _views: dict = field(default_factory=dict, repr=False)
+
+    def view(self, i: int) -> AircraftView:
+        """Aircraft i's :class:`AircraftView`, computed once (scoring and the report read the same)."""
+        if i not in self._views:
+            self._views[i] = aircraft_view(self, i, self.specs[i])
+        return self._views[i]
 
 
 @dataclass
@@ -695,7 +702,7 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
                 s.extra.setdefault("not_flown", f"not flown: {why}")
                 views.setdefault(s.scenario, []).append((None, s))
             continue
-        own = {i: aircraft_view(f, i, s) for i, s in enumerate(f.specs)}
+        own = {i: f.view(i) for i in range(len(f.specs))}
         if f.name == FlightKind.MARGINS:
             margin_values = margins(own, f.specs)
         for i, s in enumerate(f.specs):

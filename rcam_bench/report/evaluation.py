@@ -18,11 +18,12 @@ from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
 from rcam_bench.evaluation.criteria import MANOEUVRES
-from rcam_bench.evaluation.evaluate import aircraft_view, margins
+from rcam_bench.evaluation.evaluate import margins
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import FlightKind
 from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
+from rcam_bench.report import render
 from rcam_bench.report.html import _env
 
 ANALYSIS_CONDITIONS = ((80.0, 120000.0), (70.0, 120000.0))
@@ -141,38 +142,40 @@ def ended_early(results) -> list[dict]:
 
 # --- the scenarios ---------------------------------------------------------------
 
-def _scenario_figures(results, data, flight, scen, idx, records, say) -> list[dict]:
-    png = analysis_plots.png_base64
+def _scenario_figures(results, data, flight, scen, idx, records) -> list[dict]:
+    """The scenario's figures, each with ``draw``: a job that returns its PNG (see :mod:`.render`)."""
+
+    def png(draw, *args):
+        return lambda: analysis_plots.png_base64(draw(*args))
+
     crit = results.criteria.criteria
     if flight.name == FlightKind.MARGINS:
-        m = margins({i: aircraft_view(flight, i, s) for i, s in enumerate(flight.specs)}, flight.specs)
+        m = margins({i: flight.view(i) for i in range(len(flight.specs))}, flight.specs)
         return [{"id": f"fig-{scen}-margins", "caption": "Stability over the extra delay and each loop group's gain "
                  "factor: the measured stable range shaded, the required margin dashed.",
-                 "png": png(F.margins_chart(m["stable"], records))}]
+                 "draw": png(F.margins_chart, m["stable"], records)}]
     g = F.Group(flight, idx, scen, crit, records, results.path)
     out = []
     if flight.name == FlightKind.PATH:
-        if say and len(idx) > F.BAND:
-            say(f"drawing {scen} ({len(idx)} aircraft) ...")
         out.append({"id": f"fig-{scen}-errors", "caption": "Tracking errors against progress along the path, with "
                     "their limits over the segments they cover; crosses mark each failing criterion's worst sample.",
-                    "png": png(F.errors_along_path(g))})
+                    "draw": png(F.errors_along_path, g)})
         if scen == "monte-carlo" and data.get("monte_carlo"):
             out.append({"id": f"fig-{scen}-distributions", "caption": "Each member criterion over the population "
                         "(empirical distribution), its limit and the fraction that passed.",
-                        "png": png(F.monte_carlo_distributions(data["monte_carlo"], crit))})
+                        "draw": png(F.monte_carlo_distributions, data["monte_carlo"], crit)})
         out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits "
                     "(over their windows), the segments, the engine failure and the windshear zone.",
-                    "png": png(F.histories(g, F.PATH_SERIES))})
+                    "draw": png(F.histories, g, F.PATH_SERIES)})
         out.append({"id": f"fig-{scen}-controls", "caption": "Surface positions and rates against their limits.",
-                    "png": png(F.controls(g))})
+                    "draw": png(F.controls, g)})
         out.append({"id": f"fig-{scen}-track", "caption": "Ground track and altitude profile.",
-                    "png": png(F.ground_track(g))})
+                    "draw": png(F.ground_track, g)})
     elif flight.name == FlightKind.MANOEUVRES:
         out.append({"id": f"fig-{scen}-response", "caption": "The step response and the marks its criteria read.",
-                    "png": png(F.step_response(g))})
+                    "draw": png(F.step_response, g)})
         out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits.",
-                    "png": png(F.histories(g))})
+                    "draw": png(F.histories, g)})
     return out
 
 
@@ -196,9 +199,13 @@ def build_report(results, data: dict, with_analysis: bool = True, progress=None)
                                           for r in records], "failing": sum(not r["passed"] for r in records),
                 "aircraft": [dict(flight.specs[i].to_dict(), end_reason=rec.end_reason[i] if rec else "not flown")
                              for i in idx],
-                "figures": [] if rec is None else _scenario_figures(results, data, flight, scen, idx, records,
-                                                                    progress),
+                "figures": [] if rec is None else _scenario_figures(results, data, flight, scen, idx, records),
             })
+    figures = [fig for sec in sections for fig in sec["figures"]]
+    if progress:
+        progress(f"drawing {len(figures)} figures ({render.workers()} processes) ...")
+    for fig, png in zip(figures, render.render(fig.pop("draw") for fig in figures)):
+        fig["png"] = png
     fails = failures(data, results.criteria.criteria)
     graded = sorted((r for r in data["records"] if r["passed"] and r["margin"] is not None and r.get("graded", True)),
                     key=lambda r: r["margin"])

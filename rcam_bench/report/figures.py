@@ -1,6 +1,6 @@
 """The evaluation report's figures, drawn from the scorer's own signals.
 
-Every figure reads :func:`rcam_bench.evaluation.evaluate.aircraft_view`,
+Every figure reads the scorer's :func:`rcam_bench.evaluation.evaluate.aircraft_view` (``Flight.view``),
 the signals each criterion is computed from, so a limit line drawn on a
 signal bounds exactly what was scored. Limits are drawn over the segments
 and windows their criteria cover; segments are shaded and labelled; the
@@ -20,7 +20,6 @@ from rcam_bench.analysis.plots import subplots
 from rcam_bench.controller import INCREMENTS
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS
-from rcam_bench.evaluation.evaluate import aircraft_view
 from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import shear_zone
@@ -62,7 +61,7 @@ class Group:
     def __init__(self, flight, idx, scenario, criteria, records, path):
         self.flight, self.rec, self.idx, self.scenario = flight, flight.record, list(idx), scenario
         self.specs = [flight.specs[i] for i in self.idx]
-        self.views = [aircraft_view(flight, i, flight.specs[i]) for i in self.idx]
+        self.views = [flight.view(i) for i in self.idx]
         self.criteria = [c for c in criteria if scenario in c.scenarios]
         self.records = records
         self.path = path

@@ -257,3 +257,31 @@ def test_rerun_spawn_without_a_display_says_so_in_one_line_and_leaves_no_process
     note = open_viewer(out / "recording.rrd")
     assert note is not None and "no rerun viewer could start" in note and str(out / "recording.rrd") in note
     assert "\n" not in note and not _rerun_processes(out / "recording.rrd")
+
+
+def test_figures_drawn_in_parallel_are_the_bytes_drawn_in_process(monkeypatch):
+    """The report's figures are drawn by a pool of forked processes: the same
+    PNGs, in the same order, as one process draws them; and if the pool
+    breaks (a child killed), they are drawn in process."""
+    import rcam_bench
+    from rcam_bench.report import render
+    from rcam_bench.report.evaluation import build_report
+
+    res = rcam_bench.evaluate(str(REPO / "controllers/template.py"), scenarios=["nominal", "altitude-step", "margins"])
+    data = json.loads(json.dumps(res.to_dict()))
+    monkeypatch.setattr(render, "workers", lambda: 1)
+    serial = build_report(res, data, with_analysis=False)
+    monkeypatch.setattr(render, "workers", lambda: 2)
+    pooled = build_report(res, data, with_analysis=False)
+    assert serial.count("data:image/png;base64,") == pooled.count("data:image/png;base64,") >= 4
+    assert pooled == serial
+    pids = render.render([os.getpid] * 4, processes=2)
+    assert os.getpid() not in pids, "drawn by the pool's processes"
+    parent = os.getpid()
+
+    def dies_in_a_child():
+        if os.getpid() != parent:
+            os.kill(os.getpid(), 9)
+        return "drawn in process"
+
+    assert render.render([dies_in_a_child, os.getpid], processes=2) == ["drawn in process", parent]

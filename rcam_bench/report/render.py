@@ -1,0 +1,62 @@
+"""Drawing the report's figures on every core.
+
+Each figure is an independent job (a callable that returns its PNG); a
+report's 40 of them are matplotlib's Python, one core each. On Linux they
+are drawn by a pool of forked processes, which inherit the flights and the
+scorer's signals without copying them, and send back only the PNGs; the
+report is the same bytes whichever process drew a figure, and in the order
+of the jobs. Elsewhere, on one core, or when the pool breaks (a child killed
+for memory), they are drawn here, one after another.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+
+_JOBS: list = []
+
+
+def workers() -> int:
+    """Processes to draw with: the cores this process may use, at most 4."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(4, cores))
+
+
+def _child() -> None:
+    # numba's OpenMP runtime does not survive a fork: any physics a figure
+    # asks for in the child runs on the numpy backend (figures read records).
+    os.environ["RCAM_BENCH_BACKEND"] = "numpy"
+
+
+def _draw(i: int) -> str:
+    return _JOBS[i]()
+
+
+def render(jobs, processes: int | None = None) -> list[str]:
+    """Run every job (a callable returning a figure's PNG as text); returns their results in order."""
+    global _JOBS
+    jobs = list(jobs)
+    n = workers() if processes is None else processes
+    if n <= 1 or len(jobs) < 2 or sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods():
+        return [job() for job in jobs]
+    _JOBS = jobs
+    try:
+        with warnings.catch_warnings():
+            # Python >= 3.12 warns that forking a threaded process may deadlock: the children
+            # only draw, and numba's threads are not used in them (see _child).
+            warnings.simplefilter("ignore", DeprecationWarning)
+            with ProcessPoolExecutor(min(n, len(jobs)), mp_context=multiprocessing.get_context("fork"),
+                                     initializer=_child) as pool:
+                return list(pool.map(_draw, range(len(jobs))))
+    except BrokenProcessPool:
+        return [job() for job in jobs]
+    finally:
+        _JOBS = []
