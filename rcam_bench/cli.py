@@ -16,6 +16,7 @@ from typing import Annotated
 import typer
 
 from rcam_bench.errors import RcamBenchError
+from rcam_bench.evaluation.kinds import Scenario
 from rcam_bench.model import parameters as P
 from rcam_bench.model.signals import ANGLE_OUTPUTS, CONTROLS, OUTPUTS, STATES
 
@@ -313,11 +314,11 @@ def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
             return f"--monte-carlo-aircraft {k}: the campaign's aircraft are 0 to {top}; give one of them"
         if n == 0:
             return "--monte-carlo-aircraft needs a campaign: drop --monte-carlo 0"
-        if scenarios and list(scenarios) != ["monte-carlo"]:
+        if scenarios and list(scenarios) != [Scenario.MONTE_CARLO]:
             return "--monte-carlo-aircraft flies one Monte-Carlo aircraft only: drop --scenario"
-    if n == 0 and scenarios and "monte-carlo" in scenarios:
+    if n == 0 and scenarios and Scenario.MONTE_CARLO in scenarios:
         return "--scenario monte-carlo with --monte-carlo 0 flies nothing: give --monte-carlo N with N > 0"
-    if n not in (None, 0) and scenarios and "monte-carlo" not in scenarios:
+    if n not in (None, 0) and scenarios and Scenario.MONTE_CARLO not in scenarios:
         return (f"--monte-carlo {n} has no effect: --scenario does not include monte-carlo; add "
                 "--scenario monte-carlo or drop --monte-carlo")
     return None

@@ -56,21 +56,16 @@ import numpy as np
 from rcam_bench.controller import EVALUATION_VERSION
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
+from rcam_bench.evaluation.kinds import FlightKind, Scenario, ScenarioGroup, of_flight
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.signals import SIGNALS, kinds_for
 
 SCHEMA = "rcam-bench-criteria/1"
 
-PATH_SCENARIOS = ("nominal", "crosswind", "turbulence", "engine-failure", "windshear", "windshear-severe",
-                  "corners", "monte-carlo")
-MANOEUVRES = ("altitude-step", "airspeed-step", "lateral-step")
-SCENARIOS = PATH_SCENARIOS + MANOEUVRES + ("margins",)
-SCENARIO_GROUPS = {
-    "deterministic": ("nominal", "crosswind", "engine-failure", "windshear", "corners"),
-    "turbulence-scenarios": ("turbulence", "monte-carlo"),
-    "every-scenario": PATH_SCENARIOS,
-    "manoeuvres": MANOEUVRES,
-}
+PATH_SCENARIOS = of_flight(FlightKind.PATH)
+MANOEUVRES = of_flight(FlightKind.MANOEUVRES)
+SCENARIOS = tuple(Scenario)
+SCENARIO_GROUPS = {g: g.members for g in ScenarioGroup}
 
 POPULATION = "population"
 """The metric of a population criterion (not in METRICS: it scores aircraft, not samples)."""
@@ -102,7 +97,7 @@ class Criterion:
     description: str
     metric: str
     signal: str
-    scenarios: tuple[str, ...]
+    scenarios: tuple[Scenario, ...]
     segments: tuple[str, ...]
     window: str
     bound: str
@@ -153,11 +148,11 @@ class CriteriaSet:
 
     def members(self, population: Criterion) -> list[Criterion]:
         """The criteria each Monte-Carlo aircraft must meet for ``population``."""
-        return [c for c in self.criteria if c.metric != POPULATION and "monte-carlo" in c.scenarios
+        return [c for c in self.criteria if c.metric != POPULATION and Scenario.MONTE_CARLO in c.scenarios
                 and any(fnmatch.fnmatchcase(c.id, pat) for pat in population.members)]
 
     @property
-    def scenarios(self) -> tuple[str, ...]:
+    def scenarios(self) -> tuple[Scenario, ...]:
         used = {s for c in self.criteria for s in c.scenarios}
         return tuple(s for s in SCENARIOS if s in used)
 
@@ -269,8 +264,9 @@ def _never_passes(metric: str, bound: str, limit: float, unit: str) -> str | Non
 
 
 def _suggest(value, choices):
-    close = difflib.get_close_matches(str(value), list(choices), n=1)
-    return f"; did you mean {close[0]!r}?" if close else f"; known: {', '.join(choices)}"
+    names = [str(c) for c in choices]  # enum members by their names in the file
+    close = difflib.get_close_matches(str(value), names, n=1)
+    return f"; did you mean {close[0]!r}?" if close else f"; known: {', '.join(names)}"
 
 
 def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
@@ -307,9 +303,9 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
     expanded = []
     for s in scen:
         if s in SCENARIO_GROUPS:
-            expanded += SCENARIO_GROUPS[s]
+            expanded += SCENARIO_GROUPS[ScenarioGroup(s)]
         elif s in SCENARIOS:
-            expanded.append(s)
+            expanded.append(Scenario(s))
         else:
             raise CriteriaError(f"{here('scenarios')}: unknown scenario {s!r}{_suggest(s, SCENARIOS + tuple(SCENARIO_GROUPS))}")
     segs = entry.get("segments", list(SEGMENTS))
@@ -330,10 +326,10 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
     if entry["metric"] in STEP_METRICS and not set(expanded) <= set(MANOEUVRES):
         raise CriteriaError(f"{here('metric')}: metric {entry['metric']!r} applies to the manoeuvres only")
     is_margin = entry["metric"] == MARGIN
-    if is_margin != ("margins" in expanded) or (is_margin and expanded != ["margins"]):
+    if is_margin != (Scenario.MARGINS in expanded) or (is_margin and expanded != [Scenario.MARGINS]):
         raise CriteriaError(f"{here('metric')}: the margins scenario is scored with metric \"{MARGIN}\" only, and "
                             f"metric \"{MARGIN}\" applies to scenarios = [\"margins\"] only (received metric "
-                            f"{entry['metric']!r} on {expanded})")
+                            f"{entry['metric']!r} on {[str(s) for s in expanded]})")
     kind, readable = SIGNALS[entry["signal"]].kind, kinds_for(entry["metric"])
     if kind not in readable:
         fits = [name for name, sig in SIGNALS.items() if sig.kind in readable]
@@ -349,7 +345,7 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
         if isinstance(confidence, bool) or not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
             raise CriteriaError(f"{here('confidence')}: confidence must be a number between 0 and 1 "
                                 f"(0.90 for 90 %), received {confidence!r}")
-        if expanded != ["monte-carlo"]:
+        if expanded != [Scenario.MONTE_CARLO]:
             raise CriteriaError(f"{here('scenarios')}: a population criterion applies to [\"monte-carlo\"] only")
         if bound != "lower" or not 0 < limit <= 1 or entry["unit"] != "-":
             raise CriteriaError(f"{here('limit')}: a population criterion is a lower bound on a fraction: "

@@ -23,11 +23,11 @@ from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
 from rcam_bench.errors import ControllerError
 from rcam_bench.evaluation import scenarios as S
-from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS, POPULATION, CriteriaSet, Criterion, load_criteria
+from rcam_bench.evaluation.criteria import POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
 from rcam_bench.evaluation.references import Stacked, StraightLine
-from rcam_bench.evaluation.scenarios import FlightKind
+from rcam_bench.evaluation.kinds import FlightKind, Scenario
 from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve, use
@@ -260,10 +260,10 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
     if scenarios:
         wanted = S.check_scenarios(scenarios)
     else:
-        wanted = [s for s in crit.scenarios if s != "monte-carlo" or monte_carlo > 0]
+        wanted = [s for s in crit.scenarios if s != Scenario.MONTE_CARLO or monte_carlo > 0]
     if monte_carlo_aircraft is not None:
-        wanted = ["monte-carlo"]
-    if "monte-carlo" in wanted and monte_carlo <= 0:
+        wanted = [Scenario.MONTE_CARLO]
+    if Scenario.MONTE_CARLO in wanted and monte_carlo <= 0:
         raise S.ScenarioError("the monte-carlo scenario needs --monte-carlo N with N > 0")
     limit = STEP_TIMEOUT if step_timeout is None else step_timeout
 
@@ -274,10 +274,10 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
 
     path = ApproachPath()
     plans = []
-    path_names = [s for s in wanted if s in PATH_SCENARIOS]
+    path_names = [s for s in wanted if Scenario(s).flight is FlightKind.PATH]
     if path_names:
         plans.append((FlightKind.PATH, S.path_batch(path_names, path, monte_carlo, seed, monte_carlo_aircraft)))
-    man = [s for s in wanted if s in MANOEUVRES]
+    man = [s for s in wanted if Scenario(s).flight is FlightKind.MANOEUVRES]
     if man:
         plans.append((FlightKind.MANOEUVRES, S.manoeuvre_specs(man)))
     if FlightKind.MARGINS in wanted:
@@ -338,8 +338,8 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
     t_score = time.perf_counter()
     records, mc = score(flights, crit, wanted, path)
     timing["score_s"] = time.perf_counter() - t_score
-    seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if "monte-carlo" in wanted else None,
-             "monte_carlo_n": monte_carlo if "monte-carlo" in wanted else 0,
+    seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if Scenario.MONTE_CARLO in wanted else None,
+             "monte_carlo_n": monte_carlo if Scenario.MONTE_CARLO in wanted else 0,
              "monte_carlo_aircraft": monte_carlo_aircraft}
     return Results(controller=identity or {}, criteria=crit, scenarios=wanted, records=records, flights=flights,
                    errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
@@ -681,7 +681,7 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
                              "members": [m.id for m in crit.members(p)],
                              "failed_aircraft": [a["index"] for a in failed]}
         records.append({
-            "criterion": p.id, "scenario": "monte-carlo", "value": bound, "limit": p.limit,
+            "criterion": p.id, "scenario": Scenario.MONTE_CARLO, "value": bound, "limit": p.limit,
             "margin": p.margin(bound), "passed": p.passed(bound), "unit": p.unit, "bound": p.bound,
             "worst_aircraft": None if first is None else first["label"], "aircraft": n, "note": note,
             "per_aircraft": None, "graded": p.graded, "N": n, "failures": len(failed),
@@ -710,9 +710,9 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
     records = []
     for c in crit.criteria:
         for scen in c.scenarios:
-            if scen not in wanted or scen == "monte-carlo" or c.metric == POPULATION:
+            if scen not in wanted or scen == Scenario.MONTE_CARLO or c.metric == POPULATION:
                 continue
-            if scen == "margins":
+            if scen == Scenario.MARGINS:
                 records.append(_margin_record(c, margin_values))
                 continue
             values, by_label = [], {}
@@ -727,8 +727,8 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
             record["where"] = None if worst is None else criterion_where(c, worst)
             records.append(record)
     mc = None
-    if "monte-carlo" in wanted:
-        mc_records, mc = population(crit, views.get("monte-carlo", []))
+    if Scenario.MONTE_CARLO in wanted:
+        mc_records, mc = population(crit, views.get(Scenario.MONTE_CARLO, []))
         records += mc_records
     return records, mc
 
@@ -786,7 +786,7 @@ def _margin_record(c: Criterion, margin_values: dict | None) -> dict:
     elif any(abs(v - e) < 1e-12 for e in edges):
         note = "at the edge of the searched grid: the true margin is at least this"
     return {
-        "criterion": c.id, "scenario": "margins", "value": value, "limit": c.limit, "margin": margin,
+        "criterion": c.id, "scenario": Scenario.MARGINS, "value": value, "limit": c.limit, "margin": margin,
         "passed": passed, "unit": c.unit, "bound": c.bound, "worst_aircraft": "margins flight", "aircraft": 1,
         "note": note, "per_aircraft": None, "graded": c.graded, "where": None,
     }

@@ -9,14 +9,14 @@ loop group, 47 aircraft). They fly side by side in one batch.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import StrEnum
 
 import numpy as np
 
 from rcam_bench.controller import INCREMENTS
 from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
 from rcam_bench.errors import RcamBenchError
-from rcam_bench.evaluation.criteria import MANOEUVRES, PATH_SCENARIOS
+from rcam_bench.evaluation.criteria import SCENARIOS
+from rcam_bench.evaluation.kinds import FlightKind, Scenario
 from rcam_bench.evaluation.path import ApproachPath
 from rcam_bench.evaluation.signals import LOOP_GROUPS
 
@@ -25,7 +25,7 @@ CROSSWIND = (-10.61, -10.61, 0.0)
 """15 m/s from 045 deg in FE (north, east, down). [m/s]"""
 TURBULENCE_SEED = 1
 W20 = 15.4
-SHEAR = {"windshear": 20000.0, "windshear-severe": 30000.0}
+SHEAR = {Scenario.WINDSHEAR: 20000.0, Scenario.WINDSHEAR_SEVERE: 30000.0}
 SHEAR_AXIS_ALTITUDE = 400.0
 FAILURE_INTO_L2 = 1000.0
 TIME_FACTOR = 1.3
@@ -35,15 +35,6 @@ MANOEUVRE_STEP_TIME = 10.0
 MANOEUVRE_DURATION = 120.0
 MARGIN_DURATION = 120.0
 MARGIN_OFFSET = 5.0
-
-
-class FlightKind(StrEnum):
-    """The flights of an evaluation (flown side by side in one batch); scoring
-    reads each kind its own way (a path to its gate, steps over a fixed time, the margins grid)."""
-
-    PATH = "path"
-    MANOEUVRES = "manoeuvres"
-    MARGINS = "margins"
 
 
 class ScenarioError(RcamBenchError):
@@ -76,8 +67,9 @@ class AircraftSpec:
         }
 
 
-def check_scenarios(names) -> list[str]:
-    known = PATH_SCENARIOS + MANOEUVRES + (FlightKind.MARGINS.value,)
+def check_scenarios(names) -> list[Scenario]:
+    """The scenarios named, each once, in the order given (ScenarioError for an unknown name)."""
+    known = tuple(s.value for s in SCENARIOS)
     for s in names:
         if s not in known:
             import difflib
@@ -85,7 +77,7 @@ def check_scenarios(names) -> list[str]:
             close = difflib.get_close_matches(s, known, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ScenarioError(f"unknown scenario {s!r}{hint}; scenarios are {', '.join(known)}")
-    return list(dict.fromkeys(names))
+    return list(dict.fromkeys(Scenario(s) for s in names))
 
 
 def path_batch(scenarios, path: ApproachPath, monte_carlo: int = 0, seed: int = 0,
@@ -94,18 +86,18 @@ def path_batch(scenarios, path: ApproachPath, monte_carlo: int = 0, seed: int = 
     specs: list[AircraftSpec] = []
     fail_at = path.starts[2] + FAILURE_INTO_L2
     for name in scenarios:
-        if name == "nominal":
+        if name == Scenario.NOMINAL:
             specs.append(AircraftSpec(name, "nominal"))
-        elif name == "crosswind":
+        elif name == Scenario.CROSSWIND:
             specs.append(AircraftSpec(name, "crosswind 15 m/s from 045", wind=CROSSWIND))
-        elif name == "turbulence":
+        elif name == Scenario.TURBULENCE:
             specs.append(AircraftSpec(name, "crosswind + moderate turbulence", wind=CROSSWIND,
                                       turbulence_seed=TURBULENCE_SEED))
-        elif name == "engine-failure":
+        elif name == Scenario.ENGINE_FAILURE:
             specs.append(AircraftSpec(name, "engine 1 fails 1000 m into L2", fail_engine1_progress=fail_at))
         elif name in SHEAR:
             specs.append(AircraftSpec(name, f"downburst, circulation {SHEAR[name]:.0f} m^2/s", shear=SHEAR[name]))
-        elif name == "corners":
+        elif name == Scenario.CORNERS:
             for mass in (100000.0, 150000.0):
                 for xcg in (0.15, 0.31):
                     for zcg in (0.0, 0.21):
@@ -113,7 +105,7 @@ def path_batch(scenarios, path: ApproachPath, monte_carlo: int = 0, seed: int = 
                             specs.append(AircraftSpec(
                                 name, f"{mass / 1000:.0f} t, xcg {xcg} c, zcg {zcg} c, delay {delay} s",
                                 mass=mass, xcg=xcg, zcg=zcg, delay=delay, wind=CROSSWIND))
-        elif name == "monte-carlo":
+        elif name == Scenario.MONTE_CARLO:
             specs += monte_carlo_batch(monte_carlo, seed, only=monte_carlo_aircraft)
     return specs
 
@@ -183,7 +175,7 @@ def monte_carlo_batch(n: int, seed: int, only: int | None = None) -> list[Aircra
     for i in range(n) if only is None else (only,):
         d = monte_carlo_draws(seed, i)
         specs.append(AircraftSpec(
-            "monte-carlo", f"MC {i}: {d['mass'] / 1000:.1f} t, xcg {d['xcg']:.3f}, zcg {d['zcg']:.3f}, "
+            Scenario.MONTE_CARLO, f"MC {i}: {d['mass'] / 1000:.1f} t, xcg {d['xcg']:.3f}, zcg {d['zcg']:.3f}, "
             f"delay {d['delay']:.2f} s, {d['wind_speed']:.1f} m/s from {d['wind_from_deg']:03.0f}",
             mass=d["mass"], xcg=d["xcg"], zcg=d["zcg"], delay=d["delay"], wind=d["wind_e"],
             turbulence_seed=d["turbulence_seed"],
@@ -228,16 +220,17 @@ def shear_on_glide_path(path: ApproachPath, circulation) -> Windshear:
 
 
 def manoeuvre_specs(names) -> list[AircraftSpec]:
-    steps = {"altitude-step": {"dh": 30.0}, "airspeed-step": {"dVA": 13.0}, "lateral-step": {"dlateral": 30.0}}
+    steps = {Scenario.ALTITUDE_STEP: {"dh": 30.0}, Scenario.AIRSPEED_STEP: {"dVA": 13.0},
+             Scenario.LATERAL_STEP: {"dlateral": 30.0}}
     return [AircraftSpec(name, f"{name} at t = {MANOEUVRE_STEP_TIME:g} s", extra={"step": steps[name]})
             for name in names]
 
 
 def margin_specs() -> list[AircraftSpec]:
-    specs = [AircraftSpec("margins", f"extra delay {d:.2f} s", delay=float(d), extra={"grid": "delay", "value": float(d)})
+    specs = [AircraftSpec(Scenario.MARGINS, f"extra delay {d:.2f} s", delay=float(d), extra={"grid": "delay", "value": float(d)})
              for d in DELAY_GRID]
     for group in LOOP_GROUPS:
-        specs += [AircraftSpec("margins", f"{group} gain x{k}", extra={"grid": group, "value": float(k)})
+        specs += [AircraftSpec(Scenario.MARGINS, f"{group} gain x{k}", extra={"grid": group, "value": float(k)})
                   for k in GAIN_GRID]
     return specs
 

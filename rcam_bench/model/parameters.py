@@ -144,7 +144,7 @@ def _as_row(name: str, value, n: int | None) -> np.ndarray:
     return arr
 
 
-_FIELDS = ("mass", "x_cg", "y_cg", "z_cg", "Ix", "Iy", "Iz", "Ixz")
+_FIELDS = ("mass", "x_cg_m", "y_cg_m", "z_cg_m", "Ix", "Iy", "Iz", "Ixz")
 
 
 @dataclass(frozen=True)
@@ -154,7 +154,9 @@ class Aircraft:
     Attributes
     ----------
     mass: total mass m. [kg]
-    x_cg, y_cg, z_cg: centre of gravity in FM (x aft, y right, z up). [m]
+    x_cg_m, y_cg_m, z_cg_m: centre of gravity in FM (x aft, y right, z up). [m]
+        (Named ``_m`` apart from the fractions of the chord c, ``xcg``,
+        ``ycg``, ``zcg``, that table 2.1, trim and the scenarios use.)
     Ix, Iy, Iz, Ixz: body-axis inertia, tensor
         ``[[Ix, 0, -Ixz], [0, Iy, 0], [-Ixz, 0, Iz]]``. [kg m^2]
 
@@ -166,9 +168,9 @@ class Aircraft:
     """
 
     mass: np.ndarray
-    x_cg: np.ndarray
-    y_cg: np.ndarray
-    z_cg: np.ndarray
+    x_cg_m: np.ndarray
+    y_cg_m: np.ndarray
+    z_cg_m: np.ndarray
     Ix: np.ndarray
     Iy: np.ndarray
     Iz: np.ndarray
@@ -206,8 +208,8 @@ class Aircraft:
         object.__setattr__(self, "packed", packed)
 
     packed: np.ndarray = dc_field(default=None, init=False, repr=False, compare=False)
-    """The parameters as one array (11, n), the kernels' form: mass, x_cg,
-    y_cg, z_cg, Ix, Iy, Iz, Ixz, then the entries (Iz, Ixz, Ix)/det of the
+    """The parameters as one array (11, n), the kernels' form: mass, x_cg_m,
+    y_cg_m, z_cg_m, Ix, Iy, Iz, Ixz, then the entries (Iz, Ixz, Ix)/det of the
     inverse of the x-z block of the inertia tensor. Set on construction."""
 
     @property
@@ -252,9 +254,9 @@ class Aircraft:
         ix, iy, iz, ixz = inertia_per_mass_body()
         return cls(
             mass=mass,
-            x_cg=xcg * CHORD,
-            y_cg=ycg * CHORD,
-            z_cg=zcg * CHORD,
+            x_cg_m=xcg * CHORD,
+            y_cg_m=ycg * CHORD,
+            z_cg_m=zcg * CHORD,
             Ix=ix * mass,
             Iy=iy * mass,
             Iz=iz * mass,
@@ -274,7 +276,7 @@ class Aircraft:
     @property
     def cg_chord(self) -> np.ndarray:
         """cg position in FM as fractions of the chord, shape (3, n)."""
-        return np.vstack([self.x_cg, self.y_cg, self.z_cg]) / CHORD
+        return np.vstack([self.x_cg_m, self.y_cg_m, self.z_cg_m]) / CHORD
 
 
 

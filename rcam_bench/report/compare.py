@@ -18,6 +18,7 @@ import numpy as np
 
 from rcam_bench.analysis.plots import cmap, png_base64, subplots
 from rcam_bench.errors import RcamBenchError
+from rcam_bench.evaluation.kinds import Scenario
 from rcam_bench.report.figures import robust_ylim
 from rcam_bench.report.html import _env
 
@@ -185,8 +186,9 @@ def margins_figure(ranked: list[dict]):
     return fig
 
 
-OVERLAYS = (("nominal", ("e_lat", "e_vert", "dVA")), ("crosswind", ("e_lat", "e_vert", "dVA")),
-            ("altitude-step", ("h", "dVA")), ("airspeed-step", ("VA", "e_vert")), ("lateral-step", ("e_lat", "phi")))
+OVERLAYS = ((Scenario.NOMINAL, ("e_lat", "e_vert", "dVA")), (Scenario.CROSSWIND, ("e_lat", "e_vert", "dVA")),
+            (Scenario.ALTITUDE_STEP, ("h", "dVA")), (Scenario.AIRSPEED_STEP, ("VA", "e_vert")),
+            (Scenario.LATERAL_STEP, ("e_lat", "phi")))
 _UNITS = {"e_lat": "m", "e_vert": "m", "dVA": "m/s", "h": "m", "VA": "m/s", "phi": "deg"}
 
 

@@ -17,10 +17,9 @@ from rcam_bench import __version__
 from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
-from rcam_bench.evaluation.criteria import MANOEUVRES
 from rcam_bench.evaluation.evaluate import margins
 from rcam_bench.evaluation.path import SEGMENTS
-from rcam_bench.evaluation.scenarios import FlightKind
+from rcam_bench.evaluation.kinds import FlightKind, Scenario
 from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
 from rcam_bench.report import render
@@ -66,7 +65,7 @@ def figure_of(record: dict, criterion) -> str:
     scen = record["scenario"]
     signal = SIGNALS.get("" if criterion is None else criterion.signal)
     figure = "track" if signal is None else signal.figure
-    if scen in MANOEUVRES and figure != "response":
+    if scen in tuple(Scenario) and Scenario(scen).flight is FlightKind.MANOEUVRES and figure != "response":
         figure = "histories"  # a manoeuvre has its response and its signals
     return f"fig-{scen}-{figure}"
 
@@ -160,7 +159,7 @@ def _scenario_figures(results, data, flight, scen, idx, records) -> list[dict]:
         out.append({"id": f"fig-{scen}-errors", "caption": "Tracking errors against progress along the path, with "
                     "their limits over the segments they cover; crosses mark each failing criterion's worst sample.",
                     "draw": png(F.errors_along_path, g)})
-        if scen == "monte-carlo" and data.get("monte_carlo"):
+        if scen == Scenario.MONTE_CARLO and data.get("monte_carlo"):
             out.append({"id": f"fig-{scen}-distributions", "caption": "Each member criterion over the population "
                         "(empirical distribution), its limit and the fraction that passed.",
                         "draw": png(F.monte_carlo_distributions, data["monte_carlo"], crit)})

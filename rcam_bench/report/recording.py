@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rcam_bench.evaluation.kinds import Scenario
+
 _SERIES = ("VA", "VA_ref", "e_lat", "e_vert", "phi", "beta", "alpha", "nz", "ny", "dA_pos", "dT_pos", "dR_pos",
            "TH1_pos", "TH2_pos")
 _ANGLES = {"phi", "beta", "alpha", "dA_pos", "dT_pos", "dR_pos", "TH1_pos", "TH2_pos"}
@@ -103,7 +105,7 @@ def write_recording(results, data: dict, path: Path) -> Path:
             enu = np.stack((y, x, -z), axis=1)
             time = [rr.TimeColumn("time", duration=t)]
             rec.log(f"{base}/path", rr.LineStrips3D([enu]), static=True)
-            if spec.scenario == "monte-carlo" and spec.extra.get("mc_index") not in detailed:
+            if spec.scenario == Scenario.MONTE_CARLO and spec.extra.get("mc_index") not in detailed:
                 continue
             quat = _quaternions(fr.channel("phi", i)[k], fr.channel("theta", i)[k], fr.channel("psi", i)[k])
             rec.send_columns(f"{base}/aircraft", indexes=time,

@@ -47,12 +47,12 @@ def test_aircraft_batch_parameters():
     ac = P.Aircraft.from_chord(mass=[100000.0, 150000.0], xcg=0.2)
     assert ac.n == 2
     np.testing.assert_allclose(ac.Iy, 64.0 * np.array([100000.0, 150000.0]))
-    np.testing.assert_allclose(ac.x_cg, 0.2 * P.CHORD)
-    with pytest.raises(ParameterError, match="disagree on the number of aircraft: mass has 2, x_cg has 3"):
-        P.Aircraft(mass=[1.0, 2.0], x_cg=[0, 0, 0], y_cg=0, z_cg=0, Ix=1, Iy=1, Iz=1, Ixz=0)
+    np.testing.assert_allclose(ac.x_cg_m, 0.2 * P.CHORD)
+    with pytest.raises(ParameterError, match="disagree on the number of aircraft: mass has 2, x_cg_m has 3"):
+        P.Aircraft(mass=[1.0, 2.0], x_cg_m=[0, 0, 0], y_cg_m=0, z_cg_m=0, Ix=1, Iy=1, Iz=1, Ixz=0)
     with pytest.raises(ParameterError, match="Iy of aircraft 0 is -1: it must be positive"):
-        P.Aircraft(mass=1.0, x_cg=0, y_cg=0, z_cg=0, Ix=1, Iy=-1, Iz=1, Ixz=0)
+        P.Aircraft(mass=1.0, x_cg_m=0, y_cg_m=0, z_cg_m=0, Ix=1, Iy=-1, Iz=1, Ixz=0)
     with pytest.raises(ParameterError, match="not positive definite"):
-        P.Aircraft(mass=1.0, x_cg=0, y_cg=0, z_cg=0, Ix=1, Iy=1, Iz=1, Ixz=2)
-    with pytest.raises(ParameterError, match="x_cg of aircraft 0 is nan"):
-        P.Aircraft(mass=1.0, x_cg=np.nan, y_cg=0, z_cg=0, Ix=1, Iy=1, Iz=1, Ixz=0)
+        P.Aircraft(mass=1.0, x_cg_m=0, y_cg_m=0, z_cg_m=0, Ix=1, Iy=1, Iz=1, Ixz=2)
+    with pytest.raises(ParameterError, match="x_cg_m of aircraft 0 is nan"):
+        P.Aircraft(mass=1.0, x_cg_m=np.nan, y_cg_m=0, z_cg_m=0, Ix=1, Iy=1, Iz=1, Ixz=0)
