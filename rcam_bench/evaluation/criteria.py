@@ -55,8 +55,8 @@ import numpy as np
 
 from rcam_bench.controller import EVALUATION_VERSION
 from rcam_bench.errors import RcamBenchError
-from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
 from rcam_bench.evaluation.kinds import FlightKind, Scenario, ScenarioGroup, of_flight
+from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.signals import SIGNALS, kinds_for
 

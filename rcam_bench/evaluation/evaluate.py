@@ -24,10 +24,10 @@ from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
 from rcam_bench.errors import ControllerError
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import POPULATION, CriteriaSet, Criterion, load_criteria
+from rcam_bench.evaluation.kinds import FlightKind, Scenario
 from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
 from rcam_bench.evaluation.references import Stacked, StraightLine
-from rcam_bench.evaluation.kinds import FlightKind, Scenario
 from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve, use

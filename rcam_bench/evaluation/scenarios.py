@@ -16,7 +16,7 @@ from rcam_bench.controller import INCREMENTS
 from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.criteria import SCENARIOS
-from rcam_bench.evaluation.kinds import FlightKind, Scenario
+from rcam_bench.evaluation.kinds import Scenario
 from rcam_bench.evaluation.path import ApproachPath
 from rcam_bench.evaluation.signals import LOOP_GROUPS
 

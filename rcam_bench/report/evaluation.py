@@ -18,8 +18,8 @@ from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
 from rcam_bench.evaluation.evaluate import margins
-from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.kinds import FlightKind, Scenario
+from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
 from rcam_bench.report import render
