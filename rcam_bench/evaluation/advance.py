@@ -74,22 +74,25 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
                     rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, scratch):
     """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module).
-    ``scratch`` (n, SCRATCH + L * 5) is each aircraft's working memory, so that the
-    loop allocates nothing (an allocation per aircraft and call cost more than its steps)."""
+    ``scratch`` (n, SCRATCH + parameters) is each aircraft's working memory, so that the loop
+    allocates nothing (an allocation per aircraft and call cost more than its
+    steps); the delay line ``buf`` (n, L, 5) and the records are laid out
+    aircraft by aircraft, so an aircraft's memory is contiguous."""
     n = X.shape[1]
-    L = buf.shape[0]
+    L = buf.shape[1]
     per_step = inc.shape[0] > 1
     for a in prange(n):
         row = scratch[a]
         xa, xn, cmd, w, s = row[0:17], row[17:34], row[34:39], row[39:45], row[45:50]
         work = row[50:135].reshape((5, 17))
-        bufa = row[SCRATCH:SCRATCH + L * 5].reshape((L, 5))  # the aircraft's own delay line while it flies
+        pa = row[135:135 + prm.shape[0]]  # the aircraft's parameters, contiguous for its many reads
+        bufa = buf[a]  # its delay line (L, 5)
         for k in range(17):
             xa[k] = X[k, a]
         for k in range(5):
             s[k] = ts[k, a]
-            for j in range(L):
-                bufa[j, k] = buf[j, k, a]
+        for k in range(prm.shape[0]):
+            pa[k] = prm[k, a]
         act = active[a]
         for st in range(m):
             i = i0 + st
@@ -132,7 +135,7 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     end_code[a] = STOPPED
                     end_step[a] = i
                 else:
-                    rk4(xa, cmd, w, prm[:, a], f1, f2, dt, work, xn)
+                    rk4(xa, cmd, w, pa, f1, f2, dt, work, xn)
                     if turb_on[a]:
                         s0, s1, s2, s3, s4 = dryden_step(s, noise[st, :, a], VA, -xa[11], dt)
                         s[0], s[1], s[2], s[3], s[4] = s0, s1, s2, s3, s4
@@ -158,13 +161,11 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
             X[k, a] = xa[k]
         for k in range(5):
             ts[k, a] = s[k]
-            for j in range(L):
-                buf[j, k, a] = bufa[j, k]
         # What the controller measures next: the outputs at the new state, in its wind.
         wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w)
         wnow[:, a] = w
         c = clipped_positions(xa)
-        rates(xa, c, w, prm[:, a], work[0], y[:, a], True)
+        rates(xa, c, w, pa, work[0], y[:, a], True)
 
 
 advance_columns.parallel = True
@@ -176,7 +177,7 @@ def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, s
     """:func:`advance_columns` step by step over the whole batch (the numpy backend;
     ``scratch`` is not used)."""
     n = X.shape[1]
-    L = buf.shape[0]
+    L = buf.shape[1]
     cols = np.arange(n)
     any_shear, any_turb = bool(shear_on.any()), bool(turb_on.any())
     work = np.empty((5, 17, n))
@@ -208,8 +209,8 @@ def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, s
         if st > 0:  # step i0 was checked at the end of the last call
             check(i)
         kk = st if inc.shape[0] > 1 else 0
-        buf[i % L] = inc[kk]
-        delayed = np.where(i >= d_steps, buf[(i - d_steps) % L, :, cols].T, 0.0)
+        buf[:, i % L] = inc[kk].T
+        delayed = np.where(i >= d_steps, buf[cols, (i - d_steps) % L].T, 0.0)
         cmd = trim + delayed
         f = t >= fail_t
         first = f & active & (fail_step < 0)
@@ -277,7 +278,7 @@ class PlantBatch:
         self.prm = np.ascontiguousarray(aircraft.packed)
         self.stop_step = np.minimum(np.asarray(stop_step, dtype=np.int64), steps)
         self.d_steps = np.asarray(delay_steps, dtype=np.int64)
-        self.buf = np.zeros((int(self.d_steps.max()) + 1, len(CONTROLS), n))
+        self.buf = np.zeros((n, int(self.d_steps.max()) + 1, len(CONTROLS)))  # each aircraft's delay line
         self.fail_t = np.ascontiguousarray(fail_t, dtype=float)
         self.fail_step = np.full((2, n), -1, dtype=np.int64)
         self.active = np.ones(n, dtype=bool)
@@ -319,7 +320,7 @@ class PlantBatch:
         self.wind = np.zeros((len(WINDS), n))
         self.backend = backend_name
         self._loop = backend.compiled("advance_columns") if backend_name == "numba" else advance_rows
-        self._scratch = np.zeros((n, SCRATCH + self.buf.shape[0] * len(CONTROLS)) if backend_name == "numba" else (1, 1))
+        self._scratch = np.zeros((n, SCRATCH + self.prm.shape[0]) if backend_name == "numba" else (1, 1))
         self._started = False
         self.i = 0
 
