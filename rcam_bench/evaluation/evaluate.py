@@ -406,7 +406,7 @@ class AircraftView:
 
     t: np.ndarray
     signals: dict
-    kind: str            # "path" or "time" (manoeuvres, margins: scored over a fixed time)
+    kind: FlightKind     # the path (scored along it, to its gate); manoeuvres and margins over a fixed time
     done: bool           # flew its whole window: reached the gate, or the time limit
     reason: str
     end_t: float
@@ -425,7 +425,7 @@ def aircraft_view(f: Flight, i: int, spec) -> AircraftView:
         reached = int(sig["segment"].max()) if sig["segment"].size else -1
         completed = frozenset(range(len(SEGMENTS))) if done else frozenset(range(max(reached, 0)))
         at_gate = {k: v[-1] for k, v in sig.items() if np.ndim(v) == 1} if done else None
-        return AircraftView(t, sig, "path", done, reason, end_t, completed, at_gate)
+        return AircraftView(t, sig, f.name, done, reason, end_t, completed, at_gate)
     extra = {}
     if f.name == FlightKind.MANOEUVRES:
         step = spec.extra["step"]
@@ -442,7 +442,7 @@ def aircraft_view(f: Flight, i: int, spec) -> AircraftView:
                 step["dlateral"]
         for key in ("altitude_response", "airspeed_response", "lateral_response"):
             sig.setdefault(key, np.full(t.size, np.nan))
-    return AircraftView(t, sig, "time", reason == "time limit", reason, end_t, frozenset(), None, extra)
+    return AircraftView(t, sig, f.name, reason == "time limit", reason, end_t, frozenset(), None, extra)
 
 
 def criterion_value(c: Criterion, view: AircraftView) -> tuple[float | None, str, bool]:
@@ -464,7 +464,7 @@ def criterion_value(c: Criterion, view: AircraftView) -> tuple[float | None, str
     if c.metric == "gate_abs" or c.metric in STEP_METRICS or samples.t.size == 0:
         return None, f"not reached ({ended})", False
     value = METRICS[c.metric](samples, c.signal)
-    if view.kind == "path":
+    if view.kind == FlightKind.PATH:
         missing = [s for s in c.segments if SEGMENTS.index(s) not in view.completed]
         if c.window == "after-failure" or not missing:
             return value, f"window not flown to its end ({ended})", False
@@ -486,7 +486,7 @@ def criterion_where(c: Criterion, view: AircraftView) -> dict | None:
     if k is None:
         return None
     out = {"t": float(samples.t[k])}
-    if view.kind == "path":
+    if view.kind == FlightKind.PATH:
         seg = int(samples.signals["segment"][k])
         out.update(segment=SEGMENTS[seg] if 0 <= seg < len(SEGMENTS) else None, s=float(samples.signals["s"][k]))
     if c.signal in samples.signals and c.metric in ("max_abs", "max", "min", "rms", "gate_abs"):

@@ -20,6 +20,7 @@ from rcam_bench.analysis.plots import subplots
 from rcam_bench.controller import INCREMENTS
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS
+from rcam_bench.evaluation.kinds import FlightKind
 from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import shear_zone
@@ -361,7 +362,7 @@ def histories(g: Group, series=SERIES):
     rows = -(-len(series) // 2)
     fig, axes = subplots(rows, 2, figsize=(12, 2.3 * rows + 0.6), sharex=True)
     wv = g.worst_view
-    on_path = wv.kind == "path"
+    on_path = wv.kind == FlightKind.PATH
     t_fail = None
     if on_path and wv.signals["failed"].any():
         t_fail = float(wv.t[np.argmax(wv.signals["failed"])])
