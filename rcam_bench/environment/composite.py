@@ -15,7 +15,8 @@ from rcam_bench.environment.dryden import DrydenTurbulence
 from rcam_bench.environment.windshear import Windshear
 from rcam_bench.errors import ParameterError
 from rcam_bench.model.equations import airspeed
-from rcam_bench.model.signals import WINDS
+from rcam_bench.model.signals import POSITION, STATES, WINDS
+from rcam_bench.model.signals import X as XS
 
 
 class Environment:
@@ -59,7 +60,7 @@ class Environment:
         out = np.zeros((len(WINDS), self.n))
         out[:3] = self.steady_wind
         if self._shear_on:
-            out[:3] += self.windshear.wind_e(X[9:12])
+            out[:3] += self.windshear.wind_e(X[POSITION])
         if self.turbulence is not None:
             # Kept for advance(), which the simulator calls with the same X.
             self._air_at = (X, *self._air(X, out))
@@ -71,7 +72,7 @@ class Environment:
         # filters' time constants use the airspeed in the mean (FE) wind.
         mean = wind.copy()
         mean[3:] = 0.0
-        return airspeed(X[:12], mean), -X[11]
+        return airspeed(X[:len(STATES)], mean), -X[XS["z_e"]]
 
     def advance(self, t: float, dt: float, X) -> None:
         """Move the turbulence filters on by dt from the states X of the step's start."""

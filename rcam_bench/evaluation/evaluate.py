@@ -32,7 +32,7 @@ from rcam_bench.evaluation.simulator import FlightRecord, fly
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve, use
 from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
-from rcam_bench.model.signals import Y
+from rcam_bench.model.signals import X, Y
 from rcam_bench.model.trim import TrimResult, stall_speed, trim
 from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
 from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
@@ -376,8 +376,8 @@ def _part(kind: FlightKind, specs, path: ApproachPath) -> dict:
                 "gains": np.ones((len(INCREMENTS), n))}
     # margins: level, calm, starting 5 m right of and 5 m above the path.
     state = point.state.copy()
-    state[10] += S.MARGIN_OFFSET      # east = right of a northbound path
-    state[11] -= S.MARGIN_OFFSET      # z down: 5 m up
+    state[X["y_e"]] += S.MARGIN_OFFSET      # east = right of a northbound path
+    state[X["z_e"]] -= S.MARGIN_OFFSET      # z down: 5 m up
     return {"point": point, "state": state, "references": StraightLine(VA_ref=S.VA_REF),
             "t_final": S.MARGIN_DURATION}
 

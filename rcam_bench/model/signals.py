@@ -88,3 +88,7 @@ def index(names: tuple[str, ...]) -> dict[str, int]:
 
 Y = index(OUTPUTS)
 """Row of each output in a (21, n) output array."""
+X = index(STATES)
+"""Row of each aircraft state in a (12, n) state or (17, n) plant-state array."""
+POSITION = slice(X["x_e"], X["z_e"] + 1)
+"""Rows of the position in FE (x north, y east, z down)."""

@@ -28,7 +28,7 @@ import scipy.optimize
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import parameters as P
 from rcam_bench.model.equations import dynamics, rotate, rotate_back, rotation_body_from_vertical
-from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
+from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS, X
 
 LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
 _UNKNOWNS = ("alpha", "beta", "phi", "theta", "psi", "dA", "dT", "dR", "TH")
@@ -253,7 +253,7 @@ def trim(
         # (the solver alone can only report its residual).
         _check_thrust(c["VA"], gamma_a, failed, aircraft)
     state, controls = _state_and_controls(z, *args)[:2]
-    state[9], state[10], state[11] = c["x_e"], c["y_e"], -c["altitude"]
+    state[X["x_e"]], state[X["y_e"]], state[X["z_e"]] = c["x_e"], c["y_e"], -c["altitude"]
     problems = _check_limits(z, controls, res, c, failed, lateral, strict)
     wind6 = np.concatenate((wind, np.zeros((3, n))))
     _, y = dynamics(state, np.concatenate((controls, wind6)), aircraft, outputs=True)
