@@ -10,7 +10,8 @@ results.json (schema "rcam-bench-results/2", for evaluation rcam-bench-v2):
 - ``criteria``: source, sha256, count and the definitions as loaded;
 - ``scenarios``: the scenarios flown; ``seeds``: turbulence and Monte-Carlo
   seeds;
-- ``flights``: per batched flight its wall time, its error (or null) and
+- ``flights``: per flight (path, manoeuvres, margins; flown together in
+  one batch, so each gives the batch's wall time) its error (or null) and
   per aircraft its scenario, parameters, end reason and end time;
 - ``records``: one per criterion and scenario: ``criterion``, ``scenario``,
   ``value`` and ``limit`` (in ``unit``), ``margin`` ((limit - value)/limit,
