@@ -110,7 +110,6 @@ class Stacked:
 
     def __init__(self, parts):
         self.parts = [(sl, src) for sl, src in parts]
-        self.n = max((sl.stop for sl, _ in self.parts), default=0)
 
     def reset(self, trim: TrimResult) -> None:
         for sl, src in self.parts:
