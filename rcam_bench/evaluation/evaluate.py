@@ -301,7 +301,7 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
         except ControllerError as exc:
             for f in flights:
                 f.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
-                errors.append(dict(f.error, flight=str(f.name)))
+            errors.append(dict(flights[0].error, flight=_batch_name(flights)))
     if runner is not None:
         identity = runner.identity.to_dict()
         try:
@@ -325,7 +325,8 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
             f.wall_time = record.wall_time
             if error is not None:
                 f.error = dict(error)
-                errors.append(dict(error, flight=str(f.name)))
+        if error is not None:  # one error: it stopped the one batch, every flight in it
+            errors.append(dict(error, flight=_batch_name(flights)))
         if isolate:
             isolation = runner.record()
             problems = runner.violations
@@ -333,7 +334,7 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
             problems = [f"the controller left {len(left)} process(es) running (pid {', '.join(map(str, left))}): "
                         "killed"] if left else []
         for problem in problems:
-            errors.append({"flight": "evaluation", "phase": "sandbox", "message": f"sandbox: {problem}"})
+            errors.append({"flight": _batch_name(flights), "phase": "sandbox", "message": f"sandbox: {problem}"})
 
     t_score = time.perf_counter()
     records, mc = score(flights, crit, wanted, path)
@@ -345,6 +346,11 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
                    errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
                    wall_time=time.perf_counter() - start, path=path, isolation=isolation, monte_carlo=mc,
                    backend=plant_backend, timing=timing)
+
+
+def _batch_name(flights) -> str:
+    """The flights of the batch, as an error names them ("path, manoeuvres, margins")."""
+    return ", ".join(str(f.name) for f in flights)
 
 
 def _columns(flights) -> list[slice]:

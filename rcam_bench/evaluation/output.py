@@ -31,7 +31,8 @@ results.json (schema "rcam-bench-results/2", for evaluation rcam-bench-v2):
   the fraction passed and the 50th, 95th and 99th percentiles and the worst
   value on the criterion's worst side, with the worst aircraft and its draws;
 - ``isolation``: in process, or the sandbox's protections (docs/ci-gating.md);
-- ``errors``: what stopped a flight (phase, time, message, traceback);
+- ``errors``: what stopped the batch, naming its flights (phase, time, message,
+  traceback), and what the sandbox saw;
 - ``summary``: ``passed`` (every record passed and the run completed),
   ``complete``, criteria and records passed out of total, the smallest
   margin among the graded records and where, and the worst scenario of

@@ -95,12 +95,14 @@ def test_controller_that_raises_exits_2_with_partial_results(tmp_path):
     data = json.loads((out / "results.json").read_text())
     jsonschema.validate(data, schema())
     assert not data["summary"]["complete"]
-    assert [e["flight"] for e in data["errors"]] == ["path", "manoeuvres"]
+    # one error: it stopped the one batch both flights fly in, and each flight records it
+    assert [e["flight"] for e in data["errors"]] == ["path, manoeuvres"]
+    assert [f["error"]["phase"] for f in data["flights"]] == ["step", "step"]
     assert "controller step raised ZeroDivisionError: boom in step at 5.0 at t = 5.00 s" in data["errors"][0]["message"]
     assert data["records"], "the records computed so far are kept"
     assert data["flights"][0]["aircraft"][0]["end_time"] == pytest.approx(4.98, abs=0.03)
     root = ET.parse(out / "junit.xml").getroot()
-    assert int(root.get("errors")) == 2
+    assert int(root.get("errors")) == 1
 
 
 def test_bad_plugin_and_bad_criteria_exit_2_and_still_write_results(tmp_path):
