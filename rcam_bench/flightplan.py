@@ -104,8 +104,7 @@ class FlightPlan:
 
     def segment_index(self, s) -> np.ndarray:
         """Index of the segment holding each s (clipped to the first and last)."""
-        ends = np.array([seg.s_start for seg in self.segments[1:]])
-        return np.searchsorted(ends, np.asarray(s, float), side="right")
+        return np.searchsorted(self._table.s_start[1:], np.asarray(s, float), side="right")
 
     @cached_property
     def _table(self) -> _Table:

@@ -204,7 +204,7 @@ class PathReferences:
         refs[REF["gamma_ref"]] = gamma
         refs[REF["chi_dot_ref"]] = kh * v_ground
         refs[REF["gamma_dot_ref"]] = kv * v_ground / np.cos(gamma)
-        refs[REF["segment"]] = self.path.segment(s)
+        refs[REF["segment"]] = at["segment"]
         refs[REF["s"]] = s
         return refs
 

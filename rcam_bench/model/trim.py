@@ -20,7 +20,7 @@ one lateral condition (zero sideslip, zero bank or zero rudder).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import scipy.optimize
@@ -86,40 +86,13 @@ class TrimResult:
     def take(self, index) -> TrimResult:
         """The trim points at ``index`` (int, slice or index array)."""
         idx = np.atleast_1d(np.arange(self.n)[index])
-        return TrimResult(
-            state=self.state[:, idx],
-            controls=self.controls[:, idx],
-            wind=self.wind[:, idx],
-            outputs=self.outputs[:, idx],
-            aircraft=self.aircraft.take(idx),
-            ground_speed=self.ground_speed[idx],
-            crab_angle=self.crab_angle[idx],
-            gamma_air=self.gamma_air[idx],
-            track_air=self.track_air[idx],
-            turn_rate=self.turn_rate[idx],
-            failed_engine=self.failed_engine[idx],
-            residual=self.residual[idx],
-            feasible=None if self.feasible is None else self.feasible[idx],
-            problems=None if self.problems is None else [self.problems[i] for i in idx],
-        )
+        return TrimResult(**{f.name: _take_field(getattr(self, f.name), idx) for f in fields(self)})
 
     @classmethod
     def concatenate(cls, points) -> TrimResult:
         """One batch of trim points made of several, in order."""
         points = list(points)
-
-        def joined(name):
-            parts = [getattr(p, name) for p in points]
-            return np.concatenate(parts, axis=-1)
-
-        feasible = None if any(p.feasible is None for p in points) else joined("feasible")
-        problems = None if any(p.problems is None for p in points) else [q for p in points for q in p.problems]
-        return cls(state=joined("state"), controls=joined("controls"), wind=joined("wind"), outputs=joined("outputs"),
-                   aircraft=P.Aircraft.concatenate([p.aircraft for p in points]),
-                   ground_speed=joined("ground_speed"), crab_angle=joined("crab_angle"), gamma_air=joined("gamma_air"),
-                   track_air=joined("track_air"), turn_rate=joined("turn_rate"),
-                   failed_engine=joined("failed_engine"), residual=joined("residual"), feasible=feasible,
-                   problems=problems)
+        return cls(**{f.name: _join_field([getattr(p, f.name) for p in points]) for f in fields(cls)})
 
     def to_dict(self, i: int = 0) -> dict:
         """Aircraft i as plain floats, SI units and radians."""
@@ -141,6 +114,28 @@ class TrimResult:
             "residual": float(self.residual[i]),
         }
 
+
+
+def _take_field(value, idx):
+    """One TrimResult field at aircraft ``idx``: arrays along their last (aircraft) axis."""
+    if value is None:
+        return None
+    if isinstance(value, P.Aircraft):
+        return value.take(idx)
+    if isinstance(value, list):
+        return [value[i] for i in idx]
+    return value[..., idx]
+
+
+def _join_field(values):
+    """One TrimResult field of several batches joined, in order (None if any lacks it)."""
+    if any(v is None for v in values):
+        return None
+    if isinstance(values[0], P.Aircraft):
+        return P.Aircraft.concatenate(values)
+    if isinstance(values[0], list):
+        return [x for v in values for x in v]
+    return np.concatenate(values, axis=-1)
 
 def trim(
     VA=70.0,
