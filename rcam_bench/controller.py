@@ -52,6 +52,7 @@ delay) is told.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
@@ -120,6 +121,24 @@ ACTUATOR_LIMITS = {
 """Table 2.3 of the RCAM report, as the actuator and engine models apply
 them to trim + increment (rcam_bench.model.parameters.ACTUATORS holds the
 numbers)."""
+
+TRIM_INPUTS = tuple(f"{k}_trim" for k in INCREMENTS)
+"""Names under which a controller from another toolchain (an FMU, an ONNX
+policy) may be told each aircraft's trim controls [rad]: dA_trim, ...,
+TH2_trim (``ControllerInfo.trim_controls``, row by row)."""
+
+
+def contract_unit(name: str) -> str:
+    """The unit the contract gives a measurement, reference, increment or
+    trim input, as written in its docs ("rad/s", "m", "-" for none).
+
+    Raises KeyError for a name the contract does not know.
+    """
+    if name in INCREMENTS or name in TRIM_INPUTS:
+        return "rad"
+    doc = MEASUREMENT_DOCS.get(name) or REFERENCE_DOCS[name]
+    return re.findall(r"\[([^\]]+)\]", doc)[-1]
+
 
 DEFAULT_SAMPLE_TIME = 0.02
 

@@ -388,20 +388,27 @@ def _part(kind: FlightKind, specs, path: ApproachPath) -> dict:
             "t_final": S.MARGIN_DURATION}
 
 
-def _fly(flights, runner, path, progress, backend) -> FlightRecord:
-    """Fly every flight of the evaluation as one batch, each aircraft to its
-    own time limit (the path's environment holds the path aircraft's wind;
-    the others fly calm)."""
+def flight_setup(flights, path: ApproachPath) -> dict:
+    """The arguments of :func:`~rcam_bench.evaluation.simulator.fly` (all but
+    the controller) that fly every flight of ``flights`` as one batch, each
+    aircraft to its own time limit (the path's environment holds the path
+    aircraft's wind; the others fly calm). The evaluation, the tests and the
+    Gymnasium environment all fly what this returns."""
     parts = [_part(f.name, f.specs, path) for f in flights]
     specs = [s for f in flights for s in f.specs]
     cols = _columns(flights)
-    t_final = np.concatenate([np.full(len(f.specs), p["t_final"]) for f, p in zip(flights, parts)])
-    return fly(TrimResult.concatenate(p["point"] for p in parts), runner, t_final,
-               state=np.concatenate([p["state"] for p in parts], axis=1),
-               references=Stacked([(c, p["references"]) for c, p in zip(cols, parts)]),
-               wind=S.path_environment(specs, path), delays=[s.delay for s in specs],
-               gains=S.gain_matrix(specs), record_every=RECORD_EVERY,
-               progress=progress, label="flying", backend=backend)
+    return {
+        "trim": TrimResult.concatenate(p["point"] for p in parts),
+        "t_final": np.concatenate([np.full(len(f.specs), p["t_final"]) for f, p in zip(flights, parts)]),
+        "state": np.concatenate([p["state"] for p in parts], axis=1),
+        "references": Stacked([(c, p["references"]) for c, p in zip(cols, parts)]),
+        "wind": S.path_environment(specs, path), "delays": [s.delay for s in specs],
+        "gains": S.gain_matrix(specs), "record_every": RECORD_EVERY,
+    }
+
+
+def _fly(flights, runner, path, progress, backend) -> FlightRecord:
+    return fly(controller=runner, progress=progress, label="flying", backend=backend, **flight_setup(flights, path))
 
 
 # --- scoring ------------------------------------------------------------------

@@ -6,7 +6,11 @@ A controller spec is one of
   its ``make_controller()`` factory;
 - ``path/to/file.py:ClassName`` (or a factory function's name);
 - ``package.module:ClassName``;
-- the name of an entry point in the group ``rcam_bench.controllers``.
+- the name of an entry point in the group ``rcam_bench.controllers``;
+- ``path/to/controller.fmu``: an FMI 2.0 or 3.0 co-simulation FMU
+  (:mod:`rcam_bench.plugins.fmu`, extra ``fmu``);
+- ``path/to/policy.onnx``: an ONNX policy (:mod:`rcam_bench.plugins.onnx_policy`,
+  extra ``onnx``).
 
 ``params`` (from ``--param key=value``) are passed to the constructor.
 """
@@ -30,6 +34,8 @@ from rcam_bench.controller import DEFAULT_SAMPLE_TIME
 from rcam_bench.errors import ControllerError, PluginLoadError
 
 ENTRY_POINT_GROUP = "rcam_bench.controllers"
+MODEL_FILES = {".fmu": "rcam_bench.plugins.fmu", ".onnx": "rcam_bench.plugins.onnx_policy"}
+"""Controllers that are files of another toolchain, by suffix: the module that adapts them."""
 
 
 @dataclass(frozen=True)
@@ -105,13 +111,13 @@ def _sha256(path) -> str | None:
 def _check_file(path: Path) -> None:
     if path.is_dir():
         raise PluginLoadError(
-            f"controller file {str(path)!r} is a directory, not a .py file; give the path of the file that "
-            "defines the controller class"
+            f"controller file {str(path)!r} is a directory, not a file; give the path of the .py file that "
+            "defines the controller class (or of a .fmu or .onnx file)"
         )
     if not path.is_file():
         raise PluginLoadError(
             f"controller file {str(path)!r} not found (looked at {path.resolve()}); "
-            "give the path of a .py file, package.module:Class or an entry point name"
+            "give the path of a .py, .fmu or .onnx file, package.module:Class or an entry point name"
         )
 
 
@@ -123,7 +129,7 @@ def _split_spec(spec: str) -> tuple[str, str | None]:
 
 
 def _is_file_spec(part: str) -> bool:
-    return part.endswith(".py") or Path(part).suffix == ".py"
+    return Path(part).suffix in (".py", *MODEL_FILES)
 
 
 def _module_file(modname: str) -> str | None:
@@ -305,6 +311,9 @@ def load_controller(spec: str, params: dict | None = None):
     ControllerError: the constructor raised (phase "construct").
     """
     params = dict(params or {})
+    part, attr = _split_spec(spec)
+    if Path(part).suffix in MODEL_FILES:
+        return _load_model_file(spec, Path(part), attr, params)
     factory, source, dist_version = _resolve(spec)
     try:
         controller = factory(**params)
@@ -344,5 +353,29 @@ def load_controller(spec: str, params: dict | None = None):
         params=params,
         sample_time=float(sample_time) if isinstance(sample_time, (int, float)) else sample_time,
         doc=doc.split("\n\n")[0],
+    )
+    return controller, identity
+
+
+def _load_model_file(spec: str, path: Path, attr: str | None, params: dict):
+    """A controller from an FMU or an ONNX file, through its adapter module."""
+    if attr is not None:
+        raise PluginLoadError(f"{spec}: a {path.suffix} file holds one controller; drop ':{attr}'")
+    _check_file(path)
+    adapter = importlib.import_module(MODEL_FILES[path.suffix])
+    try:
+        controller = adapter.load(path, params)
+    except PluginLoadError:
+        raise
+    except BaseException as exc:
+        if _real_interrupt(exc):
+            raise
+        raise PluginLoadError(f"loading {str(path)!r} failed: {type(exc).__name__}: {exc}") from None
+    cls = type(controller)
+    doc = inspect.cleandoc(getattr(controller, "__doc__", "") or "")
+    identity = ControllerIdentity(
+        spec=spec, name=str(controller.name), version=None if controller.version is None else str(controller.version),
+        source=str(path.resolve()), sha256=_sha256(path), qualname=f"{cls.__module__}:{cls.__qualname__}",
+        params=params, sample_time=float(controller.sample_time), doc=doc.split("\n\n")[0],
     )
     return controller, identity
