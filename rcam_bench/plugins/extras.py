@@ -15,3 +15,9 @@ def require(module: str, extra: str, what: str):
     except ImportError as exc:
         raise PluginLoadError(f"{what} needs {module.split('.')[0]}, which is not installed ({exc}); install it with "
                               f"pip install 'rcam-bench[{extra}]'") from None
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (a library's may run to pages)."""
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__

@@ -42,7 +42,7 @@ from rcam_bench.controller import (
     contract_unit,
 )
 from rcam_bench.errors import PluginLoadError
-from rcam_bench.plugins.extras import require
+from rcam_bench.plugins.extras import first_line, require
 
 SUFFIX = ".fmu"
 _REAL = {"Real", "Float64"}
@@ -96,7 +96,7 @@ class FMUController:
         except Exception as exc:  # not a zip, no modelDescription.xml, invalid XML
             problems = getattr(exc, "problems", None)
             what = "its modelDescription.xml is invalid: " + "; ".join(map(str, problems[:3])) if problems else \
-                _first_line(exc)
+                first_line(exc)
             raise PluginLoadError(f"{where} cannot be read: {what}; give an FMI 2.0 or 3.0 co-simulation FMU") \
                 from None
         if md.fmiVersion not in _FUNCTIONS:
@@ -126,7 +126,7 @@ class FMUController:
         try:
             extract(str(self.path), self._dir)
         except Exception as exc:
-            raise PluginLoadError(f"{where} cannot be extracted: {_first_line(exc)}") from None
+            raise PluginLoadError(f"{where} cannot be extracted: {first_line(exc)}") from None
         self._slave = self._load(where, md)
         self._box[0] = self._slave
         self._probe(where)
@@ -219,7 +219,7 @@ class FMUController:
             raise PluginLoadError(f"{where}: its library lacks {missing}; an FMI {md.fmiVersion} co-simulation FMU "
                                   "exports every function of the standard") from None
         except Exception as exc:
-            raise PluginLoadError(f"{where} cannot be loaded here: {_first_line(exc)} (an FMU needs a binary for this "
+            raise PluginLoadError(f"{where} cannot be loaded here: {first_line(exc)} (an FMU needs a binary for this "
                                   "platform in binaries/)") from None
         for name in _FUNCTIONS[md.fmiVersion]:
             if name not in slave._functions:
@@ -265,7 +265,7 @@ class FMUController:
             try:
                 s.instantiate()
             except Exception as exc:
-                raise _FMUFailure(f"instantiating aircraft {i}'s instance failed: {_first_line(exc)}") from None
+                raise _FMUFailure(f"instantiating aircraft {i}'s instance failed: {first_line(exc)}") from None
             c = s.component
             self._instances.append(c)
             if fmi3:
@@ -371,11 +371,6 @@ def _check_real(where, role, v) -> None:
     if not _unit_fits(unit, contract):
         raise PluginLoadError(f"{where}: {role} {v.name!r} is declared in {unit!r}; the contract gives it in "
                               f"{contract!r}" + (" (no unit)" if contract == "-" else ""))
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__
 
 
 def load(path, params: dict):

@@ -13,17 +13,13 @@ import pytest
 pytest.importorskip("fmpy")
 
 import fmu_build  # noqa: E402
+from flights import increments  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
 from rcam_bench.cli import app  # noqa: E402
 from rcam_bench.errors import PluginLoadError  # noqa: E402
-from rcam_bench.evaluation import scenarios as S  # noqa: E402
-from rcam_bench.evaluation.evaluate import Flight, evaluate, flight_setup  # noqa: E402
-from rcam_bench.evaluation.kinds import FlightKind  # noqa: E402
-from rcam_bench.evaluation.path import ApproachPath  # noqa: E402
-from rcam_bench.evaluation.simulator import fly  # noqa: E402
+from rcam_bench.evaluation.evaluate import evaluate  # noqa: E402
 from rcam_bench.plugins.loader import load_controller  # noqa: E402
-from rcam_bench.plugins.runner import make_runner  # noqa: E402
 
 TWIN = str(Path(__file__).with_name("fmu_twin.py"))
 
@@ -34,29 +30,14 @@ def fmus(tmp_path_factory):
     return {v: str(fmu_build.build(folder, v)) for v in ("2.0", "3.0")}
 
 
-def _increments(spec, params=None, isolate=False, scenario="nominal", t_final=70.0):
-    """Increments of the first t_final seconds of a path scenario, as the evaluation flies it
-    (70 s: the first leg, the turn and the start of the second leg)."""
-    path = ApproachPath()
-    setup = flight_setup([Flight(FlightKind.PATH, S.path_batch([scenario], path))], path)
-    setup["t_final"] = np.minimum(setup["t_final"], t_final)
-    runner = make_runner(spec, params, isolate=isolate)
-    try:
-        rec = fly(controller=runner, **setup)
-    finally:
-        runner.close()
-    assert rec.error is None and rec.end_reason == ["time limit"], (rec.error, rec.end_reason)
-    return rec.increments[: rec.end_index[0] + 1, :, 0], runner
-
-
 @pytest.fixture(scope="module")
 def twin():
-    return _increments(TWIN)[0]
+    return increments(TWIN)[0]
 
 
 @pytest.mark.parametrize("version", ["2.0", "3.0"])
 def test_fmu_flies_like_the_same_controller_in_python(fmus, twin, version):
-    fmu, runner = _increments(fmus[version])
+    fmu, runner = increments(fmus[version])
     assert fmu.shape == twin.shape and fmu.shape[0] == 3501
     assert np.abs(fmu).max() > 1e-3  # it commands something
     np.testing.assert_allclose(fmu, twin, rtol=1e-9, atol=1e-12)
@@ -67,10 +48,10 @@ def test_fmu_flies_like_the_same_controller_in_python(fmus, twin, version):
 
 def test_parameters_reach_the_fmu_and_isolation_changes_nothing(fmus, twin):
     gains = {"k_v": 0.03, "k_phi": 2.5}
-    fmu, _ = _increments(fmus["3.0"], params=gains)
-    np.testing.assert_allclose(fmu, _increments(TWIN, params=gains)[0], rtol=1e-9, atol=1e-12)
+    fmu, _ = increments(fmus["3.0"], params=gains)
+    np.testing.assert_allclose(fmu, increments(TWIN, params=gains)[0], rtol=1e-9, atol=1e-12)
     assert np.abs(fmu - twin).max() > 1e-4  # the gains changed the flight
-    isolated, runner = _increments(fmus["3.0"], params=gains, isolate=True)
+    isolated, runner = increments(fmus["3.0"], params=gains, isolate=True)
     assert runner.record()["mode"] == "isolated" and runner.identity.sha256 is not None
     assert np.array_equal(isolated, fmu)
 
