@@ -159,23 +159,30 @@ class Results:
 
 # --- signals ------------------------------------------------------------------
 
+def sample_signals(y: np.ndarray, refs: np.ndarray, mass) -> dict:
+    """The criteria's signals (SI) that one sample's outputs and references
+    give: y (..., 21) outputs of table 2.6, refs (..., 10) references, mass
+    broadcast against y[..., 0]. [kg]"""
+    VA = y[..., Y["VA"]]
+    return {
+        "e_lat": refs[..., REF["e_lat"]],
+        "e_vert": refs[..., REF["e_vert"]],
+        "dVA": VA - refs[..., REF["VA_ref"]],
+        "ny": y[..., Y["ny"]],
+        "phi": y[..., Y["phi"]],
+        "beta": y[..., Y["beta"]],
+        "alpha": y[..., Y["alpha"]],
+        "airspeed_over_stall": VA / stall_speed(mass),
+    }
+
+
 def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     """Named signals (SI) of aircraft i up to its end: (t, signals)."""
     k = rec.end_index[i] + 1
     y = rec.outputs[:k, :, i]
     refs = rec.references[:k, :, i]
     t = rec.t[:k]
-    VA = y[:, Y["VA"]]
-    sig = {
-        "e_lat": refs[:, REF["e_lat"]],
-        "e_vert": refs[:, REF["e_vert"]],
-        "dVA": VA - refs[:, REF["VA_ref"]],
-        "ny": y[:, Y["ny"]],
-        "phi": y[:, Y["phi"]],
-        "beta": y[:, Y["beta"]],
-        "alpha": y[:, Y["alpha"]],
-        "airspeed_over_stall": VA / stall_speed(rec.aircraft.mass[i]),
-    }
+    sig = sample_signals(y, refs, rec.aircraft.mass[i])
     v_ground = np.hypot(y[:, Y["uV"]], y[:, Y["vV"]])
     phi_ref = coordinated_bank(refs[:, REF["chi_dot_ref"]], v_ground)
     sig["dnz"] = y[:, Y["nz"]] - 1.0 / np.cos(phi_ref)

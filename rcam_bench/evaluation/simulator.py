@@ -275,23 +275,231 @@ class _Ends:
             engine_seen[e, a] = True
 
 
-def _controller_step(runner, plant, ends, t, meas, refs, gain):
-    """The controller's increments at a sample, held (with the margin gains);
-    aircraft given non-finite ones end. Raises ControllerError."""
-    out = runner.step(t, meas, refs)
-    bad = ~np.isfinite(out).all(axis=0) & plant.active
-    for a in np.flatnonzero(bad):
-        rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(out[:, a]))]
-        ends.end(plant, np.eye(1, plant.n, a, dtype=bool)[0],
-                 f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
-    return np.where(plant.active, out if gain is None else out * gain, 0.0)
-
-
 def _stop_steps(t_limit, dt):
     """Per aircraft, the first plant step i with i dt >= t_limit - 1e-9 (its last record)."""
     k = np.ceil((t_limit - 1e-9) / dt).astype(np.int64)
     k = np.where((k - 1) * dt >= t_limit - 1e-9, k - 1, k)
     return np.where(k * dt < t_limit - 1e-9, k + 1, k)
+
+
+class ClosedLoop:
+    """One batch flight, advanced one controller sample at a time.
+
+    The pieces of a flight, in the order :func:`fly` calls them (the
+    Gymnasium environment calls the same ones, with an agent in place of a
+    controller)::
+
+        loop = ClosedLoop(trim, sample_time, t_final, ...)
+        info = loop.start()                 # the reference source reset; the controller's info
+        while (sample := loop.sample()) is not None:
+            t, measurements, references = sample
+            loop.hold(t, increments)        # (5, n): held over the next sample
+        record = loop.record()
+
+    :meth:`sample` checks the interrupt, asks the reference source and
+    returns None once every aircraft has ended; :meth:`hold` ends the aircraft
+    given non-finite increments, applies the reference source's verdicts
+    (finished, failed, engine failures) and advances the plant to the next
+    sample in one call (:class:`~rcam_bench.evaluation.advance.PlantBatch`);
+    :meth:`fail` ends every aircraft for a controller error. Parameters are
+    those of :func:`fly`.
+    """
+
+    def __init__(self, trim: TrimResult, sample_time, t_final, *, state=None, dt: float = PLANT_DT, references=None,
+                 wind=None, delays=None, engine_failure_time=None, gains=None, record_every: int = 1,
+                 progress: bool = False, label: str = "flying", backend: str | None = None):
+        n = self.n = trim.n
+        self.trim, self.dt = trim, dt
+        self.refsrc = references if references is not None else _NoReferences()
+        X0 = initial_plant_state(trim.state if state is None else state, trim.controls)
+        self.trim_controls = trim.controls.copy()
+        t_limit = np.broadcast_to(np.asarray(t_final, dtype=float), (n,)).copy()
+        if not np.all(t_limit > 0):
+            raise StateError(f"t_final must be positive, received {t_final}")
+        ts = sample_time
+        ratio = ts / dt if isinstance(ts, (int, float)) else float("nan")
+        if not (isinstance(ts, (int, float)) and ts > 0 and abs(ratio - round(ratio)) < 1e-9):
+            raise StateError(
+                f"controller sample_time {ts!r} s is not a positive multiple of the plant step {dt:g} s "
+                "(0.02 s, 50 Hz, is the default)"
+            )
+        self.sample_time, self.ratio = ts, round(ratio)
+        delay_steps = np.zeros(n, dtype=int)
+        if delays is not None:
+            d = np.broadcast_to(np.asarray(delays, dtype=float), (n,))
+            k = np.round(d / dt)
+            if np.any(d < 0) or np.any(d > 0.5 + 1e-12) or np.any(np.abs(k * dt - d) > 1e-9):
+                raise StateError(f"delays must lie in 0 to 0.5 s and be multiples of the plant step {dt:g} s, "
+                                 f"received {d}")
+            delay_steps = k.astype(int)
+        environment = wind if hasattr(wind, "advance") else None
+        self.held_wind = None
+        if environment is None:
+            self.held_wind = np.zeros((len(WINDS), n)) if wind is None else \
+                np.broadcast_to(np.asarray(wind, float), (6, n))
+            check_finite("wind", self.held_wind, WINDS)
+        self.gain = None if gains is None else np.broadcast_to(np.asarray(gains, dtype=float), (len(INCREMENTS), n))
+        fail_t = np.full((2, n), np.inf) if engine_failure_time is None else \
+            np.broadcast_to(np.asarray(engine_failure_time, dtype=float), (2, n)).copy()
+        self.steps = steps = int(np.ceil(t_limit.max() / dt - 1e-9))
+        self.plant = PlantBatch(
+            X0, self.trim_controls, trim.aircraft, dt, steps, _stop_steps(t_limit, dt), delay_steps, fail_t,
+            environment, self.held_wind, record_every, resolve(backend),
+            record_fail=engine_failure_time is not None or hasattr(self.refsrc, "engine_failures"))
+        self.record_every = record_every
+        self.const_refs = references is None
+        k_max = self.plant.k_max
+        self.rec_ref = np.broadcast_to(np.zeros((len(REFERENCES), n)), (k_max, len(REFERENCES), n)) \
+            if self.const_refs else record_array(k_max, len(REFERENCES), n)
+        self.ends = _Ends(n)
+        self.error: ControllerError | None = None
+        self.interrupted_at: float | None = None
+        self.finishing = np.zeros(n, dtype=bool)
+        self.engine_seen = np.zeros((2, n), dtype=bool)
+        self.refs = np.zeros((len(REFERENCES), n))
+        self.last_meas = np.zeros((len(MEASUREMENTS), n))
+        self.i = 0
+        self.y = None
+        self.bar = _Progress(progress, steps * dt, label)
+        self.wall0 = time.perf_counter()
+
+    @property
+    def t(self) -> float:
+        """Time of the next sample. [s]"""
+        return self.i * self.dt
+
+    @property
+    def active(self) -> np.ndarray:
+        """Aircraft still flying, shape (n,)."""
+        return self.plant.active
+
+    def start(self) -> ControllerInfo:
+        """Reset the reference source, take the first measurement (and its
+        checks); returns what the controller is told at reset."""
+        self.refsrc.reset(self.trim)
+        plan = self.refsrc.flight_plan(self.n) if hasattr(self.refsrc, "flight_plan") else None
+        info = ControllerInfo(n=self.n, sample_time=self.sample_time, trim_controls=self.trim_controls.copy(),
+                              evaluation_version=EVALUATION_VERSION, flight_plan=plan)
+        self.wall0 = time.perf_counter()
+        self._advance(np.zeros((1, len(INCREMENTS), self.n)), 0)
+        return info
+
+    def sample(self):
+        """(t, measurements (15, n), references (10, n)) at the next sample, or
+        None when the flight is over. Ended aircraft show their last
+        measurements. An interrupt (SIGINT/SIGTERM) ends every aircraft."""
+        if self.i > self.steps or not self.plant.active.any():
+            return None
+        t = self.t
+        if interrupts.requested():
+            self.ends.end(self.plant, self.plant.active.copy(),
+                          f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
+            self.interrupted_at = t
+            return None
+        self.refs = self.refsrc(t, self.y)
+        meas = self.y[_MEAS_ROWS]
+        fresh = self.plant.active & np.isfinite(meas).all(axis=0)
+        np.copyto(self.last_meas, meas, where=fresh[None, :])
+        return t, self.last_meas, self.refs
+
+    def measurements(self) -> np.ndarray:
+        """Every aircraft's measurements now, (15, n): an ended aircraft shows
+        its outputs where it ended (its last finite ones where those are not)."""
+        meas = self.y[_MEAS_ROWS]
+        return np.where(np.isfinite(meas).all(axis=0), meas, self.last_meas)
+
+    def observe(self):
+        """(t, measurements, references) of every aircraft now, whatever has
+        ended: an agent's final observation (:meth:`sample` is what a flight
+        asks)."""
+        t = self.t
+        self.refs = self.refsrc(t, self.y)
+        return t, self.measurements(), self.refs
+
+    def hold(self, t: float, increments: np.ndarray) -> None:
+        """Hold the controller's increments (5, n) over the next sample:
+        aircraft given non-finite ones end; the reference source's verdicts
+        apply; the plant advances."""
+        plant, ends = self.plant, self.ends
+        bad = ~np.isfinite(increments).all(axis=0) & plant.active
+        for a in np.flatnonzero(bad):
+            rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(increments[:, a]))]
+            ends.end(plant, np.eye(1, plant.n, a, dtype=bool)[0],
+                     f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
+        held = np.where(plant.active, increments if self.gain is None else increments * self.gain, 0.0)[None]
+        self._verdicts(t)
+        self._advance(held, min(self.ratio, self.steps + 1 - self.i))
+
+    def _verdicts(self, t: float) -> None:
+        """The reference source's verdicts at a sample: failures, finishing, engine failures."""
+        plant, refsrc, y = self.plant, self.refsrc, self.y
+        if hasattr(refsrc, "status"):
+            finished, failures = refsrc.status(t, y, self.refs)
+            for reason, mask in failures.items():
+                self.ends.end(plant, np.asarray(mask, bool), f"diverged: {reason} at t = {t:.2f} s", t)
+            done = np.asarray(finished, bool) & plant.active
+            self.finishing |= done
+            plant.stop_step[done] = np.minimum(plant.stop_step[done], self.i)
+        if hasattr(refsrc, "engine_failures"):
+            trigger = np.asarray(refsrc.engine_failures(t, y, self.refs), bool)
+            trigger &= np.isinf(plant.fail_t) & plant.active
+            plant.fail_t[trigger] = t
+
+    def _advance(self, held: np.ndarray, m: int) -> None:
+        """The plant over m plant steps with ``held`` (1 or m, 5, n); the ends it met named."""
+        before = self.plant.active.copy()
+        j0 = self.plant.records
+        self.y, _ = self.plant.advance(held, m)
+        self.i += m
+        if not self.const_refs:
+            self.rec_ref[j0:self.plant.records] = self.refs
+        self.ends.collect(self.plant, before, self.finishing, self.engine_seen)
+        if m:
+            self.bar.update(self.i * self.dt)
+
+    def replay(self, schedule: ScheduleController) -> None:
+        """Fly an open-loop schedule to the end, in blocks of plant steps
+        (about a second of work per call)."""
+        while self.i <= self.steps and self.plant.active.any():
+            t = self.t
+            if interrupts.requested():
+                self.ends.end(self.plant, self.plant.active.copy(),
+                              f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
+                self.interrupted_at = t
+                return
+            m = min(max(self.ratio, 2_000_000 // self.n), self.steps + 1 - self.i)
+            try:
+                held = schedule.block(self.i, m)
+            except StateError as exc:
+                self.fail(ControllerError(str(exc), phase="step", t=t))
+                return
+            self._advance(held if self.gain is None else held * self.gain, m)
+
+    def fail(self, error: ControllerError) -> None:
+        """A controller error: every aircraft still flying ends now."""
+        self.error = error
+        self.ends.end(self.plant, self.plant.active.copy(), f"controller: {error}", self.t)
+
+    def record(self, controller_time: float | None = None) -> FlightRecord:
+        """The flight's record; aircraft still flying end at their time limit."""
+        plant, n = self.plant, self.n
+        self.bar.close()
+        self.ends.end(plant, plant.active.copy(), "time limit", self.steps * self.dt)
+        k = max(int(plant.end_index.max()) + 1, 1)
+        k = min(k, max(plant.records, 1))
+        record = FlightRecord(
+            t=plant.rec_t[:k], states=plant.rec_X[:k], increments=plant.rec_inc[:k], commands=plant.rec_cmd[:k],
+            references=self.rec_ref[:k],
+            winds=plant.rec_w[:k] if plant.record_wind else np.broadcast_to(self.held_wind, (k, len(WINDS), n)),
+            failed=plant.rec_fail[:k] if plant.record_fail else np.broadcast_to(False, (k, 2, n)),
+            aircraft=self.trim.aircraft, trim=self.trim, end_index=np.minimum(plant.end_index, k - 1),
+            end_reason=self.ends.reason, events=sorted(self.ends.events, key=lambda e: (e.t, e.aircraft)),
+            error=self.error, dt=self.dt, record_every=self.record_every, backend=plant.backend,
+        )
+        record.wall_time = time.perf_counter() - self.wall0
+        record.controller_time = controller_time
+        record.interrupted_at = self.interrupted_at
+        return record
 
 
 def fly(
@@ -338,145 +546,34 @@ def fly(
     :class:`FlightRecord`; ``record.error`` holds a controller error that
     stopped the run (everything flown until then is kept).
 
-    Per controller sample the loop is: the sample (divergence, references,
-    measurements), the controller, the reference source's verdicts (finished,
-    failed, engine failures), then the plant advances to the next sample in
-    one call (:class:`~rcam_bench.evaluation.advance.PlantBatch`).
+    Per controller sample: the sample (divergence, references, measurements),
+    the controller, then the increments held while the plant advances to the
+    next sample (:class:`ClosedLoop`).
     """
-    n = trim.n
     runner = _as_runner(controller)
-    refsrc = references if references is not None else _NoReferences()
-    X0 = initial_plant_state(trim.state if state is None else state, trim.controls)
-    trim_controls = trim.controls.copy()
-    t_limit = np.broadcast_to(np.asarray(t_final, dtype=float), (n,)).copy()
-    if not np.all(t_limit > 0):
-        raise StateError(f"t_final must be positive, received {t_final}")
-    ts = runner.sample_time
-    ratio = ts / dt
-    if not (isinstance(ts, (int, float)) and ts > 0 and abs(ratio - round(ratio)) < 1e-9):
-        raise StateError(
-            f"controller sample_time {ts!r} s is not a positive multiple of the plant step {dt:g} s "
-            "(0.02 s, 50 Hz, is the default)"
-        )
-    ratio = round(ratio)
-    delay_steps = np.zeros(n, dtype=int)
-    if delays is not None:
-        d = np.broadcast_to(np.asarray(delays, dtype=float), (n,))
-        k = np.round(d / dt)
-        if np.any(d < 0) or np.any(d > 0.5 + 1e-12) or np.any(np.abs(k * dt - d) > 1e-9):
-            raise StateError(f"delays must lie in 0 to 0.5 s and be multiples of the plant step {dt:g} s, received {d}")
-        delay_steps = k.astype(int)
-    environment = wind if hasattr(wind, "advance") else None
-    held_wind = None
-    if environment is None:
-        held_wind = np.zeros((len(WINDS), n)) if wind is None else np.broadcast_to(np.asarray(wind, float), (6, n))
-        check_finite("wind", held_wind, WINDS)
-    gain = None if gains is None else np.broadcast_to(np.asarray(gains, dtype=float), (len(INCREMENTS), n))
-    fail_t = np.full((2, n), np.inf) if engine_failure_time is None else \
-        np.broadcast_to(np.asarray(engine_failure_time, dtype=float), (2, n)).copy()
-    steps = int(np.ceil(t_limit.max() / dt - 1e-9))
-    plant = PlantBatch(X0, trim_controls, trim.aircraft, dt, steps, _stop_steps(t_limit, dt), delay_steps, fail_t,
-                       environment, held_wind, record_every, resolve(backend),
-                       record_fail=engine_failure_time is not None or hasattr(refsrc, "engine_failures"))
-    const_refs = references is None
-    k_max = plant.k_max
-    rec_ref = np.broadcast_to(np.zeros((len(REFERENCES), n)), (k_max, len(REFERENCES), n)) if const_refs else \
-        record_array(k_max, len(REFERENCES), n)
-
-    ends = _Ends(n)
-    error = None
-    finishing = np.zeros(n, dtype=bool)
-    engine_seen = np.zeros((2, n), dtype=bool)
-    refs = np.zeros((len(REFERENCES), n))
-    last_meas = np.zeros((len(MEASUREMENTS), n))
-
-    refsrc.reset(trim)
-    plan = refsrc.flight_plan(n) if hasattr(refsrc, "flight_plan") else None
-    info = ControllerInfo(n=n, sample_time=ts, trim_controls=trim_controls.copy(), evaluation_version=EVALUATION_VERSION,
-                          flight_plan=plan)
-    bar = _Progress(progress, steps * dt, label)
-    try:
-        runner.reset(n, info)
-    except ControllerError as exc:
-        error = exc
-        plant.active[:] = False
-    # An open-loop schedule with no reference source is replayed in blocks of plant steps.
-    schedule = getattr(runner, "controller", None)
-    replay = references is None and isinstance(schedule, ScheduleController)
-    wall0 = time.perf_counter()
-    interrupted_at = None
+    loop = ClosedLoop(trim, runner.sample_time, t_final, state=state, dt=dt, references=references, wind=wind,
+                      delays=delays, engine_failure_time=engine_failure_time, gains=gains,
+                      record_every=record_every, progress=progress, label=label, backend=backend)
     with np.errstate(all="ignore"):
-        before = plant.active.copy()
-        y, _ = plant.advance(np.zeros((1, len(INCREMENTS), n)), 0)  # the first measurement (and checks)
-        ends.collect(plant, before, finishing, engine_seen)
-        i = 0
-        while i <= steps and plant.active.any():
-            t = i * dt
-            if interrupts.requested():
-                ends.end(plant, plant.active.copy(), f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
-                interrupted_at = t
+        info = loop.start()
+        try:
+            runner.reset(loop.n, info)
+        except ControllerError as exc:
+            loop.fail(exc)
+        schedule = getattr(runner, "controller", None)
+        if references is None and isinstance(schedule, ScheduleController) and loop.error is None:
+            loop.replay(schedule)  # an open-loop schedule with no reference source
+        while (sample := loop.sample()) is not None:
+            try:
+                increments = runner.step(*sample)
+            except ControllerError as exc:
+                loop.fail(exc)
                 break
-            m = min(ratio, steps + 1 - i)
-            if replay:
-                m = min(max(ratio, 2_000_000 // n), steps + 1 - i)  # about a second of work per call
-                try:
-                    held = schedule.block(i, m)
-                except StateError as exc:
-                    error = ControllerError(str(exc), phase="step", t=t)
-                    ends.end(plant, plant.active.copy(), f"controller: {exc}", t)
-                    break
-                if gain is not None:
-                    held = held * gain
-            else:
-                refs = refsrc(t, y)
-                meas = y[_MEAS_ROWS]
-                fresh = plant.active & np.isfinite(meas).all(axis=0)
-                np.copyto(last_meas, meas, where=fresh[None, :])
-                try:
-                    held = _controller_step(runner, plant, ends, t, last_meas, refs, gain)[None]
-                except ControllerError as exc:
-                    error = exc
-                    ends.end(plant, plant.active.copy(), f"controller: {exc}", t)
-                    break
-                if hasattr(refsrc, "status"):
-                    finished, failures = refsrc.status(t, y, refs)
-                    for reason, mask in failures.items():
-                        ends.end(plant, np.asarray(mask, bool), f"diverged: {reason} at t = {t:.2f} s", t)
-                    done = np.asarray(finished, bool) & plant.active
-                    finishing |= done
-                    plant.stop_step[done] = np.minimum(plant.stop_step[done], i)
-                if hasattr(refsrc, "engine_failures"):
-                    trigger = np.asarray(refsrc.engine_failures(t, y, refs), bool)
-                    trigger &= np.isinf(plant.fail_t) & plant.active
-                    plant.fail_t[trigger] = t
-            before = plant.active.copy()
-            j0 = plant.records
-            y, _ = plant.advance(held, m)
-            i += m
-            if not const_refs:
-                rec_ref[j0:plant.records] = refs
-            ends.collect(plant, before, finishing, engine_seen)
-            bar.update(i * dt)
-    bar.close()
+            loop.hold(sample[0], increments)
     runner_elapsed = getattr(runner, "elapsed", None)
     if controller is not runner:
         runner.close()
-    ends.end(plant, plant.active.copy(), "time limit", steps * dt)
-    k = max(int(plant.end_index.max()) + 1, 1)
-    k = min(k, max(plant.records, 1))
-    record = FlightRecord(
-        t=plant.rec_t[:k], states=plant.rec_X[:k], increments=plant.rec_inc[:k], commands=plant.rec_cmd[:k],
-        references=rec_ref[:k],
-        winds=plant.rec_w[:k] if plant.record_wind else np.broadcast_to(held_wind, (k, len(WINDS), n)),
-        failed=plant.rec_fail[:k] if plant.record_fail else np.broadcast_to(False, (k, 2, n)),
-        aircraft=trim.aircraft, trim=trim, end_index=np.minimum(plant.end_index, k - 1),
-        end_reason=ends.reason, events=sorted(ends.events, key=lambda e: (e.t, e.aircraft)), error=error, dt=dt,
-        record_every=record_every, backend=plant.backend,
-    )
-    record.wall_time = time.perf_counter() - wall0
-    record.controller_time = runner_elapsed
-    record.interrupted_at = interrupted_at
-    return record
+    return loop.record(runner_elapsed)
 
 
 def simulate(state, controls, aircraft, t_final, dt=PLANT_DT, increments=None, wind=None,
@@ -556,4 +653,4 @@ class _Progress:
             self.bar.stop()
 
 
-__all__ = ["Event", "FlightRecord", "ScheduleController", "fly", "simulate"]
+__all__ = ["ClosedLoop", "Event", "FlightRecord", "ScheduleController", "fly", "simulate"]

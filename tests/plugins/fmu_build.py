@@ -136,3 +136,12 @@ def build(folder, fmi_version: str = "2.0", vars_: list[dict] | None = None, nam
             if p.is_file():
                 z.write(p, p.relative_to(work / "fmu").as_posix())
     return out
+
+
+if __name__ == "__main__":
+    import sys
+
+    target = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
+    target.mkdir(parents=True, exist_ok=True)
+    for version in ("2.0", "3.0"):
+        print(build(target, version))

@@ -4,6 +4,7 @@ metadata do not fit the convention are refused with one line."""
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 from pathlib import Path
 
@@ -13,7 +14,6 @@ import pytest
 pytest.importorskip("onnxruntime")
 onnx = pytest.importorskip("onnx")
 
-import affine_twin as A  # noqa: E402
 from flights import increments, path_flight  # noqa: E402
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
@@ -25,13 +25,15 @@ from rcam_bench.model.signals import OUTPUTS  # noqa: E402
 from rcam_bench.plugins.loader import load_controller  # noqa: E402
 from rcam_bench.plugins.onnx_policy import export_affine  # noqa: E402
 
-TWIN = str(Path(__file__).with_name("affine_twin.py"))
+TWIN = str(Path(__file__).resolve().parents[2] / "controllers" / "affine.py")
 
 
 @pytest.fixture(scope="module")
 def policy(tmp_path_factory):
-    path = tmp_path_factory.mktemp("onnx") / "affine.onnx"
-    return str(export_affine(path, A.W_SCALED, A.BIAS, A.FEATURES, A.OFFSET, A.SCALE, name="affine", version="3"))
+    spec = importlib.util.spec_from_file_location("affine_controller", TWIN)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return str(module.export(tmp_path_factory.mktemp("onnx") / "affine.onnx"))
 
 
 def test_policy_flies_like_the_python_controller(policy):
@@ -48,7 +50,7 @@ def test_policy_flies_like_the_python_controller(policy):
     u = replay.step(0.0, Channels(MEASUREMENTS, meas), Channels(REFERENCES, rec.references[:, :, 0].T))
     np.testing.assert_allclose(u.T, twin, rtol=0, atol=1e-6)
     ident = runner.identity
-    assert ident.name == "affine" and ident.version == "3" and ident.source == str(Path(policy).resolve())
+    assert ident.name == "affine" and ident.version == "1" and ident.source == str(Path(policy).resolve())
     isolated, runner = increments(policy, isolate=True)
     assert runner.record()["mode"] == "isolated" and np.array_equal(isolated, ours)
 

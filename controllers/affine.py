@@ -1,9 +1,14 @@
-"""A known affine controller, u = W (x - offset) / scale + b, in float64: the
-ONNX tests export the same W, offset, scale and b and compare.
+"""An affine controller, u = W (x - offset) / scale + b: a policy of the features
+at the sample, which ONNX can hold (``python controllers/affine.py out.onnx``
+writes it; docs/toolchains.md).
 
-It is a linearised cascade (bank from track and cross-track errors, flight
-path from the vertical error, airspeed on the throttles, a yaw damper):
-no integrators, so a policy of the features at the sample reproduces it.
+It is a linearised cascade (bank from the track and cross-track errors,
+flight path from the vertical error, airspeed on the throttles, a yaw
+damper) with no integrators and no state: a steady wind or an engine
+failure leaves a steady error, so it flies the path but does not pass the
+evaluation. The weights are held in float32, as the ONNX model holds them,
+so the Python class and its export compute with the same numbers; the
+export's float32 arithmetic agrees with this class to about 1e-6 rad.
 """
 
 import numpy as np
@@ -43,9 +48,23 @@ BIAS = np.array([0.0, 0.0, 0.0, 0.002, 0.002], dtype=np.float32)
 
 
 class Affine(BaseController):
-    name = "affine (Python)"
+    name = "affine"
+    version = "1"
 
     def step(self, t, m, r):
         every = np.concatenate([m.array, r.array])
         x = every[[(MEASUREMENTS + REFERENCES).index(k) for k in FEATURES]]
         return W_SCALED.astype(np.float64) @ ((x - OFFSET[:, None]) / SCALE[:, None]) + BIAS.astype(np.float64)[:, None]
+
+
+def export(path):
+    """Write this controller as an ONNX policy (needs rcam-bench[onnx])."""
+    from rcam_bench.plugins.onnx_policy import export_affine
+
+    return export_affine(path, W_SCALED, BIAS, FEATURES, OFFSET, SCALE, name="affine", version="1")
+
+
+if __name__ == "__main__":
+    import sys
+
+    print(export(sys.argv[1] if len(sys.argv) > 1 else "affine.onnx"))
