@@ -15,9 +15,9 @@ import pytest
 
 gymnasium = pytest.importorskip("gymnasium")
 
-import rcam_bench.gym as G  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
+import rcam_bench.gym as G  # noqa: E402
 from rcam_bench.controller import MEASUREMENTS  # noqa: E402
 from rcam_bench.errors import PluginLoadError  # noqa: E402
 from rcam_bench.evaluation import scenarios as S  # noqa: E402

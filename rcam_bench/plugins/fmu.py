@@ -233,22 +233,20 @@ class FMUController:
             self.reset(1, None)
             x = np.zeros((len(self._inputs), 1))
             self._exchange(0.0, x, 1)
-        except _FMUFailure as exc:
+        except FMUError as exc:
             raise PluginLoadError(f"{where}: the trial step failed: {exc}") from None
         finally:
             self._free()
 
     # --- the controller ---------------------------------------------------------
 
-    def _call(self, what: str, i: int, t, func, *args):
+    def _call(self, what: str, i: int, func, *args):
         from fmpy.fmi1 import FMICallException
 
         try:
             return func(*args)
         except FMICallException as exc:
-            status = _STATUS[exc.status] if 0 <= exc.status < len(_STATUS) else str(exc.status)
-            at = "" if t is None else f" at t = {t:.2f} s"
-            raise _FMUFailure(f"{exc.function} returned status {status} for aircraft {i}{at} ({what})") from None
+            self._failed(exc.function, exc.status, i, what)
 
     def _free(self):
         _free_instances(self._slave, self._instances)
@@ -265,23 +263,23 @@ class FMUController:
             try:
                 s.instantiate()
             except Exception as exc:
-                raise _FMUFailure(f"instantiating aircraft {i}'s instance failed: {first_line(exc)}") from None
+                raise FMUError(f"instantiating aircraft {i}'s instance failed: {first_line(exc)}") from None
             c = s.component
             self._instances.append(c)
             if fmi3:
                 self._keep.append((s.logMessage, s.intermediateUpdate))
             for v, value in self._params:
-                self._call("setting parameter " + v.name, i, None, self._setter(v), [v.valueReference], [value])
+                self._call("setting parameter " + v.name, i, self._setter(v), [v.valueReference], [value])
             if fmi3:
-                self._call("initialisation", i, None, s.enterInitializationMode, None, 0.0)
+                self._call("initialisation", i, s.enterInitializationMode, None, 0.0)
             else:
-                self._call("initialisation", i, None, s.setupExperiment, None, 0.0)
-                self._call("initialisation", i, None, s.enterInitializationMode)
+                self._call("initialisation", i, s.setupExperiment, None, 0.0)
+                self._call("initialisation", i, s.enterInitializationMode)
             if self._trims:
                 values = [float(trims[r, i]) for r in trim_rows]
-                self._call("setting the trim", i, None, self._setter(None), [v.valueReference for v in self._trims],
+                self._call("setting the trim", i, self._setter(None), [v.valueReference for v in self._trims],
                            values)
-            self._call("initialisation", i, None, s.exitInitializationMode)
+            self._call("initialisation", i, s.exitInitializationMode)
         self._n = n
         k = len(self._inputs)
         self._x = np.zeros((n, max(k, 1)))
@@ -309,31 +307,53 @@ class FMUController:
         return self._y.T.copy()
 
     def _exchange(self, t, x, n):
-        """Inputs in, one doStep, outputs out, for every aircraft."""
-        s, k = self._slave, len(self._inputs)
+        """Inputs in, one doStep, outputs out, for every aircraft: the library's
+        functions as fmpy bound them (argument types set), called directly,
+        their status checked here; thousands of calls per sample."""
+        k = len(self._inputs)
         self._x[:, :k] = x.T
-        h = self.sample_time
-        fmi3 = self.fmi_version == "3.0"
-        if fmi3:
+        h = ctypes.c_double(self.sample_time)
+        now = ctypes.c_double(t)
+        dll, px, py, vin, vout = self._slave.dll, self._px, self._py, self._vr_in, self._vr_out
+        if self.fmi_version == "3.0":
+            set_in, do_step, get_out = dll.fmi3SetFloat64, dll.fmi3DoStep, dll.fmi3GetFloat64
             flags = [ctypes.c_bool() for _ in range(3)]
             last = ctypes.c_double()
             refs = [ctypes.byref(f) for f in flags] + [ctypes.byref(last)]
-        for i, c in enumerate(self._instances[:n]):
-            if fmi3:
+            for i, c in enumerate(self._instances[:n]):
                 if k:
-                    self._call("setting the inputs", i, t, s.fmi3SetFloat64, c, self._vr_in, k, self._px[i], k)
-                self._call("stepping", i, t, s.fmi3DoStep, c, t, h, True, *refs)
+                    status = set_in(c, vin, k, px[i], k)
+                    if status > 1:
+                        self._failed("fmi3SetFloat64", status, i, "setting the inputs")
+                status = do_step(c, now, h, True, *refs)
+                if status > 1:
+                    self._failed("fmi3DoStep", status, i, "stepping")
                 if flags[1].value:
-                    raise _FMUFailure(f"the FMU asked to terminate the simulation for aircraft {i} at t = {t:.2f} s")
-                self._call("reading the outputs", i, t, s.fmi3GetFloat64, c, self._vr_out, 5, self._py[i], 5)
-            else:
+                    raise FMUError(f"fmi3DoStep asked to terminate the simulation for aircraft {i}")
+                status = get_out(c, vout, 5, py[i], 5)
+                if status > 1:
+                    self._failed("fmi3GetFloat64", status, i, "reading the outputs")
+        else:
+            set_in, do_step, get_out = dll.fmi2SetReal, dll.fmi2DoStep, dll.fmi2GetReal
+            for i, c in enumerate(self._instances[:n]):
                 if k:
-                    self._call("setting the inputs", i, t, s.fmi2SetReal, c, self._vr_in, k, self._px[i])
-                self._call("stepping", i, t, s.fmi2DoStep, c, t, h, 1)
-                self._call("reading the outputs", i, t, s.fmi2GetReal, c, self._vr_out, 5, self._py[i])
+                    status = set_in(c, vin, k, px[i])
+                    if status > 1:
+                        self._failed("fmi2SetReal", status, i, "setting the inputs")
+                status = do_step(c, now, h, 1)
+                if status > 1:
+                    self._failed("fmi2DoStep", status, i, "stepping")
+                status = get_out(c, vout, 5, py[i])
+                if status > 1:
+                    self._failed("fmi2GetReal", status, i, "reading the outputs")
+
+    @staticmethod
+    def _failed(function: str, status: int, i: int, what: str):
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        raise FMUError(f"{function} returned status {label} for aircraft {i} ({what})")
 
 
-class _FMUFailure(RuntimeError):
+class FMUError(RuntimeError):
     """An FMI call of the FMU failed: the message names the function, the status and the aircraft."""
 
 

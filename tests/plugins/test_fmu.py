@@ -60,8 +60,8 @@ def test_a_doStep_failing_in_flight_is_a_controller_error(fmus):
     res = evaluate(fmus["2.0"], scenarios=["nominal"], params={"fail_at": 1.0})
     (err,) = res.errors
     assert err["phase"] == "step" and err["t"] == pytest.approx(1.0)
-    assert "fmi2DoStep returned status error for aircraft 0 at t = 1.00 s" in err["message"]
-    assert res.exit_code != 0
+    assert "raised FMUError: fmi2DoStep returned status error for aircraft 0 (stepping) at t = 1.00 s" in err["message"]
+    assert res.exit_code == 2  # the run is incomplete
 
 
 def _edited(folder, version, name, edit=None, binary=True):
