@@ -243,7 +243,7 @@ def modes(point, condition: dict, method: METHOD_OPT = Method.central, as_json: 
 
 @_command
 def check(
-    controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class or an entry point name.")],
+    controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class, an entry point name, or a .fmu or .onnx file.")],
     param: Annotated[list[str] | None, typer.Option("--param", help="Constructor argument key=value (repeatable).")] = None,
     isolate: Annotated[bool, typer.Option("--isolate", metavar="", help="Run the controller in its own process.")] = False,
     duration: Annotated[float, typer.Option("--duration", help="Length of the calm check flight [s].")] = 10.0,
@@ -326,7 +326,7 @@ def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
 
 @app.command()
 def evaluate(
-    controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class or an entry point name.")],
+    controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class, an entry point name, or a .fmu or .onnx file.")],
     scenario: Annotated[list[str] | None, typer.Option("--scenario", help="Fly only this scenario (repeatable).")] = None,
     monte_carlo: Annotated[int | None, typer.Option(
         "--monte-carlo", help="Number N of Monte-Carlo aircraft (default 300; 0 leaves the scenario out).",

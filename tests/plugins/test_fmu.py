@@ -123,3 +123,10 @@ def test_a_missing_extra_names_the_pip_command(fmus, monkeypatch):
     monkeypatch.setitem(sys.modules, "fmpy", None)
     with pytest.raises(PluginLoadError, match=r"pip install 'rcam-bench\[fmu\]'"):
         load_controller(fmus["2.0"], {})
+
+
+def test_check_flies_an_fmu(fmus):
+    res = CliRunner().invoke(app, ["check", fmus["3.0"]])
+    assert res.exit_code == 0, res.output
+    assert "controller 'pi_cascade' version 1.0, sample time 0.02 s" in res.output
+    assert "passed: no contract violations found" in res.output
