@@ -159,6 +159,8 @@ class _Batch:
         loop = self.loop
         if loop is None:
             raise RuntimeError("step() before reset(): call reset() first")
+        if self.over:
+            raise RuntimeError("every aircraft of the batch has ended: call reset() before step()")
         n = loop.n
         a = np.asarray(actions, dtype=float).reshape(n, len(INCREMENTS))
         flying = ~self.reported

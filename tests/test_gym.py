@@ -149,6 +149,8 @@ def test_truncation_non_finite_actions_and_synchronous_episodes():
         _, reward, terminated, truncated, info = envs.step(np.zeros((2, 5)))
         assert reward[0] == 0.0 and not terminated[0] and not truncated[0]
     assert truncated.tolist() == [False, True] and info["end_reason"][1] == "time limit" and info["t"] == 1.0
+    with pytest.raises(RuntimeError, match="every aircraft of the batch has ended"):
+        envs.step(np.zeros((2, 5)))
     obs, _ = envs.reset(options={"reset_mask": np.array([True, False])})  # all over: a new batch
     assert obs.shape == (2, 25)
 
