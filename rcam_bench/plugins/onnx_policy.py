@@ -75,9 +75,14 @@ class ONNXPolicy:
         props = dict(meta.custom_metadata_map)
         self.features = self._features(where, props)
         k = len(self.features)
-        self._check_shape(where, "input", inputs[0], k, f"(n, {k}): one row per aircraft, the features "
-                          f"{', '.join(self.features)}" if k <= 8 else f"(n, {k}): one row per aircraft, one "
-                          f"column per feature of rcam_bench.inputs")
+        if KEY + "inputs" not in props:
+            expected = (f"(n, {k}): the contract's {len(MEASUREMENTS)} measurements and {len(REFERENCES)} references, "
+                        "the default when the metadata rcam_bench.inputs does not name the features")
+        elif k <= 8:
+            expected = f"(n, {k}): one row per aircraft, the features {', '.join(self.features)}"
+        else:
+            expected = f"(n, {k}): one row per aircraft, one column per feature of rcam_bench.inputs"
+        self._check_shape(where, "input", inputs[0], k, expected)
         if inputs[0].type != "tensor(float)":
             raise PluginLoadError(f"{where}: its input {inputs[0].name!r} is a {inputs[0].type}; expected "
                                   "tensor(float) (float32)")
