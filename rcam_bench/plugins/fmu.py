@@ -92,7 +92,9 @@ class FMUController:
         self.path = Path(path)
         where = f"FMU {str(path)!r}"
         try:
-            md = read_model_description(str(self.path))
+            # Our own handle, closed here: fmpy leaves its own open when validation fails.
+            with open(self.path, "rb") as f:
+                md = read_model_description(f)
         except Exception as exc:  # not a zip, no modelDescription.xml, invalid XML
             problems = getattr(exc, "problems", None)
             what = "its modelDescription.xml is invalid: " + "; ".join(map(str, problems[:3])) if problems else \
