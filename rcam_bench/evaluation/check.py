@@ -16,7 +16,7 @@ import numpy as np
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
 from rcam_bench.errors import ControllerError, PluginLoadError, RcamBenchError
 from rcam_bench.evaluation.references import StraightLine
-from rcam_bench.evaluation.simulator import fly
+from rcam_bench.evaluation.simulator import fly, sample_time_problem
 from rcam_bench.flightplan import BatchPlan
 from rcam_bench.model.plant import PLANT_DT
 from rcam_bench.model.signals import OUTPUTS
@@ -64,9 +64,9 @@ def check_controller(spec: str, params: dict | None = None, isolate: bool = Fals
     ident = runner.identity
     report.identity = ident.to_dict()
     ts = ident.sample_time
-    if not isinstance(ts, float) or ts <= 0 or abs(ts / PLANT_DT - round(ts / PLANT_DT)) > 1e-9:
-        report.problems.append(f"sample_time is {ts!r}: it must be a positive multiple of the plant step "
-                               f"{PLANT_DT:g} s")
+    problem = sample_time_problem(ts, PLANT_DT)
+    if problem:
+        report.problems.append(problem)
         runner.close()
         return report
     if ident.version is None:

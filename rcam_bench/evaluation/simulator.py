@@ -275,6 +275,16 @@ class _Ends:
             engine_seen[e, a] = True
 
 
+def sample_time_problem(ts, dt: float = PLANT_DT) -> str | None:
+    """Why ``ts`` cannot be a controller's sample time (a positive, finite
+    multiple of the plant step), or None."""
+    number = isinstance(ts, (int, float)) and not isinstance(ts, bool) and bool(np.isfinite(ts))
+    if number and ts > 0 and abs(ts / dt - round(ts / dt)) < 1e-9:
+        return None
+    return (f"controller sample_time {ts!r} s is not a positive multiple of the plant step {dt:g} s "
+            "(0.02 s, 50 Hz, is the default)")
+
+
 def _stop_steps(t_limit, dt):
     """Per aircraft, the first plant step i with i dt >= t_limit - 1e-9 (its last record)."""
     k = np.ceil((t_limit - 1e-9) / dt).astype(np.int64)
@@ -317,13 +327,10 @@ class ClosedLoop:
         if not np.all(t_limit > 0):
             raise StateError(f"t_final must be positive, received {t_final}")
         ts = sample_time
-        ratio = ts / dt if isinstance(ts, (int, float)) else float("nan")
-        if not (isinstance(ts, (int, float)) and ts > 0 and abs(ratio - round(ratio)) < 1e-9):
-            raise StateError(
-                f"controller sample_time {ts!r} s is not a positive multiple of the plant step {dt:g} s "
-                "(0.02 s, 50 Hz, is the default)"
-            )
-        self.sample_time, self.ratio = ts, round(ratio)
+        problem = sample_time_problem(ts, dt)
+        if problem:
+            raise StateError(problem)
+        self.sample_time, self.ratio = ts, round(ts / dt)
         delay_steps = np.zeros(n, dtype=int)
         if delays is not None:
             d = np.broadcast_to(np.asarray(delays, dtype=float), (n,))

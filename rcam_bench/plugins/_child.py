@@ -10,6 +10,7 @@ that the scorer maps too. Nothing here is pickled.
 from __future__ import annotations
 
 import json
+import math
 import mmap
 import os
 import signal
@@ -36,6 +37,18 @@ def _send(sock: socket.socket, obj: dict) -> None:
 
 def _error(sock, kind: str, message: str, detail: str, phase: str) -> None:
     _send(sock, {"kind": "error", "error": kind, "message": message, "detail": detail, "phase": phase})
+
+
+def _claimed_time(ts):
+    """A sample time as JSON can carry it: JSON has no inf or nan, so a
+    non-finite one travels as its name, for the scorer's message."""
+    if not isinstance(ts, (int, float)) or isinstance(ts, bool):
+        return None
+    try:
+        value = float(ts)
+    except OverflowError:
+        return "inf"
+    return value if math.isfinite(value) else str(value)
 
 
 def main(fd: int) -> None:
@@ -79,7 +92,7 @@ def main(fd: int) -> None:
     sample_time = identity.sample_time
     _send(sock, {"kind": "identity", "name": identity.name, "version": identity.version,
                  "qualname": identity.qualname, "doc": identity.doc,
-                 "sample_time": sample_time if isinstance(sample_time, (int, float)) else None})
+                 "sample_time": _claimed_time(sample_time)})
 
     n = 0
     meas = refs = out = None

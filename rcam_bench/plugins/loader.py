@@ -351,10 +351,20 @@ def load_controller(spec: str, params: dict | None = None):
         sha256=_sha256(src) if src else None,
         qualname=f"{cls.__module__}:{cls.__qualname__}",
         params=params,
-        sample_time=float(sample_time) if isinstance(sample_time, (int, float)) else sample_time,
+        sample_time=_as_float(sample_time),
         doc=doc.split("\n\n")[0],
     )
     return controller, identity
+
+
+def _as_float(value):
+    """A number as float (an int too large for one as inf); anything else as it is."""
+    if not isinstance(value, (int, float)):
+        return value
+    try:
+        return float(value)
+    except OverflowError:
+        return float("inf")
 
 
 def _load_model_file(spec: str, path: Path, attr: str | None, params: dict):

@@ -334,7 +334,8 @@ class IsolatedRunner(_Budget):
             spec=spec, name=_text(claim.get("name"), 200) or Path(spec.split(":")[0]).stem,
             version=_text(claim.get("version"), 100) if claim.get("version") is not None else None,
             source=source, sha256=sha256, qualname=_text(claim.get("qualname"), 300), params=dict(params or {}),
-            sample_time=float(ts) if isinstance(ts, (int, float)) and not isinstance(ts, bool) else float("nan"),
+            sample_time=float(ts) if (isinstance(ts, (int, float)) and not isinstance(ts, bool))
+            or ts in ("inf", "-inf", "nan") else float("nan"),
             doc=_text(claim.get("doc"), 2000, lines=True),
             claimed=("name", "version", "qualname", "sample_time", "doc"),
         )

@@ -160,3 +160,25 @@ def test_recorded_channels(batch):
     assert rec["VA_ref"][0] == pytest.approx(80.0)
     with pytest.raises(KeyError, match="unknown channel 'VAref'"):
         rec["VAref"]
+
+
+@pytest.mark.parametrize("isolate", [False, True])
+@pytest.mark.parametrize("ts, shown", [("float('inf')", "inf"), ("10**400", "inf"), ("float('nan')", "nan"),
+                                       ("0.015", "0.015")])
+def test_an_impossible_sample_time_is_one_line_before_any_flight(tmp_path, ts, shown, isolate):
+    from typer.testing import CliRunner
+
+    from rcam_bench.cli import app
+
+    path = tmp_path / "odd_time.py"
+    path.write_text("import numpy as np\nclass C:\n    sample_time = " + ts + "\n"
+                    "    def reset(self, n, info): self.n = n\n"
+                    "    def step(self, t, m, r): return np.zeros((5, self.n))\n")
+    args = ["--isolate"] if isolate else []
+    res = CliRunner().invoke(app, ["evaluate", str(path), "--scenario", "nominal", "--no-report", "--no-rerun",
+                                   "--out", str(tmp_path / "o"), *args])
+    assert res.exit_code == 2, res.output
+    assert f"error: controller sample_time {shown} s is not a positive multiple of the plant step 0.01 s" \
+        in res.output.splitlines()[0]
+    res = CliRunner().invoke(app, ["check", str(path), *args])
+    assert res.exit_code == 1 and f"PROBLEM: controller sample_time {shown} s is not a positive multiple" in res.output
