@@ -129,7 +129,14 @@ def _split_spec(spec: str) -> tuple[str, str | None]:
 
 
 def _is_file_spec(part: str) -> bool:
-    return Path(part).suffix in (".py", *MODEL_FILES)
+    return Path(part).suffix == ".py" or _model_suffix(part) is not None
+
+
+def _model_suffix(part: str) -> str | None:
+    """".fmu" or ".onnx" for a file of another toolchain (any case: tools on
+    other systems write FMU and ONNX), else None."""
+    suffix = Path(part).suffix.lower()
+    return suffix if suffix in MODEL_FILES else None
 
 
 def _module_file(modname: str) -> str | None:
@@ -312,7 +319,7 @@ def load_controller(spec: str, params: dict | None = None):
     """
     params = dict(params or {})
     part, attr = _split_spec(spec)
-    if Path(part).suffix in MODEL_FILES:
+    if _model_suffix(part):
         return _load_model_file(spec, Path(part), attr, params)
     factory, source, dist_version = _resolve(spec)
     try:
@@ -372,7 +379,7 @@ def _load_model_file(spec: str, path: Path, attr: str | None, params: dict):
     if attr is not None:
         raise PluginLoadError(f"{spec}: a {path.suffix} file holds one controller; drop ':{attr}'")
     _check_file(path)
-    adapter = importlib.import_module(MODEL_FILES[path.suffix])
+    adapter = importlib.import_module(MODEL_FILES[_model_suffix(str(path))])
     try:
         controller = adapter.load(path, params)
     except PluginLoadError:

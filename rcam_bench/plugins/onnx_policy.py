@@ -14,6 +14,8 @@ TH1, TH2 over trim [rad], for the whole batch in one call. Its metadata
   k numbers; the model sees (x - offset) / scale;
 - ``rcam_bench.output_offset`` / ``rcam_bench.output_scale``: JSON lists
   of 5 numbers; the increments are y * scale + offset;
+- ``rcam_bench.output``: the output that holds the increments, where the
+  model has several (an actor-critic's value head, say);
 - ``rcam_bench.sample_time`` [s] (default 0.02), ``rcam_bench.name``.
 
 A policy is a function of the features at the sample: a recurrent
@@ -68,11 +70,9 @@ class ONNXPolicy:
         if len(inputs) != 1:
             raise PluginLoadError(f"{where} has {len(inputs)} inputs ({', '.join(i.name for i in inputs)}); expected "
                                   "one float32 tensor of shape (n, k)")
-        if len(outputs) != 1:
-            raise PluginLoadError(f"{where} has {len(outputs)} outputs ({', '.join(o.name for o in outputs)}); "
-                                  "expected one tensor of shape (n, 5): the increments dA, dT, dR, TH1, TH2")
         meta = self._session.get_modelmeta()
         props = dict(meta.custom_metadata_map)
+        outputs = self._output(where, outputs, props.get(KEY + "output"))
         self.features = self._features(where, props)
         k = len(self.features)
         if KEY + "inputs" not in props:
@@ -109,6 +109,22 @@ class ONNXPolicy:
         if y.shape != (2, 5):
             raise PluginLoadError(f"{where}: on 2 aircraft it returned shape {y.shape}; expected (2, 5): the "
                                   "increments dA, dT, dR, TH1, TH2 per aircraft")
+
+    @staticmethod
+    def _output(where, outputs, named):
+        """The increments' output: the only one, or the one the metadata
+        rcam_bench.output names (an actor-critic export has a value head too)."""
+        names = [o.name for o in outputs]
+        if named is not None:
+            if named not in names:
+                raise PluginLoadError(f"{where}: metadata rcam_bench.output names {named!r}, which is not one of its "
+                                      f"outputs ({', '.join(names)})")
+            return [outputs[names.index(named)]]
+        if len(outputs) != 1:
+            raise PluginLoadError(f"{where} has {len(outputs)} outputs ({', '.join(names)}); expected one tensor of "
+                                  "shape (n, 5), the increments dA, dT, dR, TH1, TH2, or the metadata rcam_bench.output "
+                                  "naming it")
+        return outputs
 
     @staticmethod
     def _features(where, props) -> tuple[str, ...]:

@@ -153,3 +153,36 @@ def test_not_a_model_and_a_missing_extra(tmp_path, policy, monkeypatch):
     monkeypatch.setitem(sys.modules, "onnxruntime", None)
     with pytest.raises(PluginLoadError, match=r"pip install 'rcam-bench\[onnx\]'"):
         load_controller(policy)
+
+
+def test_an_actor_critic_export_names_its_action_output_and_the_suffix_has_any_case(tmp_path, policy):
+    W = numpy_helper.from_array(np.eye(3, 5, dtype=np.float32), "W")
+    V = numpy_helper.from_array(np.ones((3, 1), np.float32), "V")
+    graph = helper.make_graph([helper.make_node("MatMul", ["x", "W"], ["u"]), helper.make_node("MatMul", ["x", "V"],
+                                                                                              ["value"])],
+                              "actor-critic", [_info("x", ["n", 3])], [_info("value", ["n", 1]), _info("u", ["n", 5])],
+                              [W, V])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    path = tmp_path / "ac.onnx"
+    helper.set_model_props(model, FEATS)
+    onnx.save(model, str(path))
+    with pytest.raises(PluginLoadError, match=r"has 2 outputs \(value, u\); .*or the metadata rcam_bench.output"):
+        load_controller(str(path))
+    for named, ok in (("u", True), ("action", False)):
+        helper.set_model_props(model, dict(FEATS, **{"rcam_bench.output": named}))
+        onnx.save(model, str(path))
+        if not ok:
+            with pytest.raises(PluginLoadError, match="rcam_bench.output names 'action', which is not one of its "
+                                                      r"outputs \(value, u\)"):
+                load_controller(str(path))
+            continue
+        actor, _ = load_controller(str(path))
+        actor.reset(2, ControllerInfo(n=2, sample_time=0.02, trim_controls=np.zeros((5, 2))))
+        m = np.zeros((15, 2))
+        m[MEASUREMENTS.index("q")] = [0.5, -0.25]
+        u = actor.step(0.0, Channels(MEASUREMENTS, m), Channels(REFERENCES, np.zeros((10, 2))))
+        np.testing.assert_array_equal(u[0], [0.5, -0.25])  # W's identity block: q -> dA
+    upper = tmp_path / "POLICY.ONNX"
+    upper.write_bytes(Path(policy).read_bytes())
+    assert load_controller(str(upper))[1].sha256 == load_controller(policy)[1].sha256
