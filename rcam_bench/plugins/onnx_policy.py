@@ -122,8 +122,8 @@ class ONNXPolicy:
             return [outputs[names.index(named)]]
         if len(outputs) != 1:
             raise PluginLoadError(f"{where} has {len(outputs)} outputs ({', '.join(names)}); expected one tensor of "
-                                  "shape (n, 5), the increments dA, dT, dR, TH1, TH2, or the metadata rcam_bench.output "
-                                  "naming it")
+                                  "shape (n, 5), the increments dA, dT, dR, TH1, TH2, or the metadata "
+                                  "rcam_bench.output naming it")
         return outputs
 
     @staticmethod
