@@ -8,8 +8,11 @@ The library API the CLI wraps::
     model.modes()
 """
 
+import sys
 from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+
+GYM_ID = "rcam_bench/Approach-v2"
 
 # The API, imported on first use (the CLI's --help needs none of it).
 _API = {
@@ -28,6 +31,19 @@ def __getattr__(name):
         return value
     raise AttributeError(f"module 'rcam_bench' has no attribute {name!r}")
 
+
+def register_gym_env() -> None:
+    """Make ``rcam_bench/Approach-v2`` known to Gymnasium (the environment
+    itself, :mod:`rcam_bench.gym`, is imported by ``gymnasium.make``)."""
+    import gymnasium
+
+    if GYM_ID not in gymnasium.registry:
+        gymnasium.register(id=GYM_ID, entry_point="rcam_bench.gym:ApproachEnv",
+                           vector_entry_point="rcam_bench.gym:ApproachVectorEnv")
+
+
+if "gymnasium" in sys.modules:  # a Gymnasium session: gymnasium.make("rcam_bench/Approach-v2") just works
+    register_gym_env()
 
 try:
     __version__ = version("rcam-bench")

@@ -3,7 +3,7 @@
 ::
 
     import gymnasium
-    import rcam_bench.gym  # registers the environment
+    import rcam_bench.gym  # registers the environment (so does importing rcam_bench after gymnasium)
 
     env = gymnasium.make("rcam_bench/Approach-v2", scenario="crosswind")
     envs = gymnasium.make_vec("rcam_bench/Approach-v2", num_envs=64, scenario="monte-carlo",
@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rcam_bench import GYM_ID, register_gym_env
 from rcam_bench.controller import INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS, load_criteria
@@ -62,7 +63,7 @@ from gymnasium import spaces  # noqa: E402
 from gymnasium.vector import AutoresetMode, VectorEnv  # noqa: E402
 from gymnasium.vector.utils import batch_space  # noqa: E402
 
-ENV_ID = "rcam_bench/Approach-v2"
+ENV_ID = GYM_ID
 OBSERVATIONS = MEASUREMENTS + REFERENCES
 """The observation's rows: the contract's measurements, then its references."""
 TRACKED = ("e_lat", "e_vert", "dVA")
@@ -315,11 +316,4 @@ class ApproachVectorEnv(VectorEnv):
         return self._batch.record()
 
 
-def register() -> None:
-    """Register ``rcam_bench/Approach-v2`` with Gymnasium (done on import)."""
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="rcam_bench.gym:ApproachEnv",
-                           vector_entry_point="rcam_bench.gym:ApproachVectorEnv")
-
-
-register()
+register_gym_env()  # importing this module registers it too

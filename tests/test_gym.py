@@ -164,3 +164,14 @@ def test_bad_arguments_and_a_missing_extra(monkeypatch):
     monkeypatch.delitem(sys.modules, "rcam_bench.gym")
     with pytest.raises(PluginLoadError, match=r"pip install 'rcam-bench\[gym\]'"):
         import rcam_bench.gym  # noqa: F401
+
+
+def test_importing_rcam_bench_after_gymnasium_registers_the_id_and_rcam_bench_alone_imports_no_gymnasium():
+    import subprocess
+
+    code = ("import gymnasium, rcam_bench; env = gymnasium.make('rcam_bench/Approach-v2', scenario='crosswind'); "
+            "print(type(env.unwrapped).__name__, env.reset(seed=0)[0].shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["ApproachEnv", "(25,)"]
+    code = "import sys, rcam_bench, rcam_bench.cli; print('gymnasium' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout == "False\n"
