@@ -138,7 +138,6 @@ class _Batch:
         if np.any(idx < 0) or np.any(idx >= len(self.specs)):
             raise ValueError(f"aircraft {idx.tolist()}: scenario {self.scenario} has aircraft 0 to "
                              f"{len(self.specs) - 1}")
-        self.idx = idx
         setup = flight_setup([Flight(self.kind, [self.specs[i] for i in idx])], self.path)
         if self.t_final is not None:
             setup["t_final"] = np.minimum(setup["t_final"], self.t_final)
@@ -147,9 +146,8 @@ class _Batch:
         with np.errstate(all="ignore"):
             self.controller_info: ControllerInfo = self.loop.start()
             t, meas, refs = self.loop.sample()
-        self.obs = self._observation(meas, refs)
         self.reported = ~self.loop.active  # what ended at the first sample
-        return self.obs, {"t": t, "aircraft": idx.copy(), "scenario": str(self.scenario),
+        return self._observation(meas, refs), {"t": t, "aircraft": idx.copy(), "scenario": str(self.scenario),
                           "trim_controls": self.controller_info.trim_controls.T.copy(),
                           "flight_plan": self.controller_info.flight_plan}
 
@@ -183,10 +181,9 @@ class _Batch:
             with np.errstate(all="ignore"):
                 loop.hold(t, np.zeros((len(INCREMENTS), n)))  # their last record, as the simulator writes it
         reward = np.where(flying, np.nan_to_num(reward, nan=-self.penalty, posinf=0.0, neginf=-1e6), 0.0)
-        self.obs = self._observation(meas, refs)
         info = {"t": t, "end_reason": np.array(reasons, dtype=object), "active": ~self.reported,
                 "safety_violations": np.where(flying, violations, 0)}
-        return self.obs, reward, terminated, truncated, info
+        return self._observation(meas, refs), reward, terminated, truncated, info
 
     @property
     def over(self) -> bool:
@@ -194,7 +191,10 @@ class _Batch:
         return self.loop is None or bool(self.reported.all())
 
     def record(self):
-        """The flight so far as a FlightRecord (the simulator's)."""
+        """The flight as the simulator's FlightRecord, once every aircraft
+        has ended (making it ends the flight)."""
+        if not self.over:
+            raise RuntimeError("the flight is still going: its record is made once every aircraft has ended")
         return self.loop.record()
 
 
@@ -262,7 +262,7 @@ class ApproachEnv(gymnasium.Env):
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def record(self):
-        """The episode so far as the simulator's FlightRecord."""
+        """The ended episode as the simulator's FlightRecord."""
         return self._batch.record()
 
 
@@ -312,7 +312,7 @@ class ApproachVectorEnv(VectorEnv):
         return self._batch.step(actions)
 
     def record(self):
-        """The batch's flight so far as the simulator's FlightRecord."""
+        """The ended batch's flight as the simulator's FlightRecord."""
         return self._batch.record()
 
 

@@ -395,14 +395,9 @@ class ClosedLoop:
         """(t, measurements (15, n), references (10, n)) at the next sample, or
         None when the flight is over. Ended aircraft show their last
         measurements. An interrupt (SIGINT/SIGTERM) ends every aircraft."""
-        if self.i > self.steps or not self.plant.active.any():
+        if self.i > self.steps or not self.plant.active.any() or self._interrupted():
             return None
         t = self.t
-        if interrupts.requested():
-            self.ends.end(self.plant, self.plant.active.copy(),
-                          f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
-            self.interrupted_at = t
-            return None
         self.refs = self.refsrc(t, self.y)
         meas = self.y[_MEAS_ROWS]
         fresh = self.plant.active & np.isfinite(meas).all(axis=0)
@@ -467,13 +462,8 @@ class ClosedLoop:
     def replay(self, schedule: ScheduleController) -> None:
         """Fly an open-loop schedule to the end, in blocks of plant steps
         (about a second of work per call)."""
-        while self.i <= self.steps and self.plant.active.any():
+        while self.i <= self.steps and self.plant.active.any() and not self._interrupted():
             t = self.t
-            if interrupts.requested():
-                self.ends.end(self.plant, self.plant.active.copy(),
-                              f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s", t)
-                self.interrupted_at = t
-                return
             m = min(max(self.ratio, 2_000_000 // self.n), self.steps + 1 - self.i)
             try:
                 held = schedule.block(self.i, m)
@@ -481,6 +471,16 @@ class ClosedLoop:
                 self.fail(ControllerError(str(exc), phase="step", t=t))
                 return
             self._advance(held if self.gain is None else held * self.gain, m)
+
+    def _interrupted(self) -> bool:
+        """Whether a SIGINT/SIGTERM asks to stop: it ends every aircraft now."""
+        if not interrupts.requested():
+            return False
+        t = self.t
+        reason = f"interrupted ({interrupts.signal_name()}) at t = {t:.2f} s"
+        self.ends.end(self.plant, self.plant.active.copy(), reason, t)
+        self.interrupted_at = t
+        return True
 
     def fail(self, error: ControllerError) -> None:
         """A controller error: every aircraft still flying ends now."""

@@ -44,7 +44,6 @@ from rcam_bench.controller import (
 from rcam_bench.errors import PluginLoadError
 from rcam_bench.plugins.extras import first_line, require
 
-SUFFIX = ".fmu"
 _REAL = {"Real", "Float64"}
 _DIMENSIONLESS = {"-", "1", ""}
 _FUNCTIONS = {
@@ -109,7 +108,7 @@ class FMUController:
                                   "co-simulation")
         self.fmi_version = md.fmiVersion
         by_name = {v.name: v for v in md.modelVariables}
-        self._inputs, self._trims = self._check_inputs(where, md.modelVariables, by_name)
+        self._inputs, self._trims = self._check_inputs(where, md.modelVariables)
         self._outputs = self._check_outputs(where, by_name)
         self._params = self._check_params(where, by_name, params)
 
@@ -136,7 +135,7 @@ class FMUController:
     # --- checks of the convention ---------------------------------------------
 
     @staticmethod
-    def _check_inputs(where, variables, by_name):
+    def _check_inputs(where, variables):
         known = set(MEASUREMENTS) | set(REFERENCES)
         inputs, trims = [], []
         for v in variables:
@@ -282,7 +281,6 @@ class FMUController:
                 self._call("setting the trim", i, self._setter(None), [v.valueReference for v in self._trims],
                            values)
             self._call("initialisation", i, s.exitInitializationMode)
-        self._n = n
         k = len(self._inputs)
         self._x = np.zeros((n, max(k, 1)))
         self._y = np.zeros((n, len(INCREMENTS)))

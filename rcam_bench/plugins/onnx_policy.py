@@ -33,7 +33,6 @@ from rcam_bench.controller import DEFAULT_SAMPLE_TIME, INCREMENTS, MEASUREMENTS,
 from rcam_bench.errors import PluginLoadError
 from rcam_bench.plugins.extras import first_line, require
 
-SUFFIX = ".onnx"
 KEY = "rcam_bench."
 DEFAULT_FEATURES = MEASUREMENTS + REFERENCES
 FEATURES = MEASUREMENTS + REFERENCES + TRIM_INPUTS + ("t",)
