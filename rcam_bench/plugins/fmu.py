@@ -96,8 +96,12 @@ class FMUController:
                 md = read_model_description(f)
         except Exception as exc:  # not a zip, no modelDescription.xml, invalid XML
             problems = getattr(exc, "problems", None)
-            what = "its modelDescription.xml is invalid: " + "; ".join(map(str, problems[:3])) if problems else \
-                first_line(exc)
+            if problems:
+                what = "its modelDescription.xml is invalid: " + "; ".join(map(str, problems[:3]))
+            elif isinstance(exc, (AttributeError, TypeError, KeyError)):  # fmpy met a document it cannot read
+                what = "its modelDescription.xml is not an FMI model description (no fmiVersion)"
+            else:
+                what = first_line(exc)
             raise PluginLoadError(f"{where} cannot be read: {what}; give an FMI 2.0 or 3.0 co-simulation FMU") \
                 from None
         if md.fmiVersion not in _FUNCTIONS:
