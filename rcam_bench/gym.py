@@ -161,7 +161,12 @@ class _Batch:
         if self.over:
             raise RuntimeError("every aircraft of the batch has ended: call reset() before step()")
         n = loop.n
-        a = np.asarray(actions, dtype=float).reshape(n, len(INCREMENTS))
+        try:
+            a = np.asarray(actions, dtype=float).reshape(n, len(INCREMENTS))
+        except (TypeError, ValueError):
+            shape = np.shape(actions) if not isinstance(actions, str) else "a string"
+            raise ValueError(f"action: expected {'5' if n == 1 else f'{n} x 5'} increments dA, dT, dR, TH1, TH2 "
+                             f"[rad] (shape {(5,) if n == 1 else (n, 5)}), received {shape}") from None
         flying = ~self.reported
         with np.errstate(all="ignore"):
             loop.hold(loop.t, a.T.copy())
