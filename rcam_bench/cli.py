@@ -324,6 +324,24 @@ def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
     return None
 
 
+def _campaign_problem(workers, scheduler, chunk_size, n, scenarios) -> str | None:
+    """What is wrong with the campaign options, checked before anything flies."""
+    if workers is not None and workers < 1:
+        return f"--workers {workers}: give the number of worker processes, 1 or more"
+    if chunk_size is not None and chunk_size < 1:
+        return f"--chunk-size {chunk_size}: give the number of aircraft per chunk, 1 or more"
+    if workers is not None and scheduler:
+        return "--workers starts a cluster here and --scheduler uses a running one: give one of them"
+    if scheduler is not None and not scheduler.strip():
+        return "--scheduler needs the scheduler's address, e.g. tcp://host:8786"
+    given = next((f for f, v in (("--workers", workers), ("--scheduler", scheduler), ("--chunk-size", chunk_size))
+                  if v is not None), None)
+    if given and (n == 0 or (scenarios and Scenario.MONTE_CARLO not in scenarios)):
+        return (f"{given} has no effect: it spreads the Monte-Carlo campaign, which this run does not fly; add "
+                f"--scenario monte-carlo or drop {given}")
+    return None
+
+
 @app.command()
 def evaluate(
     controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class, an entry point name, or a .fmu or .onnx file.")],
@@ -356,6 +374,15 @@ def evaluate(
         "--backend", metavar="NAME", show_default="$RCAM_BENCH_BACKEND, else auto",
         help="Plant backend: auto (numba when installed), numba (compiled) or numpy (the reference).")] = None,
     rerun_spawn: Annotated[bool, typer.Option("--rerun-spawn", metavar="", help="Open the rerun viewer on the recording once it is written (needs a display).")] = False,
+    workers: Annotated[int | None, typer.Option(
+        "--workers", help="Fly the Monte-Carlo campaign on a dask LocalCluster of this many worker processes "
+        "(docs/campaigns.md).", show_default=False)] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", metavar="ADDRESS", help="Fly the Monte-Carlo campaign on the running dask cluster whose "
+        "scheduler is at ADDRESS (tcp://host:8786).", show_default=False)] = None,
+    chunk_size: Annotated[int | None, typer.Option(
+        "--chunk-size", help="Monte-Carlo aircraft per chunk, one batch each (default 512 here; on a cluster about "
+        "a third of N per worker, 32 to 512). The values do not depend on it.", show_default=False)] = None,
 ):
     """Fly the evaluation (version rcam-bench-v2, defined in docs/evaluation.md), score it, write
     results.json, junit.xml, report.html and recording.rrd.
@@ -391,6 +418,9 @@ def evaluate(
                                  ("--seed", seed, 0), ("--criteria", criteria, None), ("--out", out, None)):
         if value != default:
             words += [flag, str(value)]
+    for flag, value in (("--workers", workers), ("--scheduler", scheduler), ("--chunk-size", chunk_size)):
+        if value is not None:
+            words += [flag, str(value)]
     for p in param or ():
         words += ["--param", p]
     words += ["--isolate"] * isolate + ["--isolate-strict"] * isolate_strict + ["--quiet"] * quiet
@@ -400,7 +430,8 @@ def evaluate(
     command_line = " ".join(shlex.quote(w) for w in words)
     stem = Path(controller.split(":")[0]).stem or controller
     out_dir = Path(out) if out else default_out_dir(stem)
-    problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario)
+    problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario) or _campaign_problem(
+        workers, scheduler, chunk_size, monte_carlo, scenario)
     if seed < 0:
         problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
     if not problem:
@@ -441,7 +472,8 @@ def evaluate(
                                          monte_carlo_aircraft=monte_carlo_aircraft,
                                          criteria=criteria, params=parse_params(param), isolate=isolated,
                                          progress=not quiet, command_line=command_line, limits=limits,
-                                         strict=isolate_strict, backend=backend)
+                                         strict=isolate_strict, backend=backend, workers=workers,
+                                         scheduler=scheduler, chunk_size=chunk_size)
             except RcamBenchError as exc:
                 write_failed_start(folder.staging, str(exc), command_line, controller)
                 folder.commit()
@@ -502,6 +534,91 @@ def evaluate(
         typer.echo(f"interrupted {where} ({interrupts.signal_name()}); partial results in {out_dir}", err=True)
         raise typer.Exit(interrupts.exit_code())
     raise typer.Exit(results.exit_code)
+
+
+@app.command()
+def sweep(
+    controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class, an entry point name, or a .fmu or .onnx file.")],
+    param: Annotated[list[str], typer.Option(
+        "--param", help="An axis of the grid (repeatable): name=start:stop:count, name=a,b,c or name=value.",
+        show_default=False)],
+    scenario: Annotated[list[str] | None, typer.Option("--scenario", help="Fly only this scenario (repeatable).")] = None,
+    monte_carlo: Annotated[int | None, typer.Option(
+        "--monte-carlo", help="Monte-Carlo aircraft per point (default 300; 0 leaves the scenario out).",
+        show_default=False)] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Monte-Carlo seed.")] = 0,
+    criteria: Annotated[str | None, typer.Option("--criteria", help="Criteria file (TOML); default set if omitted.")] = None,
+    out: Annotated[str | None, typer.Option("--out", help="Output folder (default `reports/sweep-<controller>-<UTC time>`).")] = None,
+    isolate: Annotated[bool, typer.Option("--isolate", metavar="", help="Run the controller in its own confined process (as evaluate --isolate).")] = False,
+    isolate_strict: Annotated[bool, typer.Option("--isolate-strict", metavar="", help="As --isolate, and refuse to run where the kernel cannot confine it.")] = False,
+    workers: Annotated[int | None, typer.Option(
+        "--workers", help="Fly the grid on a dask LocalCluster of this many worker processes.", show_default=False)] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", metavar="ADDRESS", help="Fly the grid on the running dask cluster at ADDRESS (tcp://host:8786).",
+        show_default=False)] = None,
+    chunk_size: Annotated[int | None, typer.Option(
+        "--chunk-size", help="Monte-Carlo aircraft per chunk.", show_default=False)] = None,
+    backend: Annotated[str | None, typer.Option(
+        "--backend", metavar="NAME", show_default="$RCAM_BENCH_BACKEND, else auto",
+        help="Plant backend: auto, numba or numpy.")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", metavar="", help="No progress bar, no table.")] = False,
+):
+    """Evaluate a controller at every combination of its parameters, as one campaign; write sweep.json,
+    sweep.csv and sweep.png (the verdicts and smallest margins over the grid).
+
+    Exit 0 when every point was evaluated to its end (whatever their verdicts), 2 otherwise or on bad input."""
+    from pathlib import Path
+
+    from rcam_bench import interrupts
+    from rcam_bench.evaluation.output import default_out_dir
+    from rcam_bench.model.backend import resolve
+    from rcam_bench.sweep import parse_axes, table_rows, write_sweep
+    from rcam_bench.sweep import sweep as run_sweep
+
+    problem = (_monte_carlo_problem(monte_carlo, None, scenario)
+               or _campaign_problem(workers, scheduler, chunk_size, monte_carlo, scenario if chunk_size else None))
+    if seed < 0:
+        problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
+    if problem:
+        typer.echo(f"error: {problem}", err=True)
+        raise typer.Exit(2)
+    stem = Path(controller.split(":")[0]).stem or controller
+    try:
+        axes = parse_axes(param)
+        plant = resolve(backend)
+        with interrupts.installed():
+            res = run_sweep(controller, axes, scenarios=scenario or None, monte_carlo=monte_carlo, seed=seed,
+                            criteria=criteria, isolate=isolate or isolate_strict, strict=isolate_strict,
+                            backend=plant, workers=workers, scheduler=scheduler, chunk_size=chunk_size,
+                            progress=not quiet)
+            files = write_sweep(res, Path(out) if out else default_out_dir(f"sweep-{stem}"))
+    except RcamBenchError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if not quiet:
+        rows = table_rows(res)
+        names = [n for n, _ in axes]
+        width = {n: max(len(n), *(len(f"{r[n]:g}" if isinstance(r[n], float) else str(r[n])) for r in rows))
+                 for n in names}
+        typer.echo("  ".join(f"{n:>{width[n]}}" for n in names) + f"  {'verdict':<10} {'criteria':>9} "
+                   f"{'smallest margin':>16}  where")
+        for r in rows:
+            vals = "  ".join(f"{(format(r[n], 'g') if isinstance(r[n], float) else str(r[n])):>{width[n]}}"
+                             for n in names)
+            verdict = "pass" if r["passed"] else ("FAIL" if r["complete"] else "incomplete")
+            sm = "-" if r["smallest_margin"] is None else format(r["smallest_margin"], "+.3f")
+            where = (f"{r['smallest_margin_criterion']} [{r['smallest_margin_scenario']}]"
+                     if r["smallest_margin_criterion"] else "")
+            typer.echo(f"{vals}  {verdict:<10} {r['criteria_passed']:>4}/{r['criteria_total']:<4} {sm:>16}  {where}")
+    passed = sum(p["passed"] for p in res.points)
+    typer.echo(f"{passed} of {len(res.points)} points pass every criterion; "
+               f"{sum(not p['complete'] for p in res.points)} incomplete ({res.wall_time:.1f} s)", err=quiet)
+    for label, path in files.items():
+        typer.echo(f"{label}: {path}")
+    if interrupts.requested():
+        typer.echo(f"interrupted ({interrupts.signal_name()}); partial sweep in {files['json'].parent}", err=True)
+        raise typer.Exit(interrupts.exit_code())
+    raise typer.Exit(res.exit_code)
 
 
 @app.command()

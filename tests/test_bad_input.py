@@ -188,8 +188,9 @@ def test_interruption_keeps_what_was_flown(tmp_path, sig, code):
     jsonschema.validate(data, schema())
     assert data["summary"]["complete"] is False
     assert any(e["phase"] == "interrupted" for e in data["errors"])
-    path = next(f for f in data["flights"] if f["name"] == "path")
-    assert path["aircraft"][0]["end_reason"].startswith(("interrupted", "diverged"))
+    aircraft = data["monte_carlo"]["aircraft"]  # the campaign's aircraft: all 300, each once
+    assert [a["index"] for a in aircraft] == list(range(300))
+    assert aircraft[0]["end_reason"].startswith(("interrupted", "diverged"))
 
 
 def test_help_shows_flags_as_flags_and_real_defaults():

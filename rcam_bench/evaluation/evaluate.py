@@ -39,6 +39,10 @@ from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scor
 
 RESULTS_SCHEMA = "rcam-bench-results/2"
 RECORD_EVERY = 2  # record at 50 Hz, the controllers' rate
+INLINE_AIRCRAFT = 1000
+"""Campaigns up to this size list their aircraft in results.json too; every
+campaign's aircraft are in monte_carlo.npz beside it."""
+MC_FILE = "monte_carlo.npz"
 
 
 @dataclass
@@ -77,6 +81,7 @@ class Results:
     monte_carlo: dict | None = None
     backend: str = "numpy"
     timing: dict = field(default_factory=dict)
+    execution: dict = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -141,20 +146,31 @@ class Results:
                          "definitions": [c.to_dict() for c in self.criteria.criteria]},
             "scenarios": self.scenarios,
             "seeds": self.seeds,
+            # The Monte-Carlo aircraft are in "monte_carlo" (and monte_carlo.npz), wherever they flew.
             "flights": [{
                 "name": str(f.name), "wall_time_s": round(f.wall_time, 3), "error": f.error,
                 "aircraft": [dict(s.to_dict(), end_reason=(f.record.end_reason[i] if f.record else "not flown"),
                                   end_time=(float(f.record.time(i)[-1]) if f.record else None))
-                             for i, s in enumerate(f.specs)],
-            } for f in self.flights],
+                             for i, s in enumerate(f.specs) if s.scenario != Scenario.MONTE_CARLO],
+            } for f in self.flights if any(s.scenario != Scenario.MONTE_CARLO for s in f.specs)],
             "records": self.records,
             "errors": self.errors,
             "summary": self.summary(),
-            "monte_carlo": self.monte_carlo,
+            "monte_carlo": self._monte_carlo_section(),
             "isolation": self.isolation,
             "backend": self.backend,
+            "execution": self.execution,
             "timing": {"wall_time_s": round(self.wall_time, 3), **{k: round(v, 3) for k, v in self.timing.items()}},
         }
+
+    def _monte_carlo_section(self) -> dict | None:
+        if self.monte_carlo is None:
+            return None
+        mc = dict(self.monte_carlo)
+        if mc["N"] > INLINE_AIRCRAFT:
+            mc["aircraft"] = None
+        mc["per_aircraft"] = {"file": MC_FILE, "inline": mc["aircraft"] is not None}
+        return mc
 
 
 # --- signals ------------------------------------------------------------------
@@ -212,7 +228,8 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
 def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, seed: int = 0, criteria=None,
              params: dict | None = None, isolate: bool = False, progress: bool = False,
              command_line: str = "", step_timeout: float | None = None, limits=None,
-             strict: bool = False, monte_carlo_aircraft: int | None = None, backend: str | None = None) -> Results:
+             strict: bool = False, monte_carlo_aircraft: int | None = None, backend: str | None = None,
+             workers: int | None = None, scheduler: str | None = None, chunk_size: int | None = None) -> Results:
     """Fly and score a controller.
 
     Parameters
@@ -240,6 +257,12 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
         (no Landlock), instead of warning; implies ``isolate``.
     backend: the plant backend, "numba", "numpy" or None/"auto" for the
         default (numba when installed; $RCAM_BENCH_BACKEND).
+    workers, scheduler: fly the Monte-Carlo campaign on dask.distributed, on
+        a ``LocalCluster`` of ``workers`` processes or on the cluster whose
+        scheduler is at ``scheduler`` (``tcp://host:8786``); neither: in
+        this process, with no dask import (:mod:`rcam_bench.campaign`).
+    chunk_size: Monte-Carlo aircraft per chunk (one batch, one task); the
+        values do not depend on it.
 
     Returns
     -------
@@ -249,16 +272,66 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     """
     with use(resolve(backend)) as plant_backend:  # trims and flights alike
         return _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
-                         step_timeout, limits, strict, monte_carlo_aircraft, plant_backend)
+                         step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers, scheduler,
+                         chunk_size)
 
 
 def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
-              step_timeout, limits, strict, monte_carlo_aircraft, plant_backend) -> Results:
+              step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers=None, scheduler=None,
+              chunk_size=None) -> Results:
     start = time.perf_counter()
     isolate = isolate or strict
     protect_scorer()
     run_tick = now_ticks()
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
+    wanted = wanted_scenarios(crit, scenarios, monte_carlo, seed, monte_carlo_aircraft)
+    limit = STEP_TIMEOUT if step_timeout is None else step_timeout
+
+    def new_runner():
+        if isinstance(controller, str):
+            return make_runner(controller, params, isolate=isolate, step_timeout=limit, limits=limits, strict=strict)
+        return InProcessRunner.for_object(controller, step_timeout=limit)
+
+    path = ApproachPath()
+    campaign = None
+    here = []  # the Monte-Carlo aircraft that fly in the batch of the other flights
+    if Scenario.MONTE_CARLO in wanted:
+        from rcam_bench.campaign import Campaign
+
+        campaign = Campaign(controller, params=params, isolate=isolate, strict=strict, limits=limits,
+                            step_timeout=limit, backend=plant_backend, criteria=crit, n=monte_carlo, seed=seed,
+                            only=monte_carlo_aircraft, chunk_size=chunk_size, workers=workers, scheduler=scheduler)
+        here = campaign.start()
+    flights = fixed_flights(wanted, path, here)
+    timing = {"load_s": 0.0, "fly_s": 0.0, "score_s": 0.0}
+    # Every flight of the evaluation in one batch (with the campaign's first chunk when it flies here): one
+    # controller, reset once. The campaign's other chunks fly after it, or on the cluster meanwhile.
+    flown = fly_batch(flights, new_runner, path, progress, plant_backend, isolate, run_tick)
+    timing.update(load_s=flown["load_s"], fly_s=flown["fly_s"])
+    identity, isolation, errors = flown["identity"], flown["isolation"], flown["errors"]
+    values = None
+    if campaign is not None:
+        values = campaign.finish(progress=progress)
+        errors += values.errors
+        timing["campaign_s"] = values.wall_time
+        identity = identity or values.identity
+        if not flights:  # the campaign alone: its controller's isolation record
+            isolation = values.isolation or isolation
+    t_score = time.perf_counter()
+    records, mc = score(flights, crit, wanted, path, values)
+    timing["score_s"] = time.perf_counter() - t_score
+    seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if Scenario.MONTE_CARLO in wanted else None,
+             "monte_carlo_n": monte_carlo if Scenario.MONTE_CARLO in wanted else 0,
+             "monte_carlo_aircraft": monte_carlo_aircraft}
+    return Results(controller=identity or {}, criteria=crit, scenarios=wanted, records=records, flights=flights,
+                   errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
+                   wall_time=time.perf_counter() - start, path=path, isolation=isolation, monte_carlo=mc,
+                   backend=plant_backend, timing=timing, execution={} if values is None else values.execution)
+
+
+def wanted_scenarios(crit: CriteriaSet, scenarios, monte_carlo, seed, monte_carlo_aircraft=None) -> list[Scenario]:
+    """The scenarios a run flies: those named, else every scenario of the
+    criteria (the Monte Carlo when N > 0); ScenarioError for a bad request."""
     if isinstance(monte_carlo, bool) or not isinstance(monte_carlo, int) or monte_carlo < 0:
         raise S.ScenarioError(f"--monte-carlo {monte_carlo}: the number of Monte-Carlo aircraft must be a whole "
                               "number >= 0 (0 leaves the scenario out)")
@@ -272,31 +345,36 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
         wanted = [Scenario.MONTE_CARLO]
     if Scenario.MONTE_CARLO in wanted and monte_carlo <= 0:
         raise S.ScenarioError("the monte-carlo scenario needs --monte-carlo N with N > 0")
-    limit = STEP_TIMEOUT if step_timeout is None else step_timeout
+    return wanted
 
-    def new_runner():
-        if isinstance(controller, str):
-            return make_runner(controller, params, isolate=isolate, step_timeout=limit, limits=limits, strict=strict)
-        return InProcessRunner.for_object(controller, step_timeout=limit)
 
-    path = ApproachPath()
+def fixed_flights(wanted, path: ApproachPath, here=()) -> list[Flight]:
+    """The flights of the scenarios ``wanted`` but the Monte-Carlo campaign
+    (the path scenarios, the manoeuvres, the margins), with the campaign's
+    aircraft ``here`` that fly in their batch."""
     plans = []
-    path_names = [s for s in wanted if Scenario(s).flight is FlightKind.PATH]
-    if path_names:
-        plans.append((FlightKind.PATH, S.path_batch(path_names, path, monte_carlo, seed, monte_carlo_aircraft)))
+    path_names = [s for s in wanted if Scenario(s).flight is FlightKind.PATH and s != Scenario.MONTE_CARLO]
+    if path_names or here:
+        plans.append((FlightKind.PATH, S.path_batch(path_names, path) + list(here)))
     man = [s for s in wanted if Scenario(s).flight is FlightKind.MANOEUVRES]
     if man:
         plans.append((FlightKind.MANOEUVRES, S.manoeuvre_specs(man)))
     if FlightKind.MARGINS in wanted:
         plans.append((FlightKind.MARGINS, S.margin_specs()))
+    return [Flight(name, specs) for name, specs in plans]
 
-    identity = None
-    isolation = {"mode": "in-process", "note": "the controller ran inside the scorer: for trusted code only"}
-    flights = [Flight(name, specs) for name, specs in plans]
-    errors: list[dict] = []
-    timing = {"load_s": 0.0, "fly_s": 0.0, "score_s": 0.0}
+
+def fly_batch(flights, new_runner, path, progress, backend, isolate: bool, run_tick) -> dict:
+    """Fly ``flights`` as one batch with the controller ``new_runner()`` loads,
+    setting each flight's record and error. Returns the controller's identity,
+    the isolation record, the errors (what stopped the batch, what the
+    sandbox saw) and the load and flight times. The processes of a dask
+    cluster started here are the scorer's own, never killed as the
+    controller's leftovers (:func:`rcam_bench.campaign.cluster_processes`)."""
+    out = {"identity": None, "errors": [], "load_s": 0.0, "fly_s": 0.0,
+           "isolation": {"mode": "in-process", "note": "the controller ran inside the scorer: for trusted code only"}}
+    errors = out["errors"]
     runner = None
-    # Every flight of the evaluation in one batch: one controller, reset once.
     if flights and interrupts.requested():
         for f in flights:
             f.error = {"phase": "interrupted", "message": f"not flown: the run was interrupted "
@@ -309,50 +387,46 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
             for f in flights:
                 f.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
             errors.append(dict(flights[0].error, flight=_batch_name(flights)))
-    if runner is not None:
-        identity = runner.identity.to_dict()
-        try:
-            t_fly = time.perf_counter()
-            record = _fly(flights, runner, path, progress, plant_backend)
-            timing["fly_s"] = time.perf_counter() - t_fly
-            timing["load_s"] = t_fly - t0
-        finally:
-            runner.close()
-            left = [] if isolate else kill_descendants(run_tick)
-        error = None
-        if record.error is not None:
-            err = record.error
-            error = {"phase": err.phase, "t": err.t, "message": str(err), "detail": err.detail}
-        elif record.interrupted_at is not None:
-            t_int = record.interrupted_at
-            error = {"phase": "interrupted", "t": t_int, "detail": "",
-                     "message": f"interrupted ({interrupts.signal_name()}) at t = {t_int:.2f} s"}
-        for f, cols in zip(flights, _columns(flights)):
-            f.record = record.columns(cols)
-            f.wall_time = record.wall_time
-            if error is not None:
-                f.error = dict(error)
-        if error is not None:  # one error: it stopped the one batch, every flight in it
-            errors.append(dict(error, flight=_batch_name(flights)))
-        if isolate:
-            isolation = runner.record()
-            problems = runner.violations
-        else:
-            problems = [f"the controller left {len(left)} process(es) running (pid {', '.join(map(str, left))}): "
-                        "killed"] if left else []
-        for problem in problems:
-            errors.append({"flight": _batch_name(flights), "phase": "sandbox", "message": f"sandbox: {problem}"})
+    if runner is None:
+        return out
+    out["identity"] = runner.identity.to_dict()
+    try:
+        t_fly = time.perf_counter()
+        record = _fly(flights, runner, path, progress, backend)
+        out["fly_s"], out["load_s"] = time.perf_counter() - t_fly, t_fly - t0
+    finally:
+        runner.close()
+        left = [] if isolate else kill_descendants(run_tick, exclude=_cluster_processes())
+    error = None
+    if record.error is not None:
+        err = record.error
+        error = {"phase": err.phase, "t": err.t, "message": str(err), "detail": err.detail}
+    elif record.interrupted_at is not None:
+        t_int = record.interrupted_at
+        error = {"phase": "interrupted", "t": t_int, "detail": "",
+                 "message": f"interrupted ({interrupts.signal_name()}) at t = {t_int:.2f} s"}
+    for f, cols in zip(flights, _columns(flights)):
+        f.record = record.columns(cols)
+        f.wall_time = record.wall_time
+        if error is not None:
+            f.error = dict(error)
+    if error is not None:  # one error: it stopped the one batch, every flight in it
+        errors.append(dict(error, flight=_batch_name(flights)))
+    if isolate:
+        out["isolation"] = runner.record()
+        problems = runner.violations
+    else:
+        problems = [f"the controller left {len(left)} process(es) running (pid {', '.join(map(str, left))}): "
+                    "killed"] if left else []
+    for problem in problems:
+        errors.append({"flight": _batch_name(flights), "phase": "sandbox", "message": f"sandbox: {problem}"})
+    return out
 
-    t_score = time.perf_counter()
-    records, mc = score(flights, crit, wanted, path)
-    timing["score_s"] = time.perf_counter() - t_score
-    seeds = {"turbulence": S.TURBULENCE_SEED, "monte_carlo": seed if Scenario.MONTE_CARLO in wanted else None,
-             "monte_carlo_n": monte_carlo if Scenario.MONTE_CARLO in wanted else 0,
-             "monte_carlo_aircraft": monte_carlo_aircraft}
-    return Results(controller=identity or {}, criteria=crit, scenarios=wanted, records=records, flights=flights,
-                   errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
-                   wall_time=time.perf_counter() - start, path=path, isolation=isolation, monte_carlo=mc,
-                   backend=plant_backend, timing=timing)
+
+def _cluster_processes() -> set[int]:
+    from rcam_bench.campaign import cluster_processes  # imports dask only where it already is
+
+    return cluster_processes()
 
 
 def _batch_name(flights) -> str:
@@ -634,25 +708,26 @@ def _worst_side(c: Criterion, values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q if c.bound == "upper" else 100.0 - q))
 
 
-def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[dict], dict]:
-    """The Monte-Carlo aircraft scored as a population.
-
-    Returns the records of the population criteria (mc.safety, mc.tracking)
-    and the ``monte_carlo`` section of results.json: per aircraft its draws,
-    values and verdicts; per criterion the fraction passed and its bound,
-    the 50th, 95th and 99th percentiles and the worst value (on the
-    criterion's worst side), with the worst aircraft and its draws.
-    """
+def _members(crit: CriteriaSet) -> tuple[list[Criterion], dict[str, Criterion]]:
+    """The population criteria and their member criteria, by id."""
     pops = [c for c in crit.criteria if c.metric == POPULATION]
     member_ids = list(dict.fromkeys(m.id for c in pops for m in crit.members(c)))
-    members = {c.id: c for c in crit.criteria if c.id in member_ids}
-    aircraft, view_of = [], {}
-    for view, spec in entries:
-        view_of[spec.extra["mc_index"]] = view
+    return pops, {c.id: c for c in crit.criteria if c.id in member_ids}
+
+
+def mc_aircraft(crit: CriteriaSet, entries) -> list[dict]:
+    """Each Monte-Carlo aircraft's entry of results.json from ``entries``,
+    (view or None, spec, why not flown): index, label, draws, end reason
+    and time, each member criterion's value (in its unit), pass and note,
+    and the verdict of each population. A campaign's chunks compute these
+    where they fly; only these values travel, never the time histories."""
+    pops, members = _members(crit)
+    out = []
+    for view, spec, why in entries:
         values, notes, passed = {}, {}, {}
         for cid, c in members.items():
             if view is None:
-                v, note, complete = None, "not flown", False
+                v, note, complete = None, why or "not flown", False
             else:
                 v, note, complete = criterion_value(c, view)
             v = c.to_unit(v)
@@ -661,24 +736,78 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
             if note:
                 notes[cid] = note
         verdict = {p.id: all(passed[m.id] for m in crit.members(p)) for p in pops}
-        aircraft.append({"index": spec.extra["mc_index"], "label": spec.label, "draws": spec.extra["draws"],
-                         "end_reason": None if view is None else view.reason, "values": values,
-                         "passed": passed, "verdict": verdict, "notes": notes})
+        out.append({"index": spec.extra["mc_index"], "label": spec.label, "draws": spec.extra["draws"],
+                    "end_reason": None if view is None else view.reason,
+                    "end_time": None if view is None else view.end_t, "values": values,
+                    "passed": passed, "verdict": verdict, "notes": notes})
+    return out
+
+
+def _worst_entry(c: Criterion, aircraft: list[dict]) -> dict | None:
+    """The aircraft with the worst value of criterion ``c`` (the first in index order among equals)."""
+    vals = [(a["values"][c.id], a) for a in aircraft if a["values"][c.id] is not None]
+    if not vals:
+        return None
+    pick = max if c.bound == "upper" else min
+    return pick(vals, key=lambda p: p[0])[1]
+
+
+def _failed_members(crit: CriteriaSet, p: Criterion, entry: dict) -> list[str]:
+    return [m.id for m in crit.members(p) if not entry["passed"][m.id]]
+
+
+def mc_where(crit: CriteriaSet, aircraft: list[dict], view_of: dict) -> dict:
+    """Where the aircraft of one batch (``view_of``: index -> view) that the
+    population may quote reached their values: each member criterion's worst
+    aircraft of the batch, and each population's first failing aircraft of
+    the batch with the member it failed. Keys ("worst", criterion id) and
+    ("first", population id); values {aircraft index: where}. The whole
+    campaign's worst and first failing aircraft are among those of its
+    chunks, so merging the chunks' dicts gives the same as one batch."""
+    pops, members = _members(crit)
+    out = {}
+    for cid, c in members.items():
+        a = _worst_entry(c, aircraft)
+        if a is not None and view_of.get(a["index"]) is not None:
+            out[("worst", cid)] = {a["index"]: criterion_where(c, view_of[a["index"]])}
+    for p in pops:
+        first = next((a for a in aircraft if not a["verdict"][p.id]), None)
+        if first is not None and view_of.get(first["index"]) is not None:
+            bad = _failed_members(crit, p, first)
+            where = criterion_where(members[bad[0]], view_of[first["index"]])
+            out[("first", p.id)] = {first["index"]: None if where is None else dict(where, criterion=bad[0])}
+    return out
+
+
+def _where_of(wheres: dict, key, index: int):
+    return wheres.get(key, {}).get(index)
+
+
+def population(crit: CriteriaSet, aircraft: list[dict], wheres: dict) -> tuple[list[dict], dict]:
+    """The Monte-Carlo aircraft scored as a population.
+
+    ``aircraft``: :func:`mc_aircraft`'s entries of the whole campaign in
+    index order; ``wheres``: :func:`mc_where` of its batches, merged.
+    Returns the records of the population criteria (mc.safety, mc.tracking)
+    and the ``monte_carlo`` section of results.json: per aircraft its draws,
+    values and verdicts; per criterion the fraction passed and its bound,
+    the 50th, 95th and 99th percentiles and the worst value (on the
+    criterion's worst side), with the worst aircraft and its draws.
+    """
+    pops, members = _members(crit)
     n = len(aircraft)
     per_criterion = {}
     for cid, c in members.items():
-        vals = [(a["values"][cid], a) for a in aircraft if a["values"][cid] is not None]
+        arr = np.array([a["values"][cid] for a in aircraft if a["values"][cid] is not None], dtype=float)
         k = sum(a["passed"][cid] for a in aircraft)
         entry = {"unit": c.unit, "bound": c.bound, "limit": c.limit, "N": n, "passed": k,
-                 "fraction": k / n if n else None, "no_value": n - len(vals)}
-        if vals:
-            arr = np.array([v for v, _ in vals])
-            pick = max if c.bound == "upper" else min
-            worst_v, worst_a = pick(vals, key=lambda p: p[0])
+                 "fraction": k / n if n else None, "no_value": n - arr.size}
+        worst = _worst_entry(c, aircraft)
+        if worst is not None:
             entry.update(p50=_worst_side(c, arr, 50), p95=_worst_side(c, arr, 95), p99=_worst_side(c, arr, 99),
-                         worst=worst_v, worst_aircraft={"index": worst_a["index"], "label": worst_a["label"],
-                                                        "draws": worst_a["draws"]},
-                         where=criterion_where(c, view_of[worst_a["index"]]))
+                         worst=worst["values"][cid], worst_aircraft={"index": worst["index"], "label": worst["label"],
+                                                                     "draws": worst["draws"]},
+                         where=_where_of(wheres, ("worst", cid), worst["index"]))
         per_criterion[cid] = entry
     records, pop_section = [], {}
     for p in pops:
@@ -688,12 +817,8 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
         first = failed[0] if failed else None
         why, where = "", None
         if first is not None:
-            bad = [m.id for m in crit.members(p) if not first["passed"][m.id]]
-            why = f"; first failing aircraft {first['label']} ({', '.join(bad)})"
-            view = view_of[first["index"]]
-            where = None if view is None else criterion_where(members[bad[0]], view)
-            if where is not None:
-                where["criterion"] = bad[0]
+            why = f"; first failing aircraft {first['label']} ({', '.join(_failed_members(crit, p, first))})"
+            where = _where_of(wheres, ("first", p.id), first["index"])
         note = (f"N = {n}, {len(failed)} failed, fraction {k / n if n else 0:.4f}, one-sided "
                 f"{p.confidence:.0%} Clopper-Pearson lower bound {bound:.5f}{why}")
         pop_section[p.id] = {"N": n, "passed": k, "failures": len(failed), "fraction": k / n if n else None,
@@ -710,9 +835,13 @@ def population(crit: CriteriaSet, entries, limit_note: str = "") -> tuple[list[d
     return records, {"N": n, "populations": pop_section, "criteria": per_criterion, "aircraft": aircraft}
 
 
-def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | None]:
+def score(flights, crit: CriteriaSet, wanted, path, campaign=None) -> tuple[list[dict], dict | None]:
     """The records, one per criterion and scenario flown (the Monte-Carlo
-    aircraft as a population), and the ``monte_carlo`` section."""
+    aircraft as a population), and the ``monte_carlo`` section.
+
+    ``campaign``: the Monte-Carlo aircraft flown in chunks apart from
+    ``flights`` (:class:`~rcam_bench.campaign.CampaignValues`: their
+    entries and wheres), scored with those of ``flights`` as one population."""
     views: dict[str, list] = {}
     margin_values = None
     for f in flights:
@@ -748,7 +877,12 @@ def score(flights, crit: CriteriaSet, wanted, path) -> tuple[list[dict], dict | 
             records.append(record)
     mc = None
     if Scenario.MONTE_CARLO in wanted:
-        mc_records, mc = population(crit, views.get(Scenario.MONTE_CARLO, []))
+        here = views.get(Scenario.MONTE_CARLO, [])
+        aircraft = mc_aircraft(crit, [(v, s, s.extra.get("not_flown")) for v, s in here])
+        wheres = mc_where(crit, aircraft, {s.extra["mc_index"]: v for v, s in here})
+        if campaign is not None:
+            aircraft, wheres = campaign.merged(aircraft, wheres)
+        mc_records, mc = population(crit, aircraft, wheres)
         records += mc_records
     return records, mc
 

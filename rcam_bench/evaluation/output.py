@@ -60,7 +60,7 @@ from xml.sax.saxutils import escape, quoteattr
 
 from rcam_bench.controller import EVALUATION_VERSION
 from rcam_bench.errors import RcamBenchError
-from rcam_bench.evaluation.evaluate import RESULTS_SCHEMA, Results
+from rcam_bench.evaluation.evaluate import MC_FILE, RESULTS_SCHEMA, Results
 from rcam_bench.plugins.landlock import load_libc
 
 
@@ -178,9 +178,84 @@ def write_results(results: Results, out_dir: Path) -> dict:
     """results.json, junit.xml (carrying results.json's sha256) and histories.npz."""
     out_dir.mkdir(parents=True, exist_ok=True)
     data = _clean(results.to_dict())
+    if results.monte_carlo is not None:
+        digest, columns = write_monte_carlo(results.monte_carlo, out_dir / MC_FILE)
+        data["monte_carlo"]["per_aircraft"].update(sha256=digest, columns=columns)
     _write_json_and_junit(data, out_dir)
     write_histories(results, out_dir)
     return data
+
+
+def monte_carlo_columns(mc: dict) -> dict:
+    """The campaign's aircraft as columns: ``index``, ``label``,
+    ``end_reason``, ``end_time`` [s], ``draws/<name>`` (SI but the wind
+    direction, in deg as drawn), ``value/<criterion>`` (in the criterion's
+    unit; NaN: no value), ``passed/<criterion>`` and ``verdict/<population>``."""
+    import numpy as np
+
+    aircraft = mc["aircraft"]
+    cols = {"index": np.array([a["index"] for a in aircraft], dtype=np.int64),
+            "label": np.array([a["label"] for a in aircraft], dtype=str),
+            "end_reason": np.array([a["end_reason"] or "not flown" for a in aircraft], dtype=str),
+            "end_time": np.array([np.nan if a.get("end_time") is None else a["end_time"] for a in aircraft],
+                                 dtype=float)}
+    if aircraft:
+        for name, v in aircraft[0]["draws"].items():
+            cols[f"draws/{name}"] = np.array([a["draws"][name] for a in aircraft],
+                                             dtype=np.int64 if isinstance(v, int) else float)
+    for cid in mc["criteria"]:
+        cols[f"value/{cid}"] = np.array([np.nan if a["values"][cid] is None else a["values"][cid]
+                                         for a in aircraft], dtype=float)
+        cols[f"passed/{cid}"] = np.array([a["passed"][cid] for a in aircraft], dtype=bool)
+    for pid in mc["populations"]:
+        cols[f"verdict/{pid}"] = np.array([a["verdict"][pid] for a in aircraft], dtype=bool)
+    return cols
+
+
+def write_monte_carlo(mc: dict, path: Path) -> tuple[str, list[str]]:
+    """monte_carlo.npz: :func:`monte_carlo_columns`, one .npy each, in a zip
+    whose bytes depend only on the values (fixed entry times), so that its
+    SHA-256 in results.json is the same for the same campaign. Returns
+    (sha256, column names)."""
+    import zipfile
+
+    import numpy as np
+
+    cols = monte_carlo_columns(mc)
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name, arr in cols.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            with z.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(arr), allow_pickle=False)
+    return sha256_file(path), list(cols)
+
+
+def refly_command(data: dict, index: int) -> str:
+    """The command that re-flies Monte-Carlo aircraft ``index`` of this run's
+    campaign alone, with its draws, so its time histories can be seen."""
+    import shlex
+
+    ctl = data["controller"]
+    words = ["rcam-bench", "evaluate", ctl.get("spec") or "CONTROLLER",
+             "--monte-carlo", str(data["seeds"]["monte_carlo_n"]), "--seed", str(data["seeds"]["monte_carlo"]),
+             "--monte-carlo-aircraft", str(index)]
+    for k, v in (ctl.get("params") or {}).items():
+        words += ["--param", f"{k}={json.dumps(v) if not isinstance(v, str) else v}"]
+    given = re.match(r"criteria file '(.*)'$", data["criteria"].get("source") or "")
+    if given:
+        words += ["--criteria", given.group(1)]
+    if (data.get("isolation") or {}).get("mode", "in-process") != "in-process":
+        words += ["--isolate"]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def read_monte_carlo(path: Path) -> dict:
+    """The columns of a monte_carlo.npz (:func:`monte_carlo_columns`)."""
+    import numpy as np
+
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
 
 
 def _write_json_and_junit(data: dict, out_dir: Path) -> str:

@@ -160,19 +160,20 @@ def monte_carlo_draws(seed: int, index: int) -> dict:
             "wind_e": (-speed * np.cos(frm), -speed * np.sin(frm), 0.0)}
 
 
-def monte_carlo_batch(n: int, seed: int, only: int | None = None) -> list[AircraftSpec]:
+def monte_carlo_batch(n: int, seed: int, only: int | None = None, indices=None) -> list[AircraftSpec]:
     """The N aircraft of a campaign (or only aircraft ``only`` of it): uniform
     mass, xcg, zcg and delay in table 2.1's ranges, a steady wind of 10-20 m/s
     from a uniform direction among those that leave at most 5 m/s of
     tailwind on every course the path flies, Dryden turbulence with the
-    aircraft's own seed."""
+    aircraft's own seed. ``indices``: only these aircraft of the campaign
+    (a chunk of it), each with the draws it has in the whole campaign."""
     if n <= 0:
         raise ScenarioError("the monte-carlo scenario needs --monte-carlo N with N > 0")
     if only is not None and not 0 <= only < n:
         raise ScenarioError(f"--monte-carlo-aircraft {only}: the campaign has aircraft 0 to {n - 1}; "
                             "give an index in that range")
     specs = []
-    for i in range(n) if only is None else (only,):
+    for i in (range(n) if only is None else (only,)) if indices is None else indices:
         d = monte_carlo_draws(seed, i)
         specs.append(AircraftSpec(
             Scenario.MONTE_CARLO, f"MC {i}: {d['mass'] / 1000:.1f} t, xcg {d['xcg']:.3f}, zcg {d['zcg']:.3f}, "

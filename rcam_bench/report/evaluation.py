@@ -17,8 +17,9 @@ from rcam_bench import __version__
 from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
-from rcam_bench.evaluation.evaluate import margins
+from rcam_bench.evaluation.evaluate import MC_FILE, margins
 from rcam_bench.evaluation.kinds import FlightKind, Scenario
+from rcam_bench.evaluation.output import monte_carlo_columns, read_monte_carlo, refly_command
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
@@ -141,7 +142,38 @@ def ended_early(results) -> list[dict]:
 
 # --- the scenarios ---------------------------------------------------------------
 
-def _scenario_figures(results, data, flight, scen, idx, records) -> list[dict]:
+def _distributions(data, columns, criteria) -> dict:
+    return {"id": f"fig-{Scenario.MONTE_CARLO}-distributions", "caption": "Each member criterion over the "
+            "population (empirical distribution, from monte_carlo.npz), its limit and the fraction that passed.",
+            "draw": lambda: analysis_plots.png_base64(F.monte_carlo_distributions(data["monte_carlo"], columns,
+                                                                                   criteria))}
+
+
+MC_ROWS = 1000
+"""Most Monte-Carlo aircraft the report lists (the failing ones first); monte_carlo.npz has them all."""
+
+
+def _mc_aircraft_rows(mc: dict) -> list[dict]:
+    aircraft = mc["aircraft"]
+    failing = [a for a in aircraft if not all(a["verdict"].values())]
+    rows = aircraft if len(aircraft) <= MC_ROWS else (failing + [a for a in aircraft if a not in failing])[:MC_ROWS]
+    return [{"label": a["label"], "end_reason": a["end_reason"] or "not flown"} for a in rows]
+
+
+def refly_rows(data: dict) -> list[dict]:
+    """Each member criterion's worst Monte-Carlo aircraft and the command that re-flies it alone (with its
+    time histories, its values those it has in the campaign)."""
+    mc = data["monte_carlo"]
+    rows = []
+    for cid, e in mc["criteria"].items():
+        w = e.get("worst_aircraft")
+        if w:
+            rows.append({"criterion": cid, "value": e.get("worst"), "unit": e["unit"], "label": w["label"],
+                         "command": refly_command(data, w["index"])})
+    return rows
+
+
+def _scenario_figures(results, data, flight, scen, idx, records, columns=None) -> list[dict]:
     """The scenario's figures, each with ``draw``: a job that returns its PNG (see :mod:`.render`)."""
 
     def png(draw, *args):
@@ -160,9 +192,7 @@ def _scenario_figures(results, data, flight, scen, idx, records) -> list[dict]:
                     "their limits over the segments they cover; crosses mark each failing criterion's worst sample.",
                     "draw": png(F.errors_along_path, g)})
         if scen == Scenario.MONTE_CARLO and data.get("monte_carlo"):
-            out.append({"id": f"fig-{scen}-distributions", "caption": "Each member criterion over the population "
-                        "(empirical distribution), its limit and the fraction that passed.",
-                        "draw": png(F.monte_carlo_distributions, data["monte_carlo"], crit)})
+            out.append(_distributions(data, columns, crit))
         out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits "
                     "(over their windows), the segments, the engine failure and the windshear zone.",
                     "draw": png(F.histories, g, F.PATH_SERIES)})
@@ -178,9 +208,12 @@ def _scenario_figures(results, data, flight, scen, idx, records) -> list[dict]:
     return out
 
 
-def build_report(results, data: dict, with_analysis: bool = True, progress=None) -> str:
-    """The report as one HTML string (``data`` is results.json's content);
-    ``progress`` is called with a line of text before slow steps."""
+def build_report(results, data: dict, with_analysis: bool = True, progress=None, columns: dict | None = None) -> str:
+    """The report as one HTML string (``data`` is results.json's content,
+    ``columns`` monte_carlo.npz's); ``progress`` is called with a line of
+    text before slow steps."""
+    if columns is None and results.monte_carlo is not None:
+        columns = monte_carlo_columns(results.monte_carlo)
     records_by_scen: dict[str, list] = {}
     for r in data["records"]:
         records_by_scen.setdefault(r["scenario"], []).append(r)
@@ -198,8 +231,24 @@ def build_report(results, data: dict, with_analysis: bool = True, progress=None)
                                           for r in records], "failing": sum(not r["passed"] for r in records),
                 "aircraft": [dict(flight.specs[i].to_dict(), end_reason=rec.end_reason[i] if rec else "not flown")
                              for i in idx],
-                "figures": [] if rec is None else _scenario_figures(results, data, flight, scen, idx, records),
+                "figures": [] if rec is None else _scenario_figures(results, data, flight, scen, idx, records,
+                                                                      columns),
             })
+    mc = data.get("monte_carlo")
+    if mc:
+        sec = next((sec for sec in sections if sec["name"] == Scenario.MONTE_CARLO), None)
+        if sec is None:  # flown in chunks apart (on a cluster): values only, no time histories here
+            records = records_by_scen.get(Scenario.MONTE_CARLO, [])
+            sec = {"name": Scenario.MONTE_CARLO, "failing": sum(not r["passed"] for r in records),
+                   "records": [dict(r, where_text=where_text(r, _signal(by_id, r)), why=why_text(r))
+                               for r in records],
+                   "figures": [_distributions(data, columns, results.criteria.criteria)],
+                   "note": "The campaign flew in chunks apart from the other scenarios: its aircraft's values are "
+                           "here and in monte_carlo.npz; re-fly an aircraft alone (below) for its time histories."}
+            sections.append(sec)
+        sec["aircraft"] = _mc_aircraft_rows(results.monte_carlo)
+        sec["N"] = mc["N"]
+        sec["refly"] = refly_rows(data)
     figures = [fig for sec in sections for fig in sec["figures"]]
     if progress:
         progress(f"drawing {len(figures)} figures ({render.workers()} processes) ...")
@@ -227,7 +276,8 @@ def write_analysis_page(out_dir: Path, progress=None) -> Path:
 def write_report(results, data: dict, out_dir: Path, with_analysis: bool = True, progress=None) -> Path:
     """report.html, and analysis.html beside it unless ``with_analysis`` is False."""
     path = out_dir / "report.html"
-    path.write_text(build_report(results, data, with_analysis, progress), encoding="utf-8")
+    columns = read_monte_carlo(out_dir / MC_FILE) if (out_dir / MC_FILE).is_file() else None
+    path.write_text(build_report(results, data, with_analysis, progress, columns), encoding="utf-8")
     if with_analysis:
         write_analysis_page(out_dir, progress)
     return path

@@ -470,9 +470,10 @@ def step_response(g: Group):
     return fig
 
 
-def monte_carlo_distributions(mc: dict, criteria):
+def monte_carlo_distributions(mc: dict, columns: dict, criteria):
     """Each member criterion's empirical distribution over the population
-    (scipy.stats.ecdf), its limit and the fraction that passed it."""
+    (scipy.stats.ecdf), its limit and the fraction that passed it: ``mc``
+    is results.json's section, ``columns`` monte_carlo.npz's (every aircraft)."""
     from scipy.stats import ecdf
 
     by_id = {c.id: c for c in criteria}
@@ -482,7 +483,7 @@ def monte_carlo_distributions(mc: dict, criteria):
     fig, axes = subplots(rows, cols, figsize=(12, 2.7 * rows + 0.8), squeeze=False)
     for ax, cid in zip(axes.ravel(), ids):
         c, e = by_id[cid], mc["criteria"][cid]
-        vals = np.array([a["values"][cid] for a in mc["aircraft"] if a["values"][cid] is not None], dtype=float)
+        vals = np.asarray(columns[f"value/{cid}"], dtype=float)
         vals = vals[np.isfinite(vals)]
         if vals.size:
             res = ecdf(vals).cdf

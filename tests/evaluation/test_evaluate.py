@@ -49,8 +49,10 @@ def test_template_runs_the_whole_evaluation_and_fails(template_run):
         assert not worst[cid]["passed"], cid
     assert not worst["safety.completes"]["passed"]
     path = next(f for f in data["flights"] if f["name"] == "path")
-    assert len(path["aircraft"]) == 6 + 16 + 8
-    assert all(a["end_reason"].startswith("diverged: |e_lat| > 500 m") for a in path["aircraft"])
+    assert len(path["aircraft"]) == 6 + 16  # the campaign's aircraft are in monte_carlo
+    mc = data["monte_carlo"]["aircraft"]
+    assert [a["index"] for a in mc] == list(range(8))
+    assert all(a["end_reason"].startswith("diverged: |e_lat| > 500 m") for a in path["aircraft"] + mc)
     assert data["controller"]["name"] == "template-wings-level" and len(data["controller"]["sha256"]) == 64
     assert data["criteria"]["count"] == 63 and len(data["criteria"]["sha256"]) == 64
     assert data["evaluation_version"] == "rcam-bench-v2" and data["monte_carlo"]["N"] == 8

@@ -1,0 +1,285 @@
+"""Monte-Carlo campaigns in chunks, in process and on a real dask LocalCluster.
+
+The controller is the template (wings level): it leaves the path in the
+turn, so each aircraft flies about 50 s and ends at its own time, with
+values that depend on its draws. Every comparison is against an
+in-process run of the same campaign, which flies all of it in one batch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+from rcam_bench.campaign import CampaignError, ControllerPayload, Job, fingerprint, fly_chunk
+from rcam_bench.evaluation.criteria import load_criteria
+from rcam_bench.evaluation.evaluate import evaluate
+from rcam_bench.evaluation.output import read_monte_carlo, write_results
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+TEMPLATE = str(ROOT / "controllers" / "template.py")
+SCHEMA = json.loads((ROOT / "rcam_bench" / "evaluation" / "results.schema.json").read_text())
+N = 6
+RUN_ONLY = ("created_utc", "timing", "command_line", "execution")  # how the run went, not what it measured
+
+
+def comparable(results, folder: Path) -> dict:
+    """results.json as written, without what describes the run rather than the flights."""
+    data = write_results(results, folder)
+    jsonschema.validate(data, SCHEMA)
+    data = json.loads(json.dumps(data))
+    for key in RUN_ONLY:
+        data.pop(key)
+    for f in data["flights"]:
+        f.pop("wall_time_s")
+    return data
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=":0") as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The campaign (and the nominal scenario) flown in this process, in one batch."""
+    folder = tmp_path_factory.mktemp("in-process")
+    res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3)
+    assert res.execution == {"engine": "in-process", "chunk_size": 512, "chunks": 1}
+    return comparable(res, folder), folder
+
+
+@pytest.mark.parametrize("chunk_size", [1, 4])
+def test_results_do_not_depend_on_chunks_or_workers(cluster, reference, tmp_path, chunk_size):
+    ref, ref_folder = reference
+    res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3,
+                   scheduler=cluster.scheduler_address, chunk_size=chunk_size)
+    assert res.execution["engine"] == "dask.distributed" and res.execution["workers"] == 2
+    assert res.execution["chunks"] == -(-N // chunk_size)
+    got = comparable(res, tmp_path)
+    assert got == ref  # bit for bit: every value, verdict, bound and the npz's SHA-256
+    assert (tmp_path / "monte_carlo.npz").read_bytes() == (ref_folder / "monte_carlo.npz").read_bytes()
+    cols = read_monte_carlo(tmp_path / "monte_carlo.npz")
+    assert cols["index"].tolist() == list(range(N))
+    # The aircraft really differ (draws, ends): equality is not that of constants.
+    assert len(set(cols["end_time"].tolist())) == N and np.all(cols["end_time"] > 20.0)
+    assert [a["end_reason"] for a in got["monte_carlo"]["aircraft"]] == list(cols["end_reason"])
+
+
+def test_in_process_chunks_equal_one_batch(reference, tmp_path):
+    ref, _ = reference
+    res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3, chunk_size=4)
+    assert res.execution == {"engine": "in-process", "chunk_size": 4, "chunks": 2}
+    assert comparable(res, tmp_path) == ref
+
+
+def test_a_killed_worker_loses_no_aircraft(reference, tmp_path):
+    from distributed import Client, LocalCluster
+
+    ref, _ = reference
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=":0") as c, Client(c) as watcher:
+        pids = watcher.run(os.getpid)
+        killed = []
+
+        def kill_one_busy_worker():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                busy = [w for w, tasks in watcher.processing().items() if tasks]
+                if busy:
+                    time.sleep(0.5)  # into its chunk's flight
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.append(busy[0])
+                    return
+                time.sleep(0.05)
+
+        t = threading.Thread(target=kill_one_busy_worker)
+        t.start()
+        res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3,
+                       scheduler=c.scheduler_address, chunk_size=2)
+        t.join()
+    assert killed, "no worker was busy to be killed"
+    assert res.complete, res.errors
+    got = comparable(res, tmp_path)
+    assert [a["index"] for a in got["monte_carlo"]["aircraft"]] == list(range(N))  # each once
+    assert got == ref
+
+
+RAISES = '''
+from rcam_bench.controller import BaseController
+import numpy as np
+
+class Raises(BaseController):
+    name = "raises"
+    def step(self, t, m, r):
+        if t >= 2.0:
+            raise RuntimeError("gain table ran out")
+        return np.zeros((5, self.n))
+'''
+
+
+def test_a_raising_controller_is_a_controller_error_in_each_chunk(cluster, tmp_path):
+    ctl = tmp_path / "raises.py"
+    ctl.write_text(RAISES)
+    res = evaluate(str(ctl), scenarios=["monte-carlo"], monte_carlo=4, seed=0, scheduler=cluster.scheduler_address,
+                   chunk_size=2)
+    assert not res.complete and res.exit_code == 2
+    steps = [e for e in res.errors if e["phase"] == "step"]
+    assert sorted(e["flight"] for e in steps) == ["monte-carlo aircraft 0-1", "monte-carlo aircraft 2-3"]
+    assert all("gain table ran out" in e["message"] and e["t"] == pytest.approx(2.0) for e in steps)
+    aircraft = res.monte_carlo["aircraft"]
+    assert [a["index"] for a in aircraft] == [0, 1, 2, 3]
+    assert not any(a["verdict"]["mc.safety"] for a in aircraft)
+
+
+def test_a_worker_of_another_version_is_refused(tmp_path):
+    from distributed import Client, LocalCluster
+
+    def other_version():
+        import rcam_bench
+
+        rcam_bench.__version__ = "0.0.0-other"
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=":0") as c, Client(c) as client:
+        client.run(other_version)
+        with pytest.raises(CampaignError) as err:
+            evaluate(TEMPLATE, scenarios=["monte-carlo"], monte_carlo=2, scheduler=c.scheduler_address)
+    msg = str(err.value)
+    assert "\n" not in msg and "runs rcam-bench 0.0.0-other, this client" in msg and "install" in msg
+
+
+def test_a_chunk_checks_versions_and_bytes_on_arrival():
+    """A worker that joins after the start still checks the client's
+    versions, and a controller file whose bytes changed on the way is refused."""
+    crit = load_criteria()
+    other = dict(fingerprint(), numpy="1.0.0")
+    job = Job(ControllerPayload.of(TEMPLATE), None, False, False, None, 10.0, "numpy", crit, 2, 0, other)
+    with pytest.raises(CampaignError, match=r"runs numpy \S+, this client 1\.0\.0"):
+        fly_chunk(job, [0])
+    good = ControllerPayload.of(TEMPLATE)
+    bad = ControllerPayload(good.spec, good.name, good.data + b"\n# changed", good.sha256)
+    with pytest.raises(CampaignError, match="arrived with SHA-256"):
+        bad.unpack()
+    spec, folder = good.unpack()
+    assert Path(spec).read_bytes() == Path(TEMPLATE).read_bytes() and Path(spec).parent == Path(folder)
+
+
+def test_in_process_runs_import_no_dask():
+    code = ("import sys; from rcam_bench.evaluation.evaluate import evaluate; "
+            f"r = evaluate({TEMPLATE!r}, scenarios=['monte-carlo'], monte_carlo=2, chunk_size=1); "
+            "assert r.complete; print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"
+
+
+MARKS_START = '''
+import os
+from pathlib import Path
+
+import numpy as np
+
+from rcam_bench.controller import BaseController
+
+
+class MarksStart(BaseController):
+    name = "marks-start"
+    def reset(self, n, info):
+        super().reset(n, info)
+        Path(os.environ["MARK"]).touch()
+    def step(self, t, m, r):
+        return np.zeros((5, self.n))
+'''
+
+
+def test_ctrl_c_cancels_the_campaign_and_keeps_what_was_flown(tmp_path):
+    ctl, mark, out = tmp_path / "marks.py", tmp_path / "started", tmp_path / "o"
+    ctl.write_text(MARKS_START)
+    proc = subprocess.Popen([sys.executable, "-m", "rcam_bench.cli", "evaluate", str(ctl), "--scenario",
+                             "monte-carlo", "--monte-carlo", "40", "--workers", "2", "--chunk-size", "2",
+                             "--no-report", "--no-rerun", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, MARK=str(mark)))
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not mark.exists():
+        time.sleep(0.1)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "Traceback" not in stderr and "interrupted" in stderr
+    data = json.loads((out / "results.json").read_text())
+    jsonschema.validate(data, SCHEMA)
+    assert data["summary"]["complete"] is False
+    aircraft = data["monte_carlo"]["aircraft"]
+    assert sorted(a["index"] for a in aircraft) == list(range(40))  # every aircraft counted once
+    not_flown = [a for a in aircraft if a["end_reason"] is None]
+    assert 0 < len(not_flown) < 40
+    assert all("interrupted" in a["notes"]["safety.completes"] for a in not_flown)
+    assert any(e["phase"] == "interrupted" for e in data["errors"])
+
+
+def test_a_sweep_is_the_evaluations_of_its_points(cluster, tmp_path):
+    from rcam_bench.sweep import parse_axes, sweep, write_sweep
+
+    axes = parse_axes(["k_phi=0.5,1.5", "k_p=0.2:0.6:2", "k_r=1.0"])
+    assert axes == [("k_phi", [0.5, 1.5]), ("k_p", [0.2, 0.6]), ("k_r", [1.0])]
+    kw = dict(scenarios=["nominal", "monte-carlo"], monte_carlo=2, seed=5)
+    here = sweep(TEMPLATE, axes, **kw)
+    there = sweep(TEMPLATE, axes, scheduler=cluster.scheduler_address, chunk_size=1, **kw)
+    assert here.execution["engine"] == "in-process" and there.execution["engine"] == "dask.distributed"
+    assert [p["params"] for p in here.points] == [{"k_phi": a, "k_p": b, "k_r": 1.0} for a in (0.5, 1.5)
+                                                  for b in (0.2, 0.6)]
+    assert json.dumps(here.points) == json.dumps(there.points)  # the engine changes nothing
+    # Each point is what evaluate gives with its parameters, record for record.
+    for p in (here.points[0], here.points[3]):
+        res = evaluate(TEMPLATE, params=p["params"], **kw)
+        summary = res.summary()
+        assert p["passed"] == summary["passed"] and p["smallest_margin"] == summary["smallest_margin"]
+        assert p["records"] == [{k: r[k] for k in ("criterion", "scenario", "value", "unit", "limit", "margin",
+                                                   "passed")} for r in res.records]
+    assert here.points[0]["records"] != here.points[3]["records"]  # the gains change what is flown
+    files = write_sweep(here, tmp_path / "sweep")
+    rows = (tmp_path / "sweep" / "sweep.csv").read_text().splitlines()
+    assert rows[0].startswith("k_phi,k_p,k_r,passed,complete,criteria_passed") and len(rows) == 5
+    assert json.loads(files["json"].read_text())["points"][1]["params"] == {"k_phi": 0.5, "k_p": 0.6, "k_r": 1.0}
+    assert files["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("text, why", [
+    ("gain", "expected name=start:stop:count"), ("gain=0.5:2.0", "a range is start:stop:count"),
+    ("gain=0.5:x:3", "a range is start:stop:count"), ("gain=1,,2", "an empty value"),
+    ("gain=0.5:2:0", "a range is start:stop:count")])
+def test_bad_sweep_axes_say_what_is_expected(text, why):
+    from rcam_bench.sweep import SweepError, parse_axes
+
+    with pytest.raises(SweepError, match=why):
+        parse_axes([text])
+
+
+def test_sweep_axes():
+    from rcam_bench.sweep import SweepError, parse_axes
+
+    assert parse_axes(["n=1:4:4"]) == [("n", [1, 2, 3, 4])]  # whole numbers stay whole
+    assert parse_axes(["g=0:1:3", "mode=\"a\",b"]) == [("g", [0.0, 0.5, 1.0]), ("mode", ["a", "b"])]
+    with pytest.raises(SweepError, match="more than once"):
+        parse_axes(["g=1,2", "g=3,4"])
+    with pytest.raises(SweepError, match="several values"):
+        parse_axes(["g=1"])
