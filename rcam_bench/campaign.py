@@ -1,8 +1,9 @@
 """Monte-Carlo campaigns in chunks: in this process, or on dask.distributed.
 
 A campaign's N aircraft are split into chunks of consecutive indices. Each
-chunk is one batch flown by a freshly loaded controller (with the isolation
-the command line chose) and returns only its aircraft's values
+chunk is one task: it flies in batches of at most :data:`MAX_BATCH`
+aircraft, each with a freshly loaded controller (with the isolation the
+command line chose), and returns only its aircraft's values
 (:func:`~rcam_bench.evaluation.evaluate.mc_aircraft`) and where its worst
 aircraft reached them (:func:`~rcam_bench.evaluation.evaluate.mc_where`),
 never time histories. Every aircraft draws from its own index
@@ -44,6 +45,10 @@ DEFAULT_CHUNK = 512
 """Aircraft per chunk in this process (the default campaign of 300 is one
 batch with the other flights, as before chunks)."""
 MIN_CHUNK = 32
+MAX_BATCH = 512
+"""Most aircraft one batch flies (a chunk is flown in batches of this many):
+a batch keeps its time histories until it is scored, about 8 MB per
+aircraft, and per-sample costs are spread well before this."""
 WORKER_WAIT = 60.0
 """How long a scheduler may take to have a worker. [s]"""
 
@@ -56,7 +61,7 @@ def fingerprint() -> dict:
     """The software whose versions decide an aircraft's values, bit for bit."""
     import numpy
 
-    import rcam_bench
+    from rcam_bench import __version__  # read at each call: a worker's own
 
     try:
         from importlib.metadata import version
@@ -64,7 +69,7 @@ def fingerprint() -> dict:
         numba = version("numba")
     except Exception:  # noqa: BLE001 - not installed: the numpy backend
         numba = None
-    return {"rcam-bench": rcam_bench.__version__, "numpy": numpy.__version__, "numba": numba,
+    return {"rcam-bench": __version__, "numpy": numpy.__version__, "numba": numba,
             "python": "%d.%d" % sys.version_info[:2]}
 
 
@@ -217,27 +222,38 @@ def fly_fixed(job: Job, wanted, params=None) -> dict:
 
 
 def fly_chunk(job: Job, indices, params=None) -> ChunkValues:
-    """Fly the campaign's aircraft ``indices`` as one batch and score each
-    (the task a worker runs; in this process, the same function);
+    """Fly the campaign's aircraft ``indices`` and score each (the task a
+    worker runs; in this process, the same function), in batches of at most
+    :data:`MAX_BATCH` aircraft, each with a freshly loaded controller;
     ``params``: the controller's arguments when not the job's (a sweep)."""
+    from rcam_bench.plugins.sandbox import protect_scorer
+
+    start = time.perf_counter()
+    indices = list(indices)
+    _checked(job)
+    protect_scorer()
+    out = CampaignValues()
+    for a, b in chunk_bounds(len(indices), MAX_BATCH):
+        out.add(_fly_batch(job, indices[a:b], job.params if params is None else params))
+    return ChunkValues(indices, out.aircraft, out.wheres, out.errors, out.identity, out.isolation,
+                       time.perf_counter() - start, _worker_name())
+
+
+def _fly_batch(job: Job, indices: list[int], params) -> ChunkValues:
     from rcam_bench.evaluation import scenarios as S
     from rcam_bench.evaluation.evaluate import Flight, fly_batch, mc_aircraft, mc_where
     from rcam_bench.evaluation.kinds import FlightKind
     from rcam_bench.evaluation.path import ApproachPath
     from rcam_bench.model.backend import use
-    from rcam_bench.plugins.sandbox import now_ticks, protect_scorer
+    from rcam_bench.plugins.sandbox import now_ticks
 
-    start = time.perf_counter()
-    indices = list(indices)
     name = f"monte-carlo aircraft {indices[0]}-{indices[-1]}"
-    _checked(job)
-    protect_scorer()
     run_tick = now_ticks()
     specs = S.monte_carlo_batch(job.n, job.seed, indices=indices)
     flights = [Flight(FlightKind.PATH, specs)]
     folders: list = []
     try:
-        new_runner = _runner_factory(job, job.params if params is None else params, folders)
+        new_runner = _runner_factory(job, params, folders)
         with use(job.backend):
             flown = fly_batch(flights, new_runner, ApproachPath(), False, job.backend, job.isolate, run_tick)
     finally:
@@ -251,8 +267,7 @@ def fly_chunk(job: Job, indices, params=None) -> ChunkValues:
     views = {s.extra["mc_index"]: (f.view(i) if f.record is not None else None) for i, s in enumerate(specs)}
     aircraft = mc_aircraft(job.criteria, [(views[s.extra["mc_index"]], s, why) for s in specs])
     wheres = mc_where(job.criteria, aircraft, views)
-    return ChunkValues(indices, aircraft, wheres, errors, identity, flown["isolation"],
-                       time.perf_counter() - start, _worker_name())
+    return ChunkValues(indices, aircraft, wheres, errors, identity, flown["isolation"], 0.0)
 
 
 def _worker_name() -> str:
@@ -344,21 +359,28 @@ class Campaign:
     def start(self) -> list:
         self._t0 = time.perf_counter()
         if not self.distributed:
+            rest = len(self.indices) - self._here()
             self.values.execution = {"engine": "in-process", "chunk_size": self.chunk_size,
-                                     "chunks": len(self.chunks)}
-            return self.specs[: len(self.chunks[0])]  # the first chunk flies with the other flights
+                                     "chunks": 1 + -(-rest // self.chunk_size)}
+            return self.specs[: self._here()]  # the first chunk's first batch flies with the other flights
         job = self._job(self._checked_payload())
         self.engine = DaskEngine(self.workers, self.scheduler)
-        self.values.execution = {"engine": "dask.distributed", "chunk_size": self.chunk_size,
-                                 "chunks": len(self.chunks), **self.engine.describe()}
-        self.engine.submit(job, self._tasks(self.chunks))
+        try:
+            self.values.execution = {"engine": "dask.distributed", "chunk_size": self.chunk_size,
+                                     "chunks": len(self.chunks), **self.engine.describe()}
+            self.engine.submit(job, self._tasks(self.chunks))
+        except BaseException:
+            self.abort()
+            raise
         return []
 
     def finish(self, progress: bool = False) -> CampaignValues:
-        if self.engine is None:  # in this process: the chunks after the first, one after another
+        if self.engine is None:  # in this process: the rest of the campaign after that batch, chunk after chunk
             self.engine = InProcessEngine()
-            self.engine.submit(self._job(self.controller), self._tasks(self.chunks[1:]))
-        bar = Bar(progress, len(self.indices), done=0 if self.distributed else len(self.chunks[0]))
+            rest = self.indices[self._here():]
+            self.engine.submit(self._job(self.controller),
+                               self._tasks([rest[a:b] for a, b in chunk_bounds(len(rest), self.chunk_size)]))
+        bar = Bar(progress, len(self.indices), done=0 if self.distributed else self._here())
         try:
             lost = self.engine.gather(lambda key, got: self.values.add(got), bar)
         finally:
@@ -368,10 +390,18 @@ class Campaign:
         self.values.wall_time = time.perf_counter() - self._t0
         return self.values
 
+    def abort(self) -> None:
+        """Cancel what was submitted and stop a cluster started here."""
+        if self.engine is not None:
+            self.engine.close()
+
+    def _here(self) -> int:
+        """How many aircraft fly in the evaluation's own batch (in this process)."""
+        return min(self.chunk_size, MAX_BATCH, len(self.indices))
+
     @staticmethod
     def _tasks(chunks) -> list:
         return [(tuple(chunk), fly_chunk, (chunk,), len(chunk)) for chunk in chunks]
-
 
     # the rest
 
@@ -452,8 +482,10 @@ class DaskEngine:
             if scheduler:
                 self.client = Client(scheduler, timeout="10s")
             else:
+                # One thread per worker, numba's loops included: a worker per core, not a pool per worker.
                 self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                            dashboard_address=":0", silence_logs=logging.ERROR)
+                                            dashboard_address=":0", silence_logs=logging.ERROR,
+                                            env={"NUMBA_NUM_THREADS": "1"})
                 self.client = Client(self.cluster)
         except (OSError, TimeoutError, ValueError) as exc:
             where = f"the scheduler at {scheduler}" if scheduler else "a LocalCluster"
@@ -514,6 +546,8 @@ class DaskEngine:
 
     def close(self) -> None:
         try:
+            if self.futures:
+                self.client.cancel(list(self.futures))
             self.client.close()
         finally:
             if self.cluster is not None:

@@ -575,8 +575,10 @@ def sweep(
     from rcam_bench.sweep import parse_axes, table_rows, write_sweep
     from rcam_bench.sweep import sweep as run_sweep
 
+    # --workers and --scheduler spread every point's flights; --chunk-size only the Monte Carlo's.
     problem = (_monte_carlo_problem(monte_carlo, None, scenario)
-               or _campaign_problem(workers, scheduler, chunk_size, monte_carlo, scenario if chunk_size else None))
+               or _campaign_problem(workers, scheduler, None, None, None)
+               or _campaign_problem(None, None, chunk_size, monte_carlo, scenario))
     if seed < 0:
         problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
     if problem:

@@ -24,7 +24,7 @@ import pytest
 from rcam_bench.campaign import CampaignError, ControllerPayload, Job, fingerprint, fly_chunk
 from rcam_bench.evaluation.criteria import load_criteria
 from rcam_bench.evaluation.evaluate import evaluate
-from rcam_bench.evaluation.output import read_monte_carlo, write_results
+from rcam_bench.evaluation.output import _clean, read_monte_carlo, write_results
 
 pytestmark = pytest.mark.slow
 
@@ -52,7 +52,7 @@ def cluster():
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=":0") as c:
+                      dashboard_address=":0", env={"NUMBA_NUM_THREADS": "1"}) as c:
         yield c
 
 
@@ -80,10 +80,32 @@ def test_results_do_not_depend_on_chunks_or_workers(cluster, reference, tmp_path
     # The aircraft really differ (draws, ends): equality is not that of constants.
     assert len(set(cols["end_time"].tolist())) == N and np.all(cols["end_time"] > 20.0)
     assert [a["end_reason"] for a in got["monte_carlo"]["aircraft"]] == list(cols["end_reason"])
+    if chunk_size == 1:
+        # The report's command re-flies a criterion's worst aircraft alone, with the values it has in the campaign.
+        from rcam_bench.evaluation.output import refly_command
+        from rcam_bench.report.evaluation import refly_rows
+
+        worst = got["monte_carlo"]["criteria"]["turb.max.e_lat"]["worst_aircraft"]["index"]
+        rows = {r["criterion"]: r["command"] for r in refly_rows(got)}
+        assert rows["turb.max.e_lat"] == refly_command(got, worst)
+        assert rows["turb.max.e_lat"].endswith(f"--monte-carlo {N} --seed 3 --monte-carlo-aircraft {worst}")
+        alone = evaluate(TEMPLATE, monte_carlo=N, seed=3, monte_carlo_aircraft=worst)
+        [entry] = alone.monte_carlo["aircraft"]
+        assert json.loads(json.dumps(_clean(entry))) == got["monte_carlo"]["aircraft"][worst]
 
 
 def test_in_process_chunks_equal_one_batch(reference, tmp_path):
     ref, _ = reference
+    res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3, chunk_size=4)
+    assert res.execution == {"engine": "in-process", "chunk_size": 4, "chunks": 2}
+    assert comparable(res, tmp_path) == ref
+
+
+def test_a_chunk_larger_than_a_batch_flies_in_batches(reference, tmp_path, monkeypatch):
+    from rcam_bench import campaign
+
+    ref, _ = reference
+    monkeypatch.setattr(campaign, "MAX_BATCH", 2)  # 6 aircraft: a batch of 2 here, then one chunk of 4 in 2 batches
     res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3, chunk_size=4)
     assert res.execution == {"engine": "in-process", "chunk_size": 4, "chunks": 2}
     assert comparable(res, tmp_path) == ref
@@ -94,7 +116,7 @@ def test_a_killed_worker_loses_no_aircraft(reference, tmp_path):
 
     ref, _ = reference
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=":0") as c, Client(c) as watcher:
+                      dashboard_address=":0", env={"NUMBA_NUM_THREADS": "1"}) as c, Client(c) as watcher:
         pids = watcher.run(os.getpid)
         killed = []
 
@@ -157,7 +179,7 @@ def test_a_worker_of_another_version_is_refused(tmp_path):
         rcam_bench.__version__ = "0.0.0-other"
 
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=":0") as c, Client(c) as client:
+                      dashboard_address=":0", env={"NUMBA_NUM_THREADS": "1"}) as c, Client(c) as client:
         client.run(other_version)
         with pytest.raises(CampaignError) as err:
             evaluate(TEMPLATE, scenarios=["monte-carlo"], monte_carlo=2, scheduler=c.scheduler_address)

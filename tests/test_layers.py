@@ -16,7 +16,7 @@ _MODULES = {
     "rcam_bench.errors": "base", "rcam_bench.interrupts": "base",
     "rcam_bench.controller": "contract", "rcam_bench.flightplan": "contract",
     "rcam_bench.evaluation.simulator": "simulator", "rcam_bench.evaluation.advance": "simulator",
-    "rcam_bench.design": "analysis",
+    "rcam_bench.design": "analysis", "rcam_bench.campaign": "evaluation", "rcam_bench.sweep": "report",
     "rcam_bench": "interface", "rcam_bench.cli": "interface", "rcam_bench.gym": "interface",
 }
 _PACKAGES = {"model", "environment", "plugins", "evaluation", "analysis", "report"}

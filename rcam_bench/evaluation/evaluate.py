@@ -306,7 +306,12 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
     timing = {"load_s": 0.0, "fly_s": 0.0, "score_s": 0.0}
     # Every flight of the evaluation in one batch (with the campaign's first chunk when it flies here): one
     # controller, reset once. The campaign's other chunks fly after it, or on the cluster meanwhile.
-    flown = fly_batch(flights, new_runner, path, progress, plant_backend, isolate, run_tick)
+    try:
+        flown = fly_batch(flights, new_runner, path, progress, plant_backend, isolate, run_tick)
+    except BaseException:
+        if campaign is not None:
+            campaign.abort()  # a cluster started for this run stops with it
+        raise
     timing.update(load_s=flown["load_s"], fly_s=flown["fly_s"])
     identity, isolation, errors = flown["identity"], flown["isolation"], flown["errors"]
     values = None

@@ -12,7 +12,8 @@ results.json (schema "rcam-bench-results/2", for evaluation rcam-bench-v2):
   seeds;
 - ``flights``: per flight (path, manoeuvres, margins; flown together in
   one batch, so each gives the batch's wall time) its error (or null) and
-  per aircraft its scenario, parameters, end reason and end time;
+  per aircraft its scenario, parameters, end reason and end time (the
+  Monte-Carlo aircraft are in ``monte_carlo``, wherever they flew);
 - ``records``: one per criterion and scenario: ``criterion``, ``scenario``,
   ``value`` and ``limit`` (in ``unit``), ``margin`` ((limit - value)/limit,
   or (value - limit)/limit for a ``bound`` of "lower"; negative fails),
@@ -25,12 +26,16 @@ results.json (schema "rcam-bench-results/2", for evaluation rcam-bench-v2):
   (mc.safety, mc.tracking) add ``N``, ``failures`` and ``fraction``, and
   their ``where`` is the first failing aircraft's, with the member
   ``criterion`` it failed;
-- ``monte_carlo`` (null without the scenario): per aircraft its index,
-  draws, values, per-criterion pass and verdicts; per population its N,
+- ``monte_carlo`` (null without the scenario): per aircraft (up to 1000
+  aircraft; every campaign's are in monte_carlo.npz, whose name, SHA-256
+  and columns ``per_aircraft`` gives) its index, draws, end reason and
+  time, values, per-criterion pass and verdicts; per population its N,
   failures, fraction and Clopper-Pearson lower bound; per member criterion
   the fraction passed and the 50th, 95th and 99th percentiles and the worst
   value on the criterion's worst side, with the worst aircraft and its draws;
 - ``isolation``: in process, or the sandbox's protections (docs/ci-gating.md);
+- ``execution``: where the campaign flew (engine, chunk size, chunks,
+  workers, scheduler; docs/campaigns.md); no value depends on it;
 - ``errors``: what stopped the batch, naming its flights (phase, time, message,
   traceback), and what the sandbox saw;
 - ``summary``: ``passed`` (every record passed and the run completed),
