@@ -305,3 +305,26 @@ def test_sweep_axes():
         parse_axes(["g=1,2", "g=3,4"])
     with pytest.raises(SweepError, match="several values"):
         parse_axes(["g=1"])
+
+
+def test_a_large_campaign_keeps_its_aircraft_in_the_npz(reference, tmp_path, monkeypatch):
+    """Above INLINE_AIRCRAFT, results.json keeps the summaries and the npz's
+    hash; the report still draws and lists the aircraft (the failing first)."""
+    from rcam_bench.evaluation import evaluate as E
+    from rcam_bench.report import evaluation as R
+
+    ref, ref_folder = reference
+    monkeypatch.setattr(E, "INLINE_AIRCRAFT", 3)
+    monkeypatch.setattr(R, "MC_ROWS", 4)
+    res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3)
+    files = res.write(tmp_path / "run", analysis=False, recording=False)
+    data = json.loads(files["results"].read_text())
+    jsonschema.validate(data, SCHEMA)
+    mc = data["monte_carlo"]
+    assert mc["aircraft"] is None and mc["per_aircraft"]["inline"] is False
+    assert mc["per_aircraft"]["sha256"] == ref["monte_carlo"]["per_aircraft"]["sha256"]
+    assert (tmp_path / "run" / "monte_carlo.npz").read_bytes() == (ref_folder / "monte_carlo.npz").read_bytes()
+    assert mc["populations"] == ref["monte_carlo"]["populations"]
+    html = files["report"].read_text()
+    assert "4 of the 6 aircraft (the failing first; monte_carlo.npz has every one)" in html
+    assert 'id="fig-monte-carlo-distributions"' in html

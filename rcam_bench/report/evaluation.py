@@ -155,9 +155,9 @@ MC_ROWS = 1000
 
 def _mc_aircraft_rows(mc: dict) -> list[dict]:
     aircraft = mc["aircraft"]
-    failing = [a for a in aircraft if not all(a["verdict"].values())]
-    rows = aircraft if len(aircraft) <= MC_ROWS else (failing + [a for a in aircraft if a not in failing])[:MC_ROWS]
-    return [{"label": a["label"], "end_reason": a["end_reason"] or "not flown"} for a in rows]
+    if len(aircraft) > MC_ROWS:  # the failing first (a stable sort keeps the index order within each)
+        aircraft = sorted(aircraft, key=lambda a: all(a["verdict"].values()))[:MC_ROWS]
+    return [{"label": a["label"], "end_reason": a["end_reason"] or "not flown"} for a in aircraft]
 
 
 def refly_rows(data: dict) -> list[dict]:
