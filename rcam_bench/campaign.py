@@ -524,11 +524,25 @@ class DaskEngine:
         interrupt cancel the rest. Returns the (key, why) of the tasks without a result."""
         from distributed import as_completed
 
-        lost = []
+        lost, handled = [], set()
+
+        def take(fut):
+            key, weight = self.futures[fut]
+            handled.add(fut)
+            if fut.status == "finished":
+                add(key, fut.result())
+            else:
+                lost.append((key, _lost_reason(fut.exception() if fut.status == "error" else None)))
+            bar.advance(weight)
+
         pending = as_completed(list(self.futures))
         while not pending.is_empty():
             if interrupts.requested():
-                left = [f for f in self.futures if f.status == "pending"]
+                # Keep what has finished (nothing flown is thrown away), cancel the rest.
+                left = [f for f in self.futures if f not in handled]
+                for fut in [f for f in left if f.status in ("finished", "error")]:
+                    take(fut)
+                left = [f for f in left if f not in handled]
                 self.client.cancel(left)
                 lost += [(self.futures[f][0], _interrupted()) for f in left]
                 break
@@ -536,12 +550,7 @@ class DaskEngine:
                 time.sleep(0.05)
                 continue
             for fut in pending.next_batch(block=False):
-                key, weight = self.futures[fut]
-                if fut.status == "finished":
-                    add(key, fut.result())
-                else:
-                    lost.append((key, _lost_reason(fut.exception() if fut.status == "error" else None)))
-                bar.advance(weight)
+                take(fut)
         return lost
 
     def close(self) -> None:

@@ -225,7 +225,8 @@ class MarksStart(BaseController):
     name = "marks-start"
     def reset(self, n, info):
         super().reset(n, info)
-        Path(os.environ["MARK"]).touch()
+        with open(os.environ["MARK"], "a") as f:  # one line per batch started
+            f.write("reset\\n")
     def step(self, t, m, r):
         return np.zeros((5, self.n))
 '''
@@ -239,10 +240,13 @@ def test_ctrl_c_cancels_the_campaign_and_keeps_what_was_flown(tmp_path):
                              "--no-report", "--no-rerun", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, MARK=str(mark)))
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not mark.exists():
+    # Two workers: a fourth batch has started once at least two chunks have finished (on a cold cache the
+    # first batches also compile the plant, so no fixed delay would do).
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None and (not mark.exists()
+                                                                   or len(mark.read_text().split()) < 4):
         time.sleep(0.1)
-    time.sleep(3.0)
+    time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr[-2000:]
