@@ -172,17 +172,33 @@ def _checked(job: Job) -> None:
         raise CampaignError(problem)
 
 
-def _runner_factory(job: Job, params, folders: list):
-    """new_runner() for ``job``'s controller with ``params`` (a payload is unpacked into a folder of ``folders``)."""
+def _fly(job: Job, flights, path, params) -> dict:
+    """:func:`~rcam_bench.evaluation.evaluate.fly_batch` of ``flights`` with
+    ``job``'s controller and ``params`` (a payload unpacked into a temporary
+    folder, removed afterwards), on the job's backend."""
+    from rcam_bench.evaluation.evaluate import fly_batch
+    from rcam_bench.model.backend import use
     from rcam_bench.plugins.runner import InProcessRunner, make_runner
+    from rcam_bench.plugins.sandbox import now_ticks
 
-    if isinstance(job.controller, (ControllerPayload, str)):
-        spec, folder = (job.controller.unpack() if isinstance(job.controller, ControllerPayload)
-                        else (job.controller, None))
-        folders.append(folder)
-        return lambda: make_runner(spec, params, isolate=job.isolate, step_timeout=job.step_timeout,
+    run_tick = now_ticks()
+    folder = None
+    try:
+        if isinstance(job.controller, (ControllerPayload, str)):
+            spec, folder = (job.controller.unpack() if isinstance(job.controller, ControllerPayload)
+                            else (job.controller, None))
+
+            def new_runner():
+                return make_runner(spec, params, isolate=job.isolate, step_timeout=job.step_timeout,
                                    limits=job.limits, strict=job.strict)
-    return lambda: InProcessRunner.for_object(job.controller, step_timeout=job.step_timeout)
+        else:
+            def new_runner():
+                return InProcessRunner.for_object(job.controller, step_timeout=job.step_timeout)
+        with use(job.backend):
+            return fly_batch(flights, new_runner, path, False, job.backend, job.isolate, run_tick)
+    finally:
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def _same_controller(job: Job, identity, name: str) -> list[dict]:
@@ -197,25 +213,15 @@ def fly_fixed(job: Job, wanted, params=None) -> dict:
     """Fly the scenarios ``wanted`` but the campaign (path scenarios,
     manoeuvres, margins) as one batch and score them: a sweep's task.
     Returns the records, the margin values, the errors and the identity."""
-    from rcam_bench.evaluation.evaluate import fixed_flights, fly_batch, score
+    from rcam_bench.evaluation.evaluate import fixed_flights, score
     from rcam_bench.evaluation.path import ApproachPath
-    from rcam_bench.model.backend import use
-    from rcam_bench.plugins.sandbox import now_ticks, protect_scorer
+    from rcam_bench.plugins.sandbox import protect_scorer
 
     _checked(job)
     protect_scorer()
-    run_tick = now_ticks()
     path = ApproachPath()
     flights = fixed_flights(wanted, path)
-    folders: list = []
-    try:
-        new_runner = _runner_factory(job, job.params if params is None else params, folders)
-        with use(job.backend):
-            flown = fly_batch(flights, new_runner, path, False, job.backend, job.isolate, run_tick)
-    finally:
-        for folder in folders:
-            if folder:
-                shutil.rmtree(folder, ignore_errors=True)
+    flown = _fly(job, flights, path, job.params if params is None else params)
     records, _ = score(flights, job.criteria, wanted, path)
     return {"records": records, "errors": flown["errors"] + _same_controller(job, flown["identity"], "fixed"),
             "identity": flown["identity"], "isolation": flown["isolation"]}
@@ -241,25 +247,14 @@ def fly_chunk(job: Job, indices, params=None) -> ChunkValues:
 
 def _fly_batch(job: Job, indices: list[int], params) -> ChunkValues:
     from rcam_bench.evaluation import scenarios as S
-    from rcam_bench.evaluation.evaluate import Flight, fly_batch, mc_aircraft, mc_where
+    from rcam_bench.evaluation.evaluate import Flight, mc_aircraft, mc_where
     from rcam_bench.evaluation.kinds import FlightKind
     from rcam_bench.evaluation.path import ApproachPath
-    from rcam_bench.model.backend import use
-    from rcam_bench.plugins.sandbox import now_ticks
 
     name = f"monte-carlo aircraft {indices[0]}-{indices[-1]}"
-    run_tick = now_ticks()
     specs = S.monte_carlo_batch(job.n, job.seed, indices=indices)
     flights = [Flight(FlightKind.PATH, specs)]
-    folders: list = []
-    try:
-        new_runner = _runner_factory(job, params, folders)
-        with use(job.backend):
-            flown = fly_batch(flights, new_runner, ApproachPath(), False, job.backend, job.isolate, run_tick)
-    finally:
-        for folder in folders:
-            if folder:
-                shutil.rmtree(folder, ignore_errors=True)
+    flown = _fly(job, flights, ApproachPath(), params)
     identity = flown["identity"]
     errors = [dict(e, flight=name) for e in flown["errors"]] + _same_controller(job, identity, name)
     f = flights[0]

@@ -298,9 +298,8 @@ def plot_sweep(res: SweepResults):
         ax.set_title(title + "\ngreen: passes every criterion; red: fails one; grey x: incomplete", fontsize=9)
         return fig
     (nx, vx), (ny, vy), *rest = varied
-    panels = [dict()] + []
-    if rest:
-        panels = [dict(zip([n for n, _ in rest], combo)) for combo in itertools.product(*[v for _, v in rest])][:12]
+    # One panel per combination of the axes after the first two (at most 12), else one panel.
+    panels = [dict(zip([n for n, _ in rest], combo)) for combo in itertools.product(*[v for _, v in rest])][:12]
     cols = min(3, len(panels))
     rows = -(-len(panels) // cols)
     fig, axes = subplots(rows, cols, figsize=(4.6 * cols + 1.2, 3.8 * rows + 0.8), squeeze=False)
