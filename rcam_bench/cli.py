@@ -381,8 +381,8 @@ def evaluate(
         "--scheduler", metavar="ADDRESS", help="Fly the Monte-Carlo campaign on the running dask cluster whose "
         "scheduler is at ADDRESS (tcp://host:8786).", show_default=False)] = None,
     chunk_size: Annotated[int | None, typer.Option(
-        "--chunk-size", help="Monte-Carlo aircraft per chunk, one batch each (default 512 here; on a cluster about "
-        "a third of N per worker, 32 to 512). The values do not depend on it.", show_default=False)] = None,
+        "--chunk-size", help="Monte-Carlo aircraft per chunk, one task each, flown in batches of at most 512 (default 512 "
+        "here; on a cluster about a third of N per worker, 32 to 512). The values do not depend on it.", show_default=False)] = None,
 ):
     """Fly the evaluation (version rcam-bench-v2, defined in docs/evaluation.md), score it, write
     results.json, junit.xml, report.html and recording.rrd.
