@@ -9,10 +9,11 @@ the required inertial direction e is the positive root of
 the air-mass flight-path angle gamma_a and track chi_a that the aircraft
 must fly; the crab angle is chi - psi.
 
-The equilibrium itself is found numerically on :func:`equations.dynamics`
-with :func:`scipy.optimize.least_squares`, all aircraft of the batch in one
-solve (the Jacobian is block diagonal, so finite differences cost 10
-batched evaluations). Unknowns per aircraft: alpha, beta, phi, theta, psi,
+The equilibrium itself is found numerically with
+:func:`scipy.optimize.least_squares`, aircraft by aircraft (each distinct
+request once), on the residuals of :func:`trim_residual`: a kernel that
+calls the equations of motion (:func:`equations.rates`), compiled on the
+numba backend and run over rows on numpy. Unknowns per aircraft: alpha, beta, phi, theta, psi,
 dA, dT, dR and the throttle(s); equations: zero body and angular
 accelerations relative to the air mass, the air-relative direction, and
 one lateral condition (zero sideslip, zero bank or zero rudder).
@@ -26,8 +27,10 @@ import numpy as np
 import scipy.optimize
 
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
+from rcam_bench.model import backend
 from rcam_bench.model import parameters as P
-from rcam_bench.model.equations import dynamics, rotate, rotate_back, rotation_body_from_vertical
+from rcam_bench.model.backend import kernel, select
+from rcam_bench.model.equations import dynamics, rates, rotation_from_trig
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS, X
 
 LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
@@ -247,7 +250,7 @@ def trim(
         # No equilibrium: where even the least drag beats full thrust, say so
         # (the solver alone can only report its residual).
         _check_thrust(c["VA"], gamma_a, failed, aircraft)
-    state, controls = _state_and_controls(z, *args)[:2]
+    state, controls = _state_and_controls(z, c["VA"], c["turn_rate"], wind, failed)
     state[X["x_e"]], state[X["y_e"]], state[X["z_e"]] = c["x_e"], c["y_e"], -c["altitude"]
     problems = _check_limits(z, controls, res, c, failed, lateral, strict)
     wind6 = np.concatenate((wind, np.zeros((3, n))))
@@ -280,11 +283,22 @@ def _solve(z0, args):
     shares its trust region and its iterations across aircraft, so an
     aircraft's trim would change in its last bits with the batch it is in,
     and every flight after it with that. Aircraft by aircraft, a trim (and
-    so an evaluation) is bit-identical whatever the batch.
+    so an evaluation) is bit-identical whatever the batch. Aircraft asked
+    the same (the same guess and every argument the same, to the bit) are
+    solved once: the solve is deterministic, so no bit changes (the
+    evaluation's 47 margin aircraft are one solve).
     """
     n = z0.shape[1]
     if n > 1:
-        return np.column_stack([_solve(z0[:, i:i + 1], _take(args, i))[:, 0] for i in range(n)])
+        solved: dict[bytes, np.ndarray] = {}
+        columns = []
+        for i in range(n):
+            one = _take(args, i)
+            key = _key(z0[:, i:i + 1], one)
+            if key not in solved:
+                solved[key] = _solve(z0[:, i:i + 1], one)[:, 0]
+            columns.append(solved[key])
+        return np.column_stack(columns)
     sol = scipy.optimize.least_squares(
         lambda z: _residual(z.reshape(1, _NZ).T, *args).T.ravel(),
         z0.T.ravel(),
@@ -295,6 +309,19 @@ def _solve(z0, args):
         max_nfev=200,
     )
     return sol.x.reshape(1, _NZ).T
+
+
+def _key(z0, args) -> bytes:
+    """The exact bytes of one aircraft's solver inputs: equal keys, equal solves."""
+    parts = [z0.tobytes()]
+    for a in args:
+        if isinstance(a, P.Aircraft):
+            parts += [getattr(a, f).tobytes() for f in P._FIELDS]
+        elif isinstance(a, np.ndarray):
+            parts.append(a.dtype.str.encode() + a.tobytes())
+        else:
+            parts.append(repr(a).encode())
+    return b"".join(len(p).to_bytes(8, "little") + p for p in parts)
 
 
 def _take(args, i: int):
@@ -382,38 +409,89 @@ def _initial_guess(VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraf
     return z
 
 
-def _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft, th_fixed=None):
-    alpha, beta, phi, theta, psi, dA, dT, dR, th = z
-    n = VA.size
+@kernel
+def trim_state(z, VA, turn_rate, wind, failed, x, c):
+    """The state ``x`` (12) and controls ``c`` (5) of the trim unknowns ``z``
+    (9) at airspeed VA, heading rate ``turn_rate``, wind (3) in FE and failed
+    engine (0, 1, 2); returns R_BV (nine entries), the air velocity and the
+    wind in FB. Per aircraft compiled, over rows with numpy."""
+    alpha, beta, phi, theta, psi = z[0], z[1], z[2], z[3], z[4]
     cph, sph, cth, sth = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
-    va_b = VA * np.stack((np.cos(alpha) * np.cos(beta), np.sin(beta), np.sin(alpha) * np.cos(beta)))
-    R = rotation_body_from_vertical(phi, theta, psi)
-    w_b = rotate(R, wind)
-    state = np.zeros((len(STATES), n))
-    state[0:3] = turn_rate * np.stack((-sth, sph * cth, cph * cth))
-    state[3], state[4], state[5] = phi, theta, psi
-    state[6:9] = va_b + w_b
-    idle = np.full(n, P.ENGINE_FAILURE_THROTTLE)
-    controls = np.stack((dA, dT, dR, np.where(failed == 1, idle, th), np.where(failed == 2, idle, th)))
-    return state, controls, R, va_b, w_b
+    va0, va1, va2 = VA * (np.cos(alpha) * np.cos(beta)), VA * np.sin(beta), VA * (np.sin(alpha) * np.cos(beta))
+    R = rotation_from_trig(cph, sph, cth, sth, np.cos(psi), np.sin(psi))
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    wb0 = r00 * wind[0] + r01 * wind[1] + r02 * wind[2]
+    wb1 = r10 * wind[0] + r11 * wind[1] + r12 * wind[2]
+    wb2 = r20 * wind[0] + r21 * wind[1] + r22 * wind[2]
+    x[0], x[1], x[2] = turn_rate * -sth, turn_rate * (sph * cth), turn_rate * (cph * cth)
+    x[3], x[4], x[5] = phi, theta, psi
+    x[6], x[7], x[8] = va0 + wb0, va1 + wb1, va2 + wb2
+    x[9], x[10], x[11] = 0.0, 0.0, 0.0
+    c[0], c[1], c[2] = z[5], z[6], z[7]
+    c[3] = select(failed == 1, P.ENGINE_FAILURE_THROTTLE, z[8])
+    c[4] = select(failed == 2, P.ENGINE_FAILURE_THROTTLE, z[8])
+    return R, (va0, va1, va2), (wb0, wb1, wb2)
+
+
+@kernel
+def trim_residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, fixed, th_fixed, prm, x, c, w, xdot, res):
+    """The trim equations' residuals ``res`` (9) at unknowns ``z`` (9): zero
+    body and angular accelerations relative to the air mass, the air-relative
+    direction (or, with a given throttle ``th_fixed`` where ``fixed``, that
+    throttle), and the lateral condition ``lateral`` (0 zero sideslip, 1
+    zero bank, 2 zero rudder). ``x``, ``c``, ``w``, ``xdot``: working memory."""
+    R, va_b, wb = trim_state(z, VA, turn_rate, wind, failed, x, c)
+    w[0], w[1], w[2] = wind[0], wind[1], wind[2]
+    w[3], w[4], w[5] = 0.0, 0.0, 0.0
+    rates(x, c, w, prm, xdot, xdot, False)
+    p, q, r = x[0], x[1], x[2]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    va0, va1, va2 = va_b
+    # Air-relative acceleration in FB: d(va_B)/dt = dV_B/dt + omega x (R_BV W_E).
+    res[0], res[1], res[2] = xdot[0] * 10.0, xdot[1] * 10.0, xdot[2] * 10.0
+    res[3] = xdot[6] + (q * wb[2] - r * wb[1])
+    res[4] = xdot[7] + (r * wb[0] - p * wb[2])
+    res[5] = xdot[8] + (p * wb[1] - q * wb[0])
+    # R^T va_B: the air velocity in FE.
+    ve0 = r00 * va0 + r10 * va1 + r20 * va2
+    ve1 = r01 * va0 + r11 * va1 + r21 * va2
+    ve2 = r02 * va0 + r12 * va1 + r22 * va2
+    # The flight-path angle is given, or (with a given throttle) free.
+    res[6] = select(fixed, z[8] - th_fixed, -ve2 / VA - np.sin(gamma_a))
+    res[7] = (ve1 * np.cos(chi_a) - ve0 * np.sin(chi_a)) / VA
+    res[8] = select(lateral == 0, z[1], select(lateral == 1, z[2], z[7]))
+
+
+@kernel
+def trim_residual_columns(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, fixed, th_fixed, prm, res):
+    """:func:`trim_residual` aircraft by aircraft (what numba compiles)."""
+    x, c, w, xdot = np.empty(12), np.empty(5), np.empty(6), np.empty(12)
+    for a in range(z.shape[1]):
+        trim_residual(z[:, a], VA[a], gamma_a[a], chi_a[a], turn_rate[a], wind[:, a], failed[a], lateral, fixed,
+                      th_fixed[a], prm[:, a], x, c, w, xdot, res[:, a])
+
+
+def _state_and_controls(z, VA, turn_rate, wind, failed):
+    n = VA.size
+    state, controls = np.empty((len(STATES), n)), np.empty((len(CONTROLS), n))
+    trim_state(z, VA, turn_rate, wind, failed, state, controls)
+    return state, controls
 
 
 def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft, th_fixed=None):
-    state, controls, R, va_b, wb = _state_and_controls(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft)
+    """The residuals (9, n) of unknowns z (9, n), on the default backend."""
     n = VA.size
-    u = np.concatenate((controls, wind, np.zeros((3, n))))
-    xdot = dynamics(state, u, aircraft)
-    p, q, r = state[0:3]
-    # Air-relative acceleration in FB: d(va_B)/dt = dV_B/dt + omega x (R_BV W_E).
-    acc = xdot[6:9] + np.stack((q * wb[2] - r * wb[1], r * wb[0] - p * wb[2], p * wb[1] - q * wb[0]))
-    va_e = rotate_back(R, va_b)
+    z = np.ascontiguousarray(z, dtype=float)
+    prm = aircraft.packed if aircraft.packed.shape[1] == n else np.repeat(aircraft.packed, n, axis=1)
+    fixed, th = th_fixed is not None, np.zeros(n) if th_fixed is None else np.ascontiguousarray(th_fixed, float)
+    code = LATERAL_CONDITIONS.index(lateral)
     res = np.empty((_NZ, n))
-    res[0:3] = xdot[0:3] * 10.0
-    res[3:6] = acc
-    # The flight-path angle is given, or (with a given throttle) free.
-    res[6] = -va_e[2] / VA - np.sin(gamma_a) if th_fixed is None else z[8] - th_fixed
-    res[7] = (va_e[1] * np.cos(chi_a) - va_e[0] * np.sin(chi_a)) / VA
-    res[8] = {"zero_sideslip": z[1], "zero_bank": z[2], "zero_rudder": z[7]}[lateral]
+    if backend.default_backend() == "numba":
+        backend.compiled("trim_residual_columns")(z, VA, gamma_a, chi_a, turn_rate, wind, failed, code, fixed, th, prm,
+                                                  res)
+    else:
+        x, c, w, xdot = np.empty((12, n)), np.empty((5, n)), np.empty((6, n)), np.empty((12, n))
+        trim_residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, code, fixed, th, prm, x, c, w, xdot, res)
     return res
 
 
