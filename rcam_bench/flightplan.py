@@ -33,6 +33,8 @@ from functools import cached_property
 
 import numpy as np
 
+from rcam_bench.model.backend import after, clamp, kernel, select
+
 KINDS = ("straight", "turn", "pitch-over")
 
 
@@ -104,7 +106,7 @@ class FlightPlan:
 
     def segment_index(self, s) -> np.ndarray:
         """Index of the segment holding each s (clipped to the first and last)."""
-        return np.searchsorted(self._table.s_start[1:], np.asarray(s, float), side="right")
+        return after(self._table.s_start[1:], np.asarray(s, float))
 
     @cached_property
     def _table(self) -> _Table:
@@ -143,12 +145,34 @@ class FlightPlan:
 _STRAIGHT, _TURN, _PITCH = (KINDS.index(k) for k in KINDS)
 
 
+@kernel
+def segment_point(c, u):
+    """A segment at distance ``u`` from its start: (x, y, h, course, gamma,
+    curvature_h, curvature_v). ``c`` is its row of :class:`_Table`'s
+    columns: 25 numbers per aircraft compiled, (25, n) over a batch. Every
+    kind's formula runs and each point keeps its own kind's (the geometry
+    of every segment kind is written here once)."""
+    turn = c[0] == _TURN
+    pitch = c[0] == _PITCH
+    # straight and pitch-over: a straight ground track; a turn: a circle of radius R
+    chi = c[5] + c[10] * u / c[11]
+    x = select(turn, c[13] + c[12] * np.sin(chi), c[2] + u * c[6])
+    y = select(turn, c[14] - c[12] * np.cos(chi), c[3] + u * c[7])
+    # pitch-over: gamma on a vertical circle of radius Rp
+    gp = clamp(np.arcsin(clamp(c[19] + c[16] * u / c[17], -1.0, 1.0)), c[21], c[22])
+    h = select(pitch, c[4] + c[18] * (c[20] - np.cos(gp)), c[4] + u * c[8])
+    curvature_v = select(np.logical_and(pitch, np.logical_and(u >= 0.0, u <= c[23])), c[24], 0.0)
+    return x, y, h, select(turn, chi, c[5]), select(pitch, gp, c[9]), select(turn, c[15], 0.0), curvature_v
+
+
+POINT = ("x", "y", "h", "course", "gamma", "curvature_h", "curvature_v")
+"""What :func:`segment_point` returns, in order."""
+
+
 class _Table:
     """Segments as columns of numbers, so that a batch at distances s along
     plans of several segments is evaluated in one pass: each distance takes
-    its segment's row, every kind's formula runs over the batch, and each
-    distance keeps its own kind's. The geometry of every segment kind is
-    written here once."""
+    its segment's row and :func:`segment_point` runs over the batch."""
 
     def __init__(self, segments):
         rows = []
@@ -174,32 +198,9 @@ class _Table:
 
     def along(self, rows, u) -> dict[str, np.ndarray]:
         """The segments ``rows`` (n,) at distances ``u`` (n,) from their starts."""
-        (kind, _, x0, y0, h0, chi0, cos0, sin0, tan_g0, g0, d, R, dR, cx, cy, kh, dp, Rp, dRp, sin_g0, cos_g0, lo, hi,
-         length, kv) = self.columns[:, rows]  # one gather for every column
-        zero = np.zeros_like(u)
-        # straight and pitch-over: a straight ground track
-        x = x0 + u * cos0
-        y = y0 + u * sin0
-        h = h0 + u * tan_g0
-        course = zero + chi0
-        gamma = zero + g0
-        curvature_h = zero
-        curvature_v = zero
-        turn = kind == _TURN
-        if turn.any():
-            chi = chi0 + d * u / R
-            x = np.where(turn, cx + dR * np.sin(chi), x)
-            y = np.where(turn, cy - dR * np.cos(chi), y)
-            course = np.where(turn, chi, course)
-            curvature_h = np.where(turn, zero + kh, zero)
-        pitch = kind == _PITCH
-        if pitch.any():
-            gp = np.clip(np.arcsin(np.clip(sin_g0 + dp * u / Rp, -1.0, 1.0)), lo, hi)
-            h = np.where(pitch, h0 + dRp * (cos_g0 - np.cos(gp)), h)
-            gamma = np.where(pitch, gp, gamma)
-            curvature_v = np.where(pitch & (u >= 0) & (u <= length), kv, zero)
-        return {"x": x, "y": y, "h": h, "course": course, "gamma": gamma, "curvature_h": curvature_h,
-                "curvature_v": curvature_v}
+        with np.errstate(all="ignore"):  # the kinds not taken may overflow where u is huge
+            point = segment_point(self.columns[:, rows], u)  # one gather for every column
+        return dict(zip(POINT, point))
 
 
 def chain(specs, start=(0.0, 0.0, 0.0), course: float = 0.0, VA_ref: float = 80.0, step: Step | None = None

@@ -56,6 +56,72 @@ def test_derivatives_and_outputs_agree_to_1e12_on_random_states():
         assert np.max(np.abs(a - b) / scale) < 1e-12
 
 
+def test_trim_residuals_agree_and_trims_are_equilibria_on_both_backends():
+    """The trim equations are one kernel: its residuals agree across backends
+    to 1e-12 on random unknowns, and each backend's trim is an equilibrium of
+    the equations of motion it flies (the derivatives, not the residual the
+    solver minimised)."""
+    from rcam_bench.model.trim import _residual
+
+    rng = np.random.default_rng(4)
+    n = 500
+    z = np.vstack([rng.uniform(-0.1, 0.25, n), rng.normal(0, 0.05, n), rng.uniform(-0.5, 0.5, n),
+                   rng.uniform(-0.2, 0.3, n), rng.uniform(-np.pi, np.pi, n), rng.normal(0, 0.05, (3, n)),
+                   rng.uniform(0.01, 0.15, n)])
+    ac = Aircraft.from_chord(mass=rng.uniform(100000, 150000, n), xcg=rng.uniform(0.15, 0.31, n))
+    args = (rng.uniform(60, 90, n), rng.uniform(-0.1, 0.05, n), rng.uniform(-np.pi, np.pi, n),
+            rng.normal(0, 0.02, n), rng.normal(0, 6, (3, n)), rng.integers(0, 3, n))
+    for lateral, th in (("zero_sideslip", None), ("zero_bank", None), ("zero_rudder", rng.uniform(0.02, 0.1, n))):
+        with backend.use("numpy"):
+            a = _residual(z, *args, lateral, ac, th)
+        with backend.use("numba"):
+            b = _residual(z, *args, lateral, ac, th)
+        scale = np.maximum(np.abs(a), 1e-3 * np.abs(a).max(axis=1, keepdims=True))
+        assert np.max(np.abs(a - b) / scale) < 1e-12
+    for name in ("numpy", "numba"):
+        with backend.use(name):
+            point = trim(np.array([62.0, 75.0, 80.0]), np.array([0.0, -3.0 * DEG, -6.0 * DEG]), failed_engine=[0, 1, 0],
+                         wind_e=np.array([[-5.0, 0.0, 3.0], [8.0, 0.0, -4.0], [0.0, 0.0, 0.0]]), track=1.0)
+            xdot = dynamics(point.state, np.concatenate((point.controls, point.wind)), point.aircraft)
+        assert np.max(np.abs(xdot[0:9])) < 1e-9
+
+
+def test_path_references_agree_across_backends_and_follow_the_path():
+    """The approach's references are one kernel (projection, plan lookup,
+    references): numpy over rows and numba per aircraft agree to 1e-12
+    along noisy flights over every segment, and on the path itself an
+    aircraft sees no error and the plan's own point."""
+    from rcam_bench.controller import REF
+    from rcam_bench.evaluation.path import ApproachPath, PathReferences
+    from rcam_bench.model.signals import Y
+
+    path = ApproachPath()
+    rng = np.random.default_rng(6)
+    n = 40
+    sources = {}
+    for name in ("numpy", "numba"):
+        src = PathReferences(path, 80.0)
+        src.use_backend(name)
+        src.reset(trim(np.full(n, 80.0), 0.0))
+        sources[name] = src
+    s = np.zeros(n)
+    for k in range(420):
+        s = s + rng.uniform(0.0, 90.0, n)
+        x, y, _ = path.ground(s)
+        h, _ = path.altitude(s)
+        out = np.zeros((21, n))
+        noise = 0.0 if k % 10 == 0 else 1.0
+        out[Y["x"]], out[Y["y"]] = x + noise * rng.normal(0, 15, n), y + noise * rng.normal(0, 15, n)
+        out[Y["z"]] = -(h + noise * rng.normal(0, 20, n))
+        out[Y["uV"]], out[Y["vV"]] = rng.normal(70, 5, n), rng.normal(0, 10, n)
+        a, b = sources["numpy"](0.0, out), sources["numba"](0.0, out)
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-9)
+        if noise == 0.0:  # on the path: where it is, no error
+            assert np.allclose(b[REF["s"]], s, atol=1e-6)
+            assert np.max(np.abs(b[REF["e_lat"]])) < 1e-6 and np.max(np.abs(b[REF["e_vert"]])) < 1e-6
+    assert sources["numba"].progress.max() > path.gate  # every segment flown
+
+
 def environment(n, seeds):
     steady = np.tile(np.array([[-8.0], [5.0], [0.0]]), (1, n))
     shear = Windshear(x_axis=2000.0, y_axis=0.0, course=0.0, circulation=np.where(np.arange(n) % 2, 20000.0, 0.0),

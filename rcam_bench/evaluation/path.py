@@ -21,11 +21,83 @@ from functools import cached_property
 import numpy as np
 
 from rcam_bench.controller import REF, REFERENCES
-from rcam_bench.flightplan import BatchPlan, FlightPlan, chain
+from rcam_bench.flightplan import BatchPlan, FlightPlan, chain, segment_point
+from rcam_bench.model import backend
+from rcam_bench.model.backend import after, clamp, kernel, select
 from rcam_bench.model.parameters import DEG, G
 from rcam_bench.model.signals import Y
 
 SEGMENTS = ("L1", "T1", "L2", "D1", "G1")
+_X, _Y, _Z, _UV, _VV = Y["x"], Y["y"], Y["z"], Y["uV"], Y["vV"]
+(_VA_REF, _H_REF, _E_LAT, _E_VERT, _CHI_REF, _GAMMA_REF, _CHI_DOT_REF, _GAMMA_DOT_REF, _SEGMENT,
+ _S) = (REF[k] for k in REFERENCES)
+
+
+@kernel
+def path_at(table, s):
+    """The path at progress ``s``: its segment and :func:`~rcam_bench.flightplan.segment_point`.
+    ``table`` is the path's :class:`~rcam_bench.flightplan._Table` columns (25, 5)."""
+    k = after(table[1, 1:], s)
+    return k, segment_point(table[:, k], s - table[1, k])
+
+
+@kernel
+def project_point(table, geometry, x, y, previous):
+    """Progress of the horizontal projection of (x, y), continuing from
+    ``previous``: the nearest of the projections on L1, T1 and the northbound
+    line that is not more than 100 m behind the previous one nor more than
+    1000 m ahead of it; ``previous`` where none is. ``geometry`` is
+    :attr:`ApproachPath.geometry`."""
+    s1, s2, s5, cx, cy, radius, fx = (geometry[0], geometry[1], geometry[2], geometry[3], geometry[4], geometry[5],
+                                      geometry[6])
+    best = previous
+    nearest = np.inf + 0.0 * x
+    for kind in range(3):
+        if kind == 0:    # L1 (extends back)
+            c = clamp(y, -1e4, s1)
+        elif kind == 1:  # T1: the angle turned from the arc's start (radial pointing south of the centre)
+            c = s1 + radius * clamp(np.arctan2(y - cy, -(x - cx)), 0.0, np.pi / 2)
+        else:            # L2 + D1 + G1 (extends on)
+            c = clamp(s2 + (x - fx), s2, s5 + 1e4)
+        point = path_at(table, c)[1]
+        dist = np.hypot(point[0] - x, point[1] - y)
+        dist = select(np.logical_and(c >= previous - 100.0, c <= previous + 1000.0), dist, np.inf)
+        closer = dist < nearest
+        best = select(closer, c, best)
+        nearest = select(closer, dist, nearest)
+    return best
+
+
+@kernel
+def path_references(table, geometry, VA_ref, y, progress, refs):
+    """The references of evaluation.md section 4 into ``refs`` (10) from the
+    outputs ``y`` (21) of table 2.6, moving ``progress`` on (an aircraft's
+    non-finite position keeps it)."""
+    x, yy, h = y[_X], y[_Y], -y[_Z]
+    finite = np.logical_and(np.isfinite(x), np.isfinite(yy))
+    s = select(finite, project_point(table, geometry, select(finite, x, 0.0), select(finite, yy, 0.0), progress),
+               progress)
+    k, point = path_at(table, s)
+    px, py, h_ref, chi, gamma, kh, kv = point
+    v_ground = np.hypot(y[_UV], y[_VV])
+    refs[_VA_REF] = VA_ref
+    refs[_H_REF] = h_ref
+    refs[_E_LAT] = -(x - px) * np.sin(chi) + (yy - py) * np.cos(chi)
+    refs[_E_VERT] = h - h_ref
+    refs[_CHI_REF] = chi
+    refs[_GAMMA_REF] = gamma
+    refs[_CHI_DOT_REF] = kh * v_ground
+    refs[_GAMMA_DOT_REF] = kv * v_ground / np.cos(gamma)
+    refs[_SEGMENT] = k
+    refs[_S] = s
+    return s
+
+
+@kernel
+def path_references_columns(table, geometry, VA_ref, y, progress, refs):
+    """:func:`path_references` aircraft by aircraft (what numba compiles)."""
+    for a in range(y.shape[1]):
+        progress[a] = path_references(table, geometry, VA_ref, y[:, a], progress[a], refs[:, a])
 
 
 @dataclass(frozen=True)
@@ -127,31 +199,22 @@ class ApproachPath:
         return np.stack((x, y, h))
 
     # --- projection ---------------------------------------------------------
+    @cached_property
+    def geometry(self) -> np.ndarray:
+        """What the projection needs: progress at T1, L2 and the gate, the
+        centre of T1 (x, y), its radius and the x where the northbound line starts."""
+        st = self.starts
+        c, f = self.turn_centre, self.final_start
+        return np.array([st[1], st[2], st[5], c[0], c[1], self.turn_radius, f[0]])
+
     def project(self, x, y, previous):
         """Progress of the horizontal projection of (x, y), continuing from
         ``previous`` (arrays (n,)): the nearest of the projections on L1, T1
         and the northbound line that is not more than 100 m behind the
-        previous one nor more than 1000 m ahead of it."""
-        st = self.starts
-        cands = np.stack((
-            np.clip(y, st[0] - 1e4, st[1]),                                  # L1 (extends back)
-            self._project_arc(x, y),                                         # T1
-            np.clip(st[2] + (x - self.final_start[0]), st[2], st[5] + 1e4),  # L2 + D1 + G1 (extends on)
-        ))
-        px, py, _ = self.ground(cands)
-        dist = np.hypot(px - x, py - y)
-        ok = (cands >= previous - 100.0) & (cands <= previous + 1000.0)
-        dist = np.where(ok, dist, np.inf)
-        best = np.argmin(dist, axis=0)
-        chosen = np.take_along_axis(cands, best[None], axis=0)[0]
-        return np.where(np.isfinite(dist.min(axis=0)), chosen, previous)
-
-    def _project_arc(self, x, y):
-        c = self.turn_centre
-        # Angle turned from the arc's start (radial pointing south of the centre).
-        ang = np.arctan2(y - c[1], -(x - c[0]))
-        ang = np.clip(ang, 0.0, np.pi / 2)
-        return self.starts[1] + self.turn_radius * ang
+        previous one nor more than 1000 m ahead of it (:func:`project_point`)."""
+        with np.errstate(all="ignore"):
+            return project_point(self.plan._table.columns, self.geometry, np.asarray(x, float),
+                                 np.asarray(y, float), np.asarray(previous, float))
 
 
 class PathReferences:
@@ -178,6 +241,11 @@ class PathReferences:
         self.start_progress = start_progress
         self.failure_progress = failure_progress
         self.divergence = divergence
+        self.backend = "numpy"
+
+    def use_backend(self, name: str) -> None:
+        """Compute the references on backend ``name`` (the flight's)."""
+        self.backend = name
 
     def reset(self, trim) -> None:
         n = trim.n
@@ -186,26 +254,13 @@ class PathReferences:
         self.fail_at = np.broadcast_to(np.asarray(fp, float), (2, n)).copy()
 
     def __call__(self, t, outputs):
-        x, y, h = outputs[Y["x"]], outputs[Y["y"]], -outputs[Y["z"]]
-        finite = np.isfinite(x) & np.isfinite(y)
-        s = self.path.project(np.where(finite, x, 0.0), np.where(finite, y, 0.0), self.progress)
-        self.progress = np.where(finite, s, self.progress)
-        s = self.progress
-        at = self.path.plan.at(s)
-        px, py, chi, h_ref, gamma = at["x"], at["y"], at["course"], at["h"], at["gamma"]
-        kh, kv = at["curvature_h"], at["curvature_v"]
-        v_ground = np.hypot(outputs[Y["uV"]], outputs[Y["vV"]])
-        refs = np.empty((len(REFERENCES), x.size))
-        refs[REF["VA_ref"]] = self.VA_ref
-        refs[REF["h_ref"]] = h_ref
-        refs[REF["e_lat"]] = -(x - px) * np.sin(chi) + (y - py) * np.cos(chi)
-        refs[REF["e_vert"]] = h - h_ref
-        refs[REF["chi_ref"]] = chi
-        refs[REF["gamma_ref"]] = gamma
-        refs[REF["chi_dot_ref"]] = kh * v_ground
-        refs[REF["gamma_dot_ref"]] = kv * v_ground / np.cos(gamma)
-        refs[REF["segment"]] = at["segment"]
-        refs[REF["s"]] = s
+        refs = np.empty((len(REFERENCES), outputs.shape[1]))
+        table, geometry = self.path.plan._table.columns, self.path.geometry
+        if self.backend == "numba":
+            backend.compiled("path_references_columns")(table, geometry, self.VA_ref, outputs, self.progress, refs)
+        else:
+            with np.errstate(all="ignore"):
+                self.progress = path_references(table, geometry, self.VA_ref, outputs, self.progress, refs)
         return refs
 
     def flight_plan(self, n: int) -> BatchPlan:

@@ -10,7 +10,9 @@ A reference source has
   ``finished`` a bool array (n,), ``failures`` a dict reason -> bool
   array (n,) of aircraft to end as failed;
 - optionally ``engine_failures(t, outputs, refs) -> bool array (2, n)``:
-  engines to fail now (events by path progress).
+  engines to fail now (events by path progress);
+- optionally ``use_backend(name)``: called before ``reset`` with the
+  flight's backend ("numba" or "numpy"), for a source that has kernels.
 
 :class:`StraightLine` is the simplest: a straight path through each
 aircraft's trim position along its trim track and flight-path angle, with
@@ -110,6 +112,12 @@ class Stacked:
 
     def __init__(self, parts):
         self.parts = [(sl, src) for sl, src in parts]
+
+    def use_backend(self, name: str) -> None:
+        """Tell each source that can use a backend which one the flight uses."""
+        for _, src in self.parts:
+            if hasattr(src, "use_backend"):
+                src.use_backend(name)
 
     def reset(self, trim: TrimResult) -> None:
         for sl, src in self.parts:

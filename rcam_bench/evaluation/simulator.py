@@ -383,6 +383,8 @@ class ClosedLoop:
     def start(self) -> ControllerInfo:
         """Reset the reference source, take the first measurement (and its
         checks); returns what the controller is told at reset."""
+        if hasattr(self.refsrc, "use_backend"):
+            self.refsrc.use_backend(self.plant.backend)
         self.refsrc.reset(self.trim)
         plan = self.refsrc.flight_plan(self.n) if hasattr(self.refsrc, "flight_plan") else None
         info = ControllerInfo(n=self.n, sample_time=self.sample_time, trim_controls=self.trim_controls.copy(),

@@ -7,7 +7,17 @@ plain Python functions of arrays indexed by signal (``x[0]`` is p, ...),
 using only elementwise arithmetic, numpy ufuncs and ``np.where``. numpy
 runs a kernel over a batch (``x[0]`` is then a row of n aircraft); numba
 compiles the very same function and the simulator calls it per aircraft
-(``x[0]`` is then a float). No second copy of the physics exists.
+(``x[0]`` is then a float). No second copy of the physics exists. The
+trim equations (:mod:`rcam_bench.model.trim`), the flight plan's segment
+geometry (:mod:`rcam_bench.flightplan`) and the approach path's
+references (:mod:`rcam_bench.evaluation.path`) are kernels too, so the
+sample loop's per-sample work outside the controller is compiled as well.
+
+A *primitive* (:func:`primitive`) is a building block with two forms
+written side by side because numpy and numba need different code for the
+same result: :func:`select` (``np.where`` over a batch, a conditional per
+aircraft) and :func:`after` (``np.searchsorted`` over a batch, a scan per
+aircraft).
 
 :func:`kernel` registers such a function. :func:`compiled` returns its
 numba compilation: a copy of the function whose global names for other
@@ -41,14 +51,42 @@ prange = range
 """The kernels' loop over aircraft: ``range`` in Python, ``numba.prange`` compiled."""
 
 
+_SCALAR_FORMS: dict[str, object] = {}
+
+
+def primitive(scalar_form):
+    """Register a kernel primitive: the decorated function is its form over a
+    batch (numpy), ``scalar_form`` the one numba compiles where a kernel runs
+    per aircraft (the same result, element by element)."""
+    def register(func):
+        _SCALAR_FORMS[func.__name__] = (func, scalar_form)
+        return func
+    return register
+
+
+def _select_scalar(condition, if_true, if_false):
+    return if_true if condition else if_false
+
+
+@primitive(_select_scalar)
 def select(condition, if_true, if_false):
     """``np.where`` for the kernels: over a batch, elementwise; compiled, per
     aircraft, a plain conditional (numba's ``np.where`` on floats allocates)."""
     return np.where(condition, if_true, if_false)
 
 
-def _select_scalar(condition, if_true, if_false):
-    return if_true if condition else if_false
+def _after_scalar(bounds, value):
+    k = 0
+    while k < bounds.shape[0] and not value < bounds[k]:
+        k += 1
+    return k
+
+
+@primitive(_after_scalar)
+def after(bounds, value):
+    """How many of the ascending ``bounds`` lie at or below ``value``
+    (``np.searchsorted(bounds, value, side="right")``; a NaN counts them all)."""
+    return np.searchsorted(bounds, value, side="right")
 
 
 def clamp(value, low, high):
@@ -137,15 +175,15 @@ def compiled(name: str):
         raise ParameterError(f"the numba backend is unavailable: {_STATE['failure']}; use --backend numpy")
     import numba
 
-    if "select" not in _PRIMITIVES:
-        _PRIMITIVES["select"] = numba.njit(_select_scalar)
     func = _KERNELS[name]
     env = dict(func.__globals__)
     for ref in _names(func.__code__):
         if ref in _KERNELS and env.get(ref) is _KERNELS[ref]:
             env[ref] = compiled(ref)
-        elif ref == "select" and env.get(ref) is select:
-            env[ref] = _PRIMITIVES["select"]
+        elif ref in _SCALAR_FORMS and env.get(ref) is _SCALAR_FORMS[ref][0]:
+            if ref not in _PRIMITIVES:
+                _PRIMITIVES[ref] = numba.njit(_SCALAR_FORMS[ref][1])
+            env[ref] = _PRIMITIVES[ref]
         elif ref == "prange" and env.get(ref) is range:
             env[ref] = numba.prange
     clone = types.FunctionType(func.__code__, env, func.__name__, func.__defaults__, func.__closure__)
