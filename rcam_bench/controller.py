@@ -172,6 +172,11 @@ class ControllerInfo:
     flight_plan: Any = None
 
 
+_INDEXES: dict[tuple[str, ...], dict[str, int]] = {}
+"""Row index of each channel, per tuple of names (built once: a controller's
+measurements and references are wrapped at every sample)."""
+
+
 class Channels(Mapping):
     """Named rows of a (channels, n) array; ``c["VA"]`` is a row of shape (n,).
 
@@ -187,7 +192,7 @@ class Channels(Mapping):
         view.setflags(write=False)
         self._array = view
         self.names = tuple(names)
-        self._index = {k: i for i, k in enumerate(names)}
+        self._index = _INDEXES.get(self.names) or _INDEXES.setdefault(self.names, index(self.names))
 
     @property
     def array(self) -> np.ndarray:

@@ -198,9 +198,7 @@ class _Table:
 
     def along(self, rows, u) -> dict[str, np.ndarray]:
         """The segments ``rows`` (n,) at distances ``u`` (n,) from their starts."""
-        with np.errstate(all="ignore"):  # the kinds not taken may overflow where u is huge
-            point = segment_point(self.columns[:, rows], u)  # one gather for every column
-        return dict(zip(POINT, point))
+        return dict(zip(POINT, segment_point(self.columns[:, rows], u)))  # one gather for every column
 
 
 def chain(specs, start=(0.0, 0.0, 0.0), course: float = 0.0, VA_ref: float = 80.0, step: Step | None = None

@@ -19,7 +19,6 @@ from rcam_bench.model.equations import dynamics
 from rcam_bench.model.parameters import DEG, Aircraft
 from rcam_bench.model.trim import trim
 
-
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -319,6 +319,7 @@ class PlantBatch:
         self.y = np.zeros((len(OUTPUTS), n))
         self.wind = np.zeros((len(WINDS), n))
         self.backend = backend_name
+        self._calm = None
         self._loop = backend.compiled("advance_columns") if backend_name == "numba" else advance_rows
         self._scratch = np.zeros((n, SCRATCH + self.prm.shape[0]) if backend_name == "numba" else (1, 1))
         self._started = False
@@ -343,9 +344,12 @@ class PlantBatch:
             self._start_turbulence()
             self._started = True
         inc = np.ascontiguousarray(increments, dtype=float)
-        noise = self.turbulence.noise(m) if self.turbulence is not None else np.zeros((max(m, 1), 5, self.n))
-        if noise.shape[0] == 0:
-            noise = np.zeros((1, 5, self.n))
+        if self.turbulence is not None and m:
+            noise = self.turbulence.noise(m)
+        else:  # read by no aircraft: one block of zeros, kept (never written)
+            if self._calm is None or self._calm.shape[0] < max(m, 1):
+                self._calm = np.zeros((max(m, 1), 5, self.n))
+            noise = self._calm
         if self.backend == "numba":
             backend.threads_for(self.n * m)
         self._loop(self.X, self.i, m, inc, self.d_steps, self.buf, self.trim, self.fail_t, self.fail_step,

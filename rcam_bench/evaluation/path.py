@@ -212,9 +212,8 @@ class ApproachPath:
         ``previous`` (arrays (n,)): the nearest of the projections on L1, T1
         and the northbound line that is not more than 100 m behind the
         previous one nor more than 1000 m ahead of it (:func:`project_point`)."""
-        with np.errstate(all="ignore"):
-            return project_point(self.plan._table.columns, self.geometry, np.asarray(x, float),
-                                 np.asarray(y, float), np.asarray(previous, float))
+        return project_point(self.plan._table.columns, self.geometry, np.asarray(x, float), np.asarray(y, float),
+                             np.asarray(previous, float))
 
 
 class PathReferences:
@@ -259,8 +258,7 @@ class PathReferences:
         if self.backend == "numba":
             backend.compiled("path_references_columns")(table, geometry, self.VA_ref, outputs, self.progress, refs)
         else:
-            with np.errstate(all="ignore"):
-                self.progress = path_references(table, geometry, self.VA_ref, outputs, self.progress, refs)
+            self.progress = path_references(table, geometry, self.VA_ref, outputs, self.progress, refs)
         return refs
 
     def flight_plan(self, n: int) -> BatchPlan:
@@ -268,10 +266,16 @@ class PathReferences:
         return BatchPlan([self.path.plan] * n)
 
     def status(self, t, outputs, refs):
-        finished = self.progress >= self.path.gate
-        far_lat = np.abs(refs[REF["e_lat"]]) > self.divergence
-        far_vert = np.abs(refs[REF["e_vert"]]) > self.divergence
-        return finished, {f"|e_lat| > {self.divergence:g} m": far_lat, f"|e_vert| > {self.divergence:g} m": far_vert}
+        gate, lat, vert = self._status
+        finished = self.progress >= gate
+        far_lat = np.abs(refs[_E_LAT]) > self.divergence
+        far_vert = np.abs(refs[_E_VERT]) > self.divergence
+        return finished, {lat: far_lat, vert: far_vert}
+
+    @cached_property
+    def _status(self):
+        """The gate's progress and the two divergence reasons (asked at every sample)."""
+        return self.path.gate, f"|e_lat| > {self.divergence:g} m", f"|e_vert| > {self.divergence:g} m"
 
     def engine_failures(self, t, outputs, refs):
         return self.progress[None, :] >= self.fail_at

@@ -254,14 +254,18 @@ class _Ends:
 
     def end(self, plant, mask, reason: str, t: float):
         """End the aircraft of ``mask`` still flying, now (before this step's record)."""
-        for a in np.flatnonzero(mask & plant.active):
+        hit = mask & plant.active
+        if not hit.any():
+            return
+        for a in np.flatnonzero(hit):
             self.reason[a] = reason
             self.events.append(Event(t, int(a), "end", reason))
         plant.active &= ~mask
 
     def collect(self, plant, before, finishing, engine_seen):
         """Name the ends and engine failures the plant met in its last advance."""
-        for a in np.flatnonzero(before & ~plant.active):
+        ended = before & ~plant.active
+        for a in np.flatnonzero(ended) if ended.any() else ():
             code, t = int(plant.end_code[a]), float(plant.end_step[a] * plant.dt)
             if code == STOPPED:
                 reason = "finished" if finishing[a] else "time limit"
@@ -269,7 +273,8 @@ class _Ends:
                 reason = f"{END_TEXT[code]} at t = {t:.2f} s"
             self.reason[a] = reason
             self.events.append(Event(t, int(a), "end", reason))
-        for e, a in zip(*np.nonzero((plant.fail_step >= 0) & ~engine_seen)):
+        failed = (plant.fail_step >= 0) & ~engine_seen
+        for e, a in zip(*np.nonzero(failed)) if failed.any() else ():
             t = float(plant.fail_step[e, a] * plant.dt)
             self.events.append(Event(t, int(a), "engine failure", f"engine {e + 1}"))
             engine_seen[e, a] = True

@@ -38,6 +38,7 @@ import hashlib
 import importlib.metadata
 import os
 import sys
+import threading
 import types
 from pathlib import Path
 
@@ -212,8 +213,10 @@ def threads_for(work: int) -> None:
     import numba
 
     want = 1 if work < PARALLEL_WORK else numba.config.NUMBA_NUM_THREADS
-    if numba.get_num_threads() != want:
+    key = (threading.get_ident(), want)  # numba's setting is per thread
+    if _STATE.get("threads") != key:  # asking numba costs more than a small call's work
         numba.set_num_threads(want)
+        _STATE["threads"] = key
 
 
 def _names(code) -> set[str]:
