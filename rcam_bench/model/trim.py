@@ -299,8 +299,9 @@ def _solve(z0, args):
                 solved[key] = _solve(z0[:, i:i + 1], one)[:, 0]
             columns.append(solved[key])
         return np.column_stack(columns)
+    compiled = backend.default_backend() == "numba"  # asked once per solve, not at each of its ~50 residuals
     sol = scipy.optimize.least_squares(
-        lambda z: _residual(z.reshape(1, _NZ).T, *args).T.ravel(),
+        lambda z: _residual(z.reshape(1, _NZ).T, *args, compiled=compiled).T.ravel(),
         z0.T.ravel(),
         method="trf",
         xtol=1e-15,
@@ -478,15 +479,15 @@ def _state_and_controls(z, VA, turn_rate, wind, failed):
     return state, controls
 
 
-def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft, th_fixed=None):
-    """The residuals (9, n) of unknowns z (9, n), on the default backend."""
+def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft, th_fixed=None, compiled=None):
+    """The residuals (9, n) of unknowns z (9, n), compiled or on numpy (None: the default backend's)."""
     n = VA.size
     z = np.ascontiguousarray(z, dtype=float)
     prm = aircraft.packed if aircraft.packed.shape[1] == n else np.repeat(aircraft.packed, n, axis=1)
     fixed, th = th_fixed is not None, np.zeros(n) if th_fixed is None else np.ascontiguousarray(th_fixed, float)
     code = LATERAL_CONDITIONS.index(lateral)
     res = np.empty((_NZ, n))
-    if backend.default_backend() == "numba":
+    if backend.default_backend() == "numba" if compiled is None else compiled:
         backend.compiled("trim_residual_columns")(z, VA, gamma_a, chi_a, turn_rate, wind, failed, code, fixed, th, prm,
                                                   res)
     else:
