@@ -255,26 +255,35 @@ class BatchPlan:
         return list(self._groups.values())
 
     @cached_property
-    def _table(self) -> tuple[_Table, list[tuple[FlightPlan, np.ndarray, int]]]:
-        """Every distinct plan's segments in one table, and (plan, aircraft, first row) per plan."""
+    def _table(self) -> tuple[_Table, list[tuple[FlightPlan, np.ndarray, int]], np.ndarray, np.ndarray, np.ndarray]:
+        """Every distinct plan's segments in one table, (plan, aircraft, first
+        row) per plan, and per aircraft its first row, the starts of its
+        segments after the first (n, longest - 1; +inf beyond its own) and
+        which of those are its own."""
         groups, segments = [], []
         for plan, idx in self._groups.values():
             groups.append((plan, idx, len(segments)))
             segments += plan.segments
-        return _Table(segments), groups
+        n, longest = len(self.plans), max(len(p.segments) for p in self.plans)
+        first = np.empty(n, dtype=np.int64)
+        bounds = np.full((n, longest - 1), np.inf)
+        own = np.zeros((n, longest - 1), dtype=bool)
+        for plan, idx, row in groups:
+            first[idx] = row
+            bounds[idx, :len(plan.segments) - 1] = plan._table.s_start[1:]
+            own[idx, :len(plan.segments) - 1] = True
+        return _Table(segments), groups, first, bounds, own
 
     def at(self, s) -> dict[str, np.ndarray]:
         """Each aircraft's plan at its own distance, shape (n,) (see :meth:`FlightPlan.at`)."""
         s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
-        table, groups = self._table
+        table, groups, first, bounds, own = self._table
         if len(groups) == 1:
             return groups[0][0].at(s)
-        k = np.empty(len(self.plans), dtype=np.int64)
-        rows = np.empty(len(self.plans), dtype=np.int64)
-        for plan, idx, first in groups:
-            k[idx] = plan.segment_index(s[idx])
-            rows[idx] = first + k[idx]
-        out = table.evaluate(rows, s)
+        # Each aircraft's segment: how many of its own later starts lie at or
+        # below s (FlightPlan.segment_index for every plan at once; a NaN counts them all).
+        k = np.count_nonzero(~(s[:, None] < bounds) & own, axis=1)
+        out = table.evaluate(first + k, s)
         out["segment"] = k
         return out
 
