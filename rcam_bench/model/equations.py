@@ -68,6 +68,7 @@ def lift_drag(alpha):
     return select(alpha > P.ALPHA_STALL_BREAK, cubic, linear), CD
 
 
+@kernel
 def rotation_body_from_vertical(phi, theta, psi):
     """R_BV of eq. 2.14 as nine entries (r00, r01, ..., r22), each of phi's shape."""
     return rotation_from_trig(np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi))
@@ -97,23 +98,22 @@ def air_velocity_body(ub, vb, wb, R, w):
 @kernel
 def airspeed_kernel(x, w):
     """Airspeed VA of states ``x`` in winds ``w``. [m/s]"""
-    R = rotation_from_trig(np.cos(x[3]), np.sin(x[3]), np.cos(x[4]), np.sin(x[4]), np.cos(x[5]), np.sin(x[5]))
-    ua, va, wa = air_velocity_body(x[6], x[7], x[8], R, w)
+    ua, va, wa = air_velocity_body(x[6], x[7], x[8], rotation_body_from_vertical(x[3], x[4], x[5]), w)
     return np.sqrt(ua * ua + va * va + wa * wa)
 
 
-def rotate(R, v):
-    """R v for R_BV as nine entries and v of three rows (FE to FB)."""
+@kernel
+def rotate(R, v0, v1, v2):
+    """R (v0, v1, v2) for R_BV as nine entries (FE to FB), as three values."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    return np.stack((r00 * v[0] + r01 * v[1] + r02 * v[2], r10 * v[0] + r11 * v[1] + r12 * v[2],
-                     r20 * v[0] + r21 * v[1] + r22 * v[2]))
+    return r00 * v0 + r01 * v1 + r02 * v2, r10 * v0 + r11 * v1 + r12 * v2, r20 * v0 + r21 * v1 + r22 * v2
 
 
-def rotate_back(R, v):
-    """R^T v (FB to FE), the inverse of :func:`rotate`."""
+@kernel
+def rotate_back(R, v0, v1, v2):
+    """R^T (v0, v1, v2) (FB to FE), the inverse of :func:`rotate`."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    return np.stack((r00 * v[0] + r10 * v[1] + r20 * v[2], r01 * v[0] + r11 * v[1] + r21 * v[2],
-                     r02 * v[0] + r12 * v[1] + r22 * v[2]))
+    return r00 * v0 + r10 * v1 + r20 * v2, r01 * v0 + r11 * v1 + r21 * v2, r02 * v0 + r12 * v1 + r22 * v2
 
 
 def airspeed(x, wind):

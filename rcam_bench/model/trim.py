@@ -30,7 +30,7 @@ from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import backend
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import kernel, select
-from rcam_bench.model.equations import dynamics, rates, rotation_from_trig
+from rcam_bench.model.equations import dynamics, rates, rotate, rotate_back, rotation_from_trig
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS, X
 
 LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
@@ -420,10 +420,7 @@ def trim_state(z, VA, turn_rate, wind, failed, x, c):
     cph, sph, cth, sth = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
     va0, va1, va2 = VA * (np.cos(alpha) * np.cos(beta)), VA * np.sin(beta), VA * (np.sin(alpha) * np.cos(beta))
     R = rotation_from_trig(cph, sph, cth, sth, np.cos(psi), np.sin(psi))
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    wb0 = r00 * wind[0] + r01 * wind[1] + r02 * wind[2]
-    wb1 = r10 * wind[0] + r11 * wind[1] + r12 * wind[2]
-    wb2 = r20 * wind[0] + r21 * wind[1] + r22 * wind[2]
+    wb0, wb1, wb2 = rotate(R, wind[0], wind[1], wind[2])
     x[0], x[1], x[2] = turn_rate * -sth, turn_rate * (sph * cth), turn_rate * (cph * cth)
     x[3], x[4], x[5] = phi, theta, psi
     x[6], x[7], x[8] = va0 + wb0, va1 + wb1, va2 + wb2
@@ -446,17 +443,12 @@ def trim_residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, fixed
     w[3], w[4], w[5] = 0.0, 0.0, 0.0
     rates(x, c, w, prm, xdot, xdot, False)
     p, q, r = x[0], x[1], x[2]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    va0, va1, va2 = va_b
     # Air-relative acceleration in FB: d(va_B)/dt = dV_B/dt + omega x (R_BV W_E).
     res[0], res[1], res[2] = xdot[0] * 10.0, xdot[1] * 10.0, xdot[2] * 10.0
     res[3] = xdot[6] + (q * wb[2] - r * wb[1])
     res[4] = xdot[7] + (r * wb[0] - p * wb[2])
     res[5] = xdot[8] + (p * wb[1] - q * wb[0])
-    # R^T va_B: the air velocity in FE.
-    ve0 = r00 * va0 + r10 * va1 + r20 * va2
-    ve1 = r01 * va0 + r11 * va1 + r21 * va2
-    ve2 = r02 * va0 + r12 * va1 + r22 * va2
+    ve0, ve1, ve2 = rotate_back(R, va_b[0], va_b[1], va_b[2])  # the air velocity in FE
     # The flight-path angle is given, or (with a given throttle) free.
     res[6] = select(fixed, z[8] - th_fixed, -ve2 / VA - np.sin(gamma_a))
     res[7] = (ve1 * np.cos(chi_a) - ve0 * np.sin(chi_a)) / VA
