@@ -31,9 +31,12 @@ loop's crossover; the cross-track loop is kinematic guidance (a track
 command of -(w/V) e_lat, w = 0.12 rad/s, integrator zero at w/10). The
 feed-forwards come from trims of the same model (turn, glide path) and
 the aileron-rudder interconnect from the linear model's sideslip
-responses. The finished design is checked with python-control at each of
-the evaluation's loop groups (elevator, throttles, aileron, rudder), and
-``design()`` refuses a result with less than 6 dB, 35 deg or 0.25 s. Run
+responses. ``design()`` refuses an unstable closed loop. Its margins at
+each of the evaluation's loop groups (elevator, throttles, aileron,
+rudder), from python-control, are computed when asked (``Design.margins``,
+a few seconds of frequency responses that the gains do not depend on, so
+a reset does not pay them); the tests check that none has less than
+6 dB, 35 deg or 0.25 s (``Design.missed()``). Run
 ``python controllers/classical.py`` to print the gains and margins.
 
 Around the linear design, what large signals need:
@@ -98,10 +101,24 @@ REQUIRED = {"gain": 2.0, "phase": 35.0, "delay": 0.25}
 class Design:
     gains: dict
     feedforward: dict
-    margins: list = field(default_factory=list)
     loop_phase_margins: dict = field(default_factory=dict)
     controller: control.StateSpace | None = None
     plant: control.StateSpace | None = None
+
+    @functools.cached_property
+    def margins(self) -> list:
+        """Gain, phase and delay margins of each loop group (:func:`rcam_bench.design.loop_margins`).
+
+        Computed when asked, not at every reset: the design is a constant of
+        this file, and its margins (2-4 s of frequency responses) do not
+        change its gains. tests/controllers checks them against REQUIRED.
+        """
+        return D.loop_margins(self.plant, self.controller)
+
+    def missed(self) -> list[str]:
+        """The loop groups whose margins fall short of REQUIRED."""
+        return [m.loop for m in self.margins if m.gain_high < REQUIRED["gain"] or m.gain_low > 1.0 / REQUIRED["gain"]
+                or m.phase < REQUIRED["phase"] or m.delay < REQUIRED["delay"]]
 
     def table(self) -> str:
         lines = [f"{k:12s} {v: .5g}" for k, v in self.gains.items()]
@@ -232,15 +249,9 @@ def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     close("k_v", {"TH": -1.0}, {"VA": 1.0}, CROSSOVER["airspeed"], pi=True)
 
     K = D.static(interconnect) * K
-    margins = D.loop_margins(plant, K)
-    result = Design(gains=gains, feedforward=ff, margins=margins, loop_phase_margins=steps, controller=K,
-                    plant=plant)
+    result = Design(gains=gains, feedforward=ff, loop_phase_margins=steps, controller=K, plant=plant)
     if not D.is_stable(D.closed_loop(plant, K)):
         raise RuntimeError("classical design: the closed loop is unstable\n" + result.table())
-    for m in margins:
-        if (m.gain_high < REQUIRED["gain"] or m.gain_low > 1.0 / REQUIRED["gain"] or m.phase < REQUIRED["phase"]
-                or m.delay < REQUIRED["delay"]):
-            raise RuntimeError(f"classical design: the {m.loop} loop misses its margins\n" + result.table())
     return result
 
 

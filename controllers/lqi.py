@@ -96,7 +96,14 @@ class Design:
     y_level: np.ndarray       # level trim's absolute measurements
     poles: np.ndarray
     poles_turn: np.ndarray
-    margins: list
+    plant: control.StateSpace  # the continuous design plant the gains were computed on
+
+    @functools.cached_property
+    def margins(self) -> list:
+        """Loop margins of the level-flight design (:func:`_margins`), computed
+        when asked, not at every reset: they do not change the gains, and
+        cost seconds of frequency responses. tests/controllers checks them."""
+        return _margins(self.plant, self.K, self.A, self.B, self.C, self.L)
 
     def scheduled(self, f):
         """(K, A, B, C, L) per aircraft, blended linearly between level (f = 0)
@@ -185,10 +192,9 @@ def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     x_turn, u_turn, y_turn = _reference(turn, level)
     y_level = np.array([float(level.output(nm)[0]) if nm in ("q", "nz", "VA", "beta", "p", "r", "phi") else 0.0
                         for nm in MEASURED])
-    margins = _margins(plant, K, A, B, C, L)
     return Design(K=K, A=A, B=B, C=C, L=L, K_turn=K_t, A_turn=A_t, B_turn=B_t, C_turn=C_t, L_turn=L_t,
                   x_glide=x_glide, x_turn=x_turn, u_glide=u_glide, u_turn=u_turn,
-                  y_glide=y_glide, y_turn=y_turn, y_level=y_level, poles=poles, poles_turn=poles_t, margins=margins)
+                  y_glide=y_glide, y_turn=y_turn, y_level=y_level, poles=poles, poles_turn=poles_t, plant=plant)
 
 
 def controller_system(K, A, B, C, L) -> control.StateSpace:

@@ -62,6 +62,7 @@ def test_classical_design_meets_its_margins(classical_design):
         # The evaluation asks for stability over gains 0.5 to 2 and 0.2 s of delay.
         assert m.gain_high >= 2.0 and m.gain_low <= 0.5, m
         assert m.phase >= 35.0 and m.delay >= 0.25, m
+    assert d.missed() == []  # the design's own statement of REQUIRED agrees
 
 
 def test_loop_margins_match_a_direct_gain_scan(classical_design):
