@@ -124,10 +124,8 @@ class FlightPlan:
         ground speed V: chi_dot_ref = curvature_h V, gamma_dot_ref =
         curvature_v V / cos(gamma).
         """
-        s = np.asarray(s, dtype=float)
-        k = self.segment_index(s)
-        out = self._table.evaluate(k.ravel(), s.ravel())
-        out = {name: v.reshape(s.shape) for name, v in out.items()}
+        k, point = plan_point(self._table.columns, np.asarray(s, dtype=float))
+        out = dict(zip(POINT, point))
         out["segment"] = k
         return out
 
@@ -167,6 +165,15 @@ def segment_point(c, u):
 
 POINT = ("x", "y", "h", "course", "gamma", "curvature_h", "curvature_v")
 """What :func:`segment_point` returns, in order."""
+
+
+@kernel
+def plan_point(table, s):
+    """A plan at distance ``s``: the index of its segment there and
+    :func:`segment_point`. ``table`` is the plan's :class:`_Table` columns
+    (25, segments); ``s`` a float compiled, any shape over a batch."""
+    k = after(table[1, 1:], s)
+    return k, segment_point(table[:, k], s - table[1, k])
 
 
 class _Table:

@@ -21,9 +21,9 @@ from functools import cached_property
 import numpy as np
 
 from rcam_bench.controller import REF, REFERENCES
-from rcam_bench.flightplan import BatchPlan, FlightPlan, chain, segment_point
+from rcam_bench.flightplan import BatchPlan, FlightPlan, chain, plan_point
 from rcam_bench.model import backend
-from rcam_bench.model.backend import after, clamp, kernel, select
+from rcam_bench.model.backend import clamp, kernel, select
 from rcam_bench.model.parameters import DEG, G
 from rcam_bench.model.signals import Y
 
@@ -31,14 +31,6 @@ SEGMENTS = ("L1", "T1", "L2", "D1", "G1")
 _X, _Y, _Z, _UV, _VV = Y["x"], Y["y"], Y["z"], Y["uV"], Y["vV"]
 (_VA_REF, _H_REF, _E_LAT, _E_VERT, _CHI_REF, _GAMMA_REF, _CHI_DOT_REF, _GAMMA_DOT_REF, _SEGMENT,
  _S) = (REF[k] for k in REFERENCES)
-
-
-@kernel
-def path_at(table, s):
-    """The path at progress ``s``: its segment and :func:`~rcam_bench.flightplan.segment_point`.
-    ``table`` is the path's :class:`~rcam_bench.flightplan._Table` columns (25, 5)."""
-    k = after(table[1, 1:], s)
-    return k, segment_point(table[:, k], s - table[1, k])
 
 
 @kernel
@@ -59,7 +51,7 @@ def project_point(table, geometry, x, y, previous):
             c = s1 + radius * clamp(np.arctan2(y - cy, -(x - cx)), 0.0, np.pi / 2)
         else:            # L2 + D1 + G1 (extends on)
             c = clamp(s2 + (x - fx), s2, s5 + 1e4)
-        point = path_at(table, c)[1]
+        point = plan_point(table, c)[1]
         dist = np.hypot(point[0] - x, point[1] - y)
         dist = select(np.logical_and(c >= previous - 100.0, c <= previous + 1000.0), dist, np.inf)
         closer = dist < nearest
@@ -77,7 +69,7 @@ def path_references(table, geometry, VA_ref, y, progress, refs):
     finite = np.logical_and(np.isfinite(x), np.isfinite(yy))
     s = select(finite, project_point(table, geometry, select(finite, x, 0.0), select(finite, yy, 0.0), progress),
                progress)
-    k, point = path_at(table, s)
+    k, point = plan_point(table, s)
     px, py, h_ref, chi, gamma, kh, kv = point
     v_ground = np.hypot(y[_UV], y[_VV])
     refs[_VA_REF] = VA_ref

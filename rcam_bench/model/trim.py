@@ -317,7 +317,7 @@ def _key(z0, args) -> bytes:
     parts = [z0.tobytes()]
     for a in args:
         if isinstance(a, P.Aircraft):
-            parts += [getattr(a, f).tobytes() for f in P._FIELDS]
+            parts += [getattr(a, f.name).tobytes() for f in fields(a)]
         elif isinstance(a, np.ndarray):
             parts.append(a.dtype.str.encode() + a.tobytes())
         else:
