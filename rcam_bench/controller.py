@@ -55,6 +55,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -172,9 +173,10 @@ class ControllerInfo:
     flight_plan: Any = None
 
 
-_INDEXES: dict[tuple[str, ...], dict[str, int]] = {}
+_INDEXES: dict[tuple[str, ...], MappingProxyType] = {}
 """Row index of each channel, per tuple of names (built once: a controller's
-measurements and references are wrapped at every sample)."""
+measurements and references are wrapped at every sample; read-only, so a
+wrapper cannot change another's)."""
 
 
 class Channels(Mapping):
@@ -192,7 +194,10 @@ class Channels(Mapping):
         view.setflags(write=False)
         self._array = view
         self.names = tuple(names)
-        self._index = _INDEXES.get(self.names) or _INDEXES.setdefault(self.names, index(self.names))
+        self._index = _INDEXES.get(self.names) or _INDEXES.setdefault(self.names, MappingProxyType(index(self.names)))
+
+    def __reduce__(self):  # pickled and copied by its names and rows (the index is shared and read-only)
+        return Channels, (self.names, self._array)
 
     @property
     def array(self) -> np.ndarray:
