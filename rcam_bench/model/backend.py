@@ -19,7 +19,12 @@ same result: :func:`select` (``np.where`` over a batch, a conditional per
 aircraft) and :func:`after` (``np.searchsorted`` over a batch, a scan per
 aircraft).
 
-:func:`kernel` registers such a function. :func:`compiled` returns its
+:func:`kernel` registers such a function. Two attributes set on a kernel
+tell numba how to compile it: ``parallel`` (its ``prange`` loop runs on
+numba's threads) and ``inline`` (numba inlines it into its callers, before
+LLVM optimises: the RK4 stages' calls of the equations of motion, whose
+arguments are a dozen arrays each, cost a quarter of a plant step when
+they were calls). :func:`compiled` returns its
 numba compilation: a copy of the function whose global names for other
 kernels point at *their* compilations, handed to ``numba.njit``. The
 machine code is cached on disk under the user cache directory, in a folder
@@ -191,8 +196,10 @@ def compiled(name: str):
     clone.__module__, clone.__qualname__, clone.__doc__ = func.__module__, func.__qualname__, func.__doc__
     _cache_dir()
     parallel = getattr(func, "parallel", False)
+    inline = "always" if getattr(func, "inline", False) else "never"
     try:
-        jit = numba.njit(cache=_STATE["cache_dir"] is not None, parallel=parallel, error_model="numpy")(clone)
+        jit = numba.njit(cache=_STATE["cache_dir"] is not None, parallel=parallel, inline=inline,
+                         error_model="numpy")(clone)
     except Exception as exc:  # pragma: no cover - numba refusing at decoration
         raise ParameterError(f"numba cannot compile {name} ({exc}); use --backend numpy") from exc
     _COMPILED[name] = jit

@@ -240,6 +240,9 @@ def rates(x, c, w, prm, xdot, y, with_outputs):
         y[20] = fy_a / mg
 
 
+rates.inline = True  # into every caller: a plant step calls it four times (see backend)
+
+
 def dynamics(x, u, aircraft, outputs: bool = False):
     """State derivatives (and outputs) of the RCAM for a batch of aircraft.
 

@@ -81,6 +81,9 @@ def plant_rates(X, cmd, w, prm, fail1, fail2, lim, out):
                            lim[4], lim[9])
 
 
+plant_rates.inline = True
+
+
 @kernel
 def rk4(X, cmd, w, prm, fail1, fail2, dt, work, out):
     """One classical fourth-order Runge-Kutta step of the plant into ``out``.
