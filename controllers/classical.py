@@ -292,28 +292,28 @@ class Classical(BaseController):
         # only: it trims out a steady side force (an engine failure), and
         # must not wind up in a turn's transient.
         straight = (chi_dot_ahead == 0.0) & (r["chi_dot_ref"] == 0.0) & (np.abs(e_y) < 8.0)
-        self.i_y = np.clip(self.i_y + np.where(straight, e_y, 0.0) * dt, -300.0, 300.0)
+        self.i_y = D.clip(self.i_y + np.where(straight, e_y, 0.0) * dt, -300.0, 300.0)
         chi_err = np.angle(np.exp(1j * (m["chi"] - r["chi_ref"])))
         # Turn anticipation: the path's turn rate ahead (above), its bank
         # rolled in at ROLL_RATE so that the roll is centred on the turn's start.
         target = coordinated_bank(chi_dot_ahead, v_ground)
-        self.phi_ff = self.phi_ff + np.clip(target - self.phi_ff, -ROLL_RATE * dt, ROLL_RATE * dt)
+        self.phi_ff = self.phi_ff + D.clip(target - self.phi_ff, -ROLL_RATE * dt, ROLL_RATE * dt)
         phi_ff = self.phi_ff
         correction = -k["k_chi"] * chi_err - k["k_y"] * e_y - k["k_y_i"] * self.i_y
         # The path's bank plus a correction, within BANK_MAX, or BANK_MARGIN
         # beyond the path's bank where a strong tailwind in the turn asks
         # for more (never over BANK_LIMIT).
-        bank_max = np.clip(np.abs(phi_ff) + BANK_MARGIN, BANK_MAX, BANK_LIMIT)
-        phi_c = np.clip(phi_ff + correction, -bank_max, bank_max)
+        bank_max = D.clip(np.abs(phi_ff) + BANK_MARGIN, BANK_MAX, BANK_LIMIT)
+        phi_c = D.clip(phi_ff + correction, -bank_max, bank_max)
         dA = k["k_p"] * m["p"] + k["k_phi"] * (phi - phi_c) + ff["dA_per_phi"] * phi_ff
         # Directional: turn-compensated yaw damper, sideslip PI.
-        self.i_beta = np.clip(self.i_beta + m["beta"] * dt, -2.0, 2.0)
+        self.i_beta = D.clip(self.i_beta + m["beta"] * dt, -2.0, 2.0)
         dR = k["k_r"] * (m["r"] - G * np.sin(phi) / VA) - k["k_beta"] * m["beta"] - k["k_beta_i"] * self.i_beta \
             + ff["dR_per_phi"] * phi_ff + ff["ari"] * (dA - ff["dA_per_phi"] * phi_ff)
 
         # Vertical: e_vert -> gamma command -> flight-path PI -> tailplane.
         gamma_c = r["gamma_ref"] - k["k_h"] * r["e_vert"]
-        gamma_c = np.clip(gamma_c, r["gamma_ref"] - GAMMA_AUTHORITY, r["gamma_ref"] + GAMMA_AUTHORITY)
+        gamma_c = D.clip(gamma_c, r["gamma_ref"] - GAMMA_AUTHORITY, r["gamma_ref"] + GAMMA_AUTHORITY)
         # The elevator and the throttles' energy feed-forward follow gamma_c
         # at most GAMMA_RATE, so the engines (1.5 s lag, 1.6 deg/s) keep up
         # with the thrust a path change needs. With the throttles at idle and
@@ -326,20 +326,20 @@ class Classical(BaseController):
         VA_target = self.speed_target(m, r, dt)
         e_v = VA_target - VA
         target = gamma_c - np.where(self.idle_fast & (e_v < 0.0), K_SPEED_ON_ELEVATOR * e_v, 0.0)
-        change = np.clip(target - self.gamma_e, -GAMMA_RATE * dt, GAMMA_RATE * dt)
+        change = D.clip(target - self.gamma_e, -GAMMA_RATE * dt, GAMMA_RATE * dt)
         self.gamma_e = self.gamma_e + change
         # Speed: airspeed PI with the total-energy feed-forward; the
         # throttles inside their authority, with margin to the stops.
-        extra_nz = 1.0 / np.cos(np.clip(phi, -1.2, 1.2)) - 1.0
+        extra_nz = 1.0 / np.cos(D.clip(phi, -1.2, 1.2)) - 1.0
         th = (k["k_v"] * e_v + k["k_v_i"] * self.i_v + ff["th_per_gamma"] * self.gamma_e + ff["th_per_nz"] * extra_nz)
         lo, hi = TH_MIN - self.trim_th, TH_MAX - self.trim_th
-        th_c = np.clip(th, lo, hi)
+        th_c = D.clip(th, lo, hi)
         self.idle_fast = th < lo
         # Integrate only while the throttle is inside its authority (no windup).
         free = (th == th_c) | (np.sign(e_v) != np.sign(th - th_c))
-        self.i_v = np.clip(self.i_v + np.where(free, e_v, 0.0) * dt, -100.0, 100.0)
+        self.i_v = D.clip(self.i_v + np.where(free, e_v, 0.0) * dt, -100.0, 100.0)
         e_g = gamma - self.gamma_e
-        self.i_gamma = np.clip(self.i_gamma + e_g * dt, -0.3, 0.3)
+        self.i_gamma = D.clip(self.i_gamma + e_g * dt, -0.3, 0.3)
         dT = (k["k_q"] * m["q"] + k["k_gamma"] * e_g + k["k_gamma_i"] * self.i_gamma
               + ff["dT_per_nz"] * extra_nz + ff["dT_per_gamma"] * r["gamma_ref"]
               - 2.0 * gamma_dot_ahead)

@@ -247,7 +247,7 @@ class LQI(BaseController):
         bank_turn = coordinated_bank(TURN_RATE, VA_DESIGN)
         target = bank / bank_turn
         rate = ROLL_RATE / abs(bank_turn) * DT
-        self.turn = self.turn + np.clip(target - self.turn, -rate, rate)
+        self.turn = self.turn + D.clip(target - self.turn, -rate, rate)
         glide = r["gamma_ref"] / GLIDE
         x_ref = np.outer(d.x_glide, glide) + np.outer(d.x_turn, self.turn)
         u_ref = np.outer(d.u_glide, glide) + np.outer(d.u_turn, self.turn)
@@ -273,18 +273,18 @@ class LQI(BaseController):
         # Regulate the deviation from the reference; the errors it sees are bounded.
         e = self.x_hat - x_ref
         iy, iz = D.RIGID_STATES.index("y_e"), D.RIGID_STATES.index("z_e")
-        e[iy] = np.clip(e[iy], -ERROR_CLIP["e_lat"], ERROR_CLIP["e_lat"])
-        e[iz] = np.clip(e[iz], -ERROR_CLIP["e_vert"], ERROR_CLIP["e_vert"])
+        e[iy] = D.clip(e[iy], -ERROR_CLIP["e_lat"], ERROR_CLIP["e_lat"])
+        e[iz] = D.clip(e[iz], -ERROR_CLIP["e_vert"], ERROR_CLIP["e_vert"])
         z = np.vstack([y[MEASURED.index(k)] - y_ref[MEASURED.index(k)] for k in INTEGRATED])
         for j, k in enumerate(INTEGRATED):
             if k in ERROR_CLIP:
-                z[j] = np.clip(z[j], -ERROR_CLIP[k], ERROR_CLIP[k])
+                z[j] = D.clip(z[j], -ERROR_CLIP[k], ERROR_CLIP[k])
         n = d.A.shape[0]
-        K, A, B, C, L = d.scheduled(np.clip(np.abs(self.turn), 0.0, 1.5))
+        K, A, B, C, L = d.scheduled(D.clip(np.abs(self.turn), 0.0, 1.5))
         u = u_ref - _per_aircraft(K[:, :n], e) - _per_aircraft(K[:, n:], self.xi)
         # Throttles inside their authority; integrate only where no input is saturated there.
         lo, hi = TH_MIN - self.trim_th, TH_MAX - self.trim_th
-        th = np.clip(u[3], lo, hi)
+        th = D.clip(u[3], lo, hi)
         saturated = th != u[3]
         u[3] = th
         # Conditional integration: not while the throttles saturate, and

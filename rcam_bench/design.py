@@ -193,6 +193,14 @@ def is_stable(sys: control.StateSpace, tolerance: float = 1e-9) -> bool:
     return bool(np.all(np.real(sys.poles()) < -tolerance))
 
 
+def clip(x, lo, hi) -> np.ndarray:
+    """``np.clip(x, lo, hi)`` for floats, as ``np.minimum(np.maximum(x, lo), hi)``:
+    the same values, NaN kept (only a zero equal to a zero bound of the other
+    sign may keep its own sign), without np.clip's Python-level dispatch, which
+    costs twice the arithmetic on the few-aircraft arrays of a controller step."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def ground_speed(m) -> np.ndarray:
     """Horizontal inertial speed from the measurements uV and vV. [m/s]"""
     return np.hypot(m["uV"], m["vV"])
@@ -200,7 +208,7 @@ def ground_speed(m) -> np.ndarray:
 
 def flight_path_angle(m) -> np.ndarray:
     """Inertial flight-path angle from the measurements wV and V, positive up. [rad]"""
-    return -np.arcsin(np.clip(m["wV"] / np.maximum(m["V"], 1.0), -1.0, 1.0))
+    return -np.arcsin(clip(m["wV"] / np.maximum(m["V"], 1.0), -1.0, 1.0))
 
 
 class PathPreview:
@@ -208,7 +216,8 @@ class PathPreview:
 
     A thin convenience over the contract: ``info.flight_plan.at(r["s"] + d)``
     is the path ``d`` metres ahead (rcam_bench.flightplan), and this turns a
-    look-ahead time into that distance at the current ground speed. A
+    look-ahead time into that distance at the current ground speed and reads
+    the curvatures there (``info.flight_plan.curvature``). A
     controller may anticipate the turn and the pitch-over this way, as a
     flight-management system anticipates the turns of its flight plan.
 
@@ -234,8 +243,8 @@ class PathPreview:
         if self.plan is None:
             return r["chi_dot_ref"], r["gamma_dot_ref"]
         v_ground = ground_speed(m)
-        at = self.plan.at(r["s"] + v_ground * lead)
-        return at["curvature_h"] * v_ground, at["curvature_v"] * v_ground / np.cos(r["gamma_ref"])
+        curvature_h, curvature_v = self.plan.curvature(r["s"] + v_ground * lead)
+        return curvature_h * v_ground, curvature_v * v_ground / np.cos(r["gamma_ref"])
 
 
 class ShearSpeedTarget:

@@ -129,6 +129,11 @@ class FlightPlan:
         out["segment"] = k
         return out
 
+    def curvature(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """``(at(s)["curvature_h"], at(s)["curvature_v"])``, the same numbers
+        without the rest of the point (a fifth of the work). [1/m]"""
+        return plan_curvature(self._table.columns, np.asarray(s, dtype=float))
+
     def to_dict(self) -> dict:
         return {"segments": [seg.to_dict() for seg in self.segments], "VA_ref": self.VA_ref,
                 "step": None if self.step is None else asdict(self.step)}
@@ -159,8 +164,17 @@ def segment_point(c, u):
     # pitch-over: gamma on a vertical circle of radius Rp
     gp = clamp(np.arcsin(clamp(c[19] + c[16] * u / c[17], -1.0, 1.0)), c[21], c[22])
     h = select(pitch, c[4] + c[18] * (c[20] - np.cos(gp)), c[4] + u * c[8])
-    curvature_v = select(np.logical_and(pitch, np.logical_and(u >= 0.0, u <= c[23])), c[24], 0.0)
-    return x, y, h, select(turn, chi, c[5]), select(pitch, gp, c[9]), select(turn, c[15], 0.0), curvature_v
+    curvature_h, curvature_v = segment_curvature(c, u)
+    return x, y, h, select(turn, chi, c[5]), select(pitch, gp, c[9]), curvature_h, curvature_v
+
+
+@kernel
+def segment_curvature(c, u):
+    """The last two of :func:`segment_point`, (curvature_h, curvature_v),
+    alone: what a look-ahead on the plan reads, at a fifth of the cost."""
+    turn = c[0] == _TURN
+    pitch = c[0] == _PITCH
+    return select(turn, c[15], 0.0), select(np.logical_and(pitch, np.logical_and(u >= 0.0, u <= c[23])), c[24], 0.0)
 
 
 POINT = ("x", "y", "h", "course", "gamma", "curvature_h", "curvature_v")
@@ -174,6 +188,12 @@ def plan_point(table, s):
     (25, segments); ``s`` a float compiled, any shape over a batch."""
     k = after(table[1, 1:], s)
     return k, segment_point(table[:, k], s - table[1, k])
+
+
+def plan_curvature(table, s):
+    """A plan's (curvature_h, curvature_v) at distances ``s`` (see :func:`plan_point`)."""
+    k = after(table[1, 1:], s)
+    return segment_curvature(table[:, k], s - table[1, k])
 
 
 class _Table:
@@ -284,15 +304,30 @@ class BatchPlan:
     def at(self, s) -> dict[str, np.ndarray]:
         """Each aircraft's plan at its own distance, shape (n,) (see :meth:`FlightPlan.at`)."""
         s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
-        table, groups, first, bounds, own = self._table
+        table, groups, first = self._table[:3]
         if len(groups) == 1:
             return groups[0][0].at(s)
-        # Each aircraft's segment: how many of its own later starts lie at or
-        # below s (FlightPlan.segment_index for every plan at once; a NaN counts them all).
-        k = np.count_nonzero(~(s[:, None] < bounds) & own, axis=1)
+        k = self._segments(s)
         out = table.evaluate(first + k, s)
         out["segment"] = k
         return out
+
+    def curvature(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """Each aircraft's ``(curvature_h, curvature_v)`` at its own distance
+        (see :meth:`FlightPlan.curvature`), shape (n,) each. [1/m]"""
+        s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
+        table, groups, first = self._table[:3]
+        if len(groups) == 1:
+            return groups[0][0].curvature(s)
+        rows = first + self._segments(s)
+        return segment_curvature(table.columns[:, rows], s - table.s_start[rows])
+
+    def _segments(self, s) -> np.ndarray:
+        """Each aircraft's segment at s: how many of its own later starts lie
+        at or below s (FlightPlan.segment_index for every plan at once; a NaN
+        counts them all)."""
+        bounds, own = self._table[3:]
+        return np.count_nonzero(~(s[:, None] < bounds) & own, axis=1)
 
     def to_dict(self) -> dict:
         """Distinct plans and each aircraft's index into them (JSON)."""

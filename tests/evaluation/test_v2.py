@@ -16,7 +16,7 @@ from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import CriteriaError, parse_criteria
 from rcam_bench.evaluation.evaluate import clopper_pearson_lower
 from rcam_bench.evaluation.path import ApproachPath
-from rcam_bench.flightplan import BatchPlan, FlightPlan
+from rcam_bench.flightplan import BatchPlan, FlightPlan, chain
 
 HERE = Path(__file__).parent
 ROOT = HERE.parents[1]
@@ -187,6 +187,32 @@ def test_flight_plan_is_the_path_and_survives_json():
     batch = BatchPlan([plan, plan])
     again = BatchPlan.from_dict(json.loads(json.dumps(batch.to_dict())))
     assert again[0] == plan and isinstance(again[1], FlightPlan)
+
+
+def test_curvature_alone_is_at_s_curvatures_on_every_segment_and_mixed_batches():
+    path = ApproachPath()
+    plan = path.plan
+    line = chain([{"id": "L1", "kind": "straight", "length": 3000.0}], start=(0.0, 0.0, 300.0), course=1.0)
+    rng = np.random.default_rng(3)
+    s = np.concatenate((rng.uniform(-500.0, path.gate + 500.0, 400), path.starts, [np.nan]))
+    h, v = plan.curvature(s)
+    at = plan.at(s)
+    np.testing.assert_array_equal(h, at["curvature_h"])
+    np.testing.assert_array_equal(v, at["curvature_v"])
+    # Independent geometry: -1/R inside the (left) turn T1, -1/13 km inside the pitch-over D1, 0 on the lines.
+    inside_turn = (s > path.starts[1]) & (s < path.starts[2])
+    inside_d1 = (s > path.starts[3]) & (s < path.starts[4])
+    np.testing.assert_allclose(h[inside_turn], -1.0 / path.turn_radius, rtol=1e-12)
+    np.testing.assert_allclose(v[inside_d1], -1.0 / 13000.0, rtol=1e-12)
+    assert np.all(h[~inside_turn & np.isfinite(s) & ~np.isin(s, path.starts)] == 0.0)
+    assert np.all(v[~inside_d1 & np.isfinite(s) & ~np.isin(s, path.starts)] == 0.0)
+    # A batch of several plans: each aircraft's own plan, the same numbers as at().
+    batch = BatchPlan([plan, line, plan, line] * 101 + [line, plan, line])
+    bh, bv = batch.curvature(s)
+    bat = batch.at(s)
+    np.testing.assert_array_equal(bh, bat["curvature_h"])
+    np.testing.assert_array_equal(bv, bat["curvature_v"])
+    assert np.all(bh[1::2][:-1] == 0.0) and np.all(bv[1::2][:-1] == 0.0)
 
 
 @pytest.mark.slow
