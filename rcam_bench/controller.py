@@ -46,9 +46,9 @@ SI units; sensors are perfect (no noise, no lag).
 The path ahead: ``info.flight_plan.at(r["s"] + d)`` is every aircraft's
 path ``d`` metres ahead (its course, flight-path angle, altitude, position
 and curvatures; ``info.flight_plan.curvature(s)`` gives the curvatures
-alone, for a fifth of the work); a controller may anticipate the turn and
-the pitch-over with it. Nothing else of the scenario (winds, failure time, mass, cg,
-delay) is told.
+alone, in less than half the time); a controller may anticipate the turn
+and the pitch-over with it. Nothing else of the scenario (winds, failure
+time, mass, cg, delay) is told.
 """
 
 from __future__ import annotations

@@ -131,7 +131,7 @@ class FlightPlan:
 
     def curvature(self, s) -> tuple[np.ndarray, np.ndarray]:
         """``(at(s)["curvature_h"], at(s)["curvature_v"])``, the same numbers
-        without the rest of the point (a fifth of the work). [1/m]"""
+        without the rest of the point, in less than half the time. [1/m]"""
         return plan_curvature(self._table.columns, np.asarray(s, dtype=float))
 
     def to_dict(self) -> dict:
@@ -171,7 +171,7 @@ def segment_point(c, u):
 @kernel
 def segment_curvature(c, u):
     """The last two of :func:`segment_point`, (curvature_h, curvature_v),
-    alone: what a look-ahead on the plan reads, at a fifth of the cost."""
+    alone: what a look-ahead on the plan reads, without the rest of the point."""
     turn = c[0] == _TURN
     pitch = c[0] == _PITCH
     return select(turn, c[15], 0.0), select(np.logical_and(pitch, np.logical_and(u >= 0.0, u <= c[23])), c[24], 0.0)
