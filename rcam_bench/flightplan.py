@@ -190,6 +190,7 @@ def plan_point(table, s):
     return k, segment_point(table[:, k], s - table[1, k])
 
 
+@kernel
 def plan_curvature(table, s):
     """A plan's (curvature_h, curvature_v) at distances ``s`` (see :func:`plan_point`)."""
     k = after(table[1, 1:], s)
