@@ -192,6 +192,23 @@ def test_numba_missing_is_a_clear_error_naming_the_fallback(monkeypatch):
     assert backend.resolve("auto") == "numpy"
 
 
+def _untypable(x):
+    return x.no_such_attribute  # numba cannot type it: an array has no such attribute
+
+
+def test_a_kernel_numba_fails_to_compile_is_a_clear_error_naming_the_fallback():
+    pytest.importorskip("numba")
+    backend._cache_dir()  # the cache folder is named before this test module holds a kernel
+    backend.kernel(_untypable)
+    try:
+        with pytest.raises(ParameterError, match=r"numba cannot compile the kernel _untypable \(TypingError: .*\); "
+                                                 r"use --backend numpy"):
+            backend.compiled("_untypable")(np.zeros(3))
+    finally:
+        for table in (backend._KERNELS, backend._COMPILED, backend._CHECKED):
+            table.pop("_untypable", None)
+
+
 def test_cli_without_numba_exits_2_in_one_line_and_auto_falls_back(tmp_path):
     fake = tmp_path / "numba"
     fake.mkdir()

@@ -168,13 +168,52 @@ def _numba_usable() -> bool:
     return _STATE["failure"] == ""
 
 
+class _Checked:
+    """A compiled kernel as Python code calls it. numba compiles a kernel at
+    its first call with new argument types; a failure there (numba's typing
+    or lowering errors) becomes a :class:`ParameterError` that names the
+    numpy fallback, instead of numba's traceback."""
+
+    __slots__ = ("dispatcher", "name")
+
+    def __init__(self, dispatcher, name: str):
+        self.dispatcher, self.name = dispatcher, name
+
+    def __call__(self, *args):
+        try:
+            return self.dispatcher(*args)
+        except _numba_errors() as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            raise ParameterError(
+                f"numba cannot compile the kernel {self.name} ({type(exc).__name__}: {first}); use --backend numpy "
+                "(the reference backend, slower) or set RCAM_BENCH_BACKEND=numpy") from exc
+
+
+def _numba_errors():
+    from numba.core.errors import NumbaError
+
+    return NumbaError
+
+
+_CHECKED: dict[str, _Checked] = {}
+
+
 def compiled(name: str):
     """The numba compilation of kernel ``name`` (compiled on first call, cached on disk).
 
     Raises
     ------
-    ParameterError: numba is missing or fails to compile, naming the fallback.
+    ParameterError: numba is missing or fails to compile, naming the fallback
+        (at the first call, when the compilation happens).
     """
+    if name not in _CHECKED:
+        _CHECKED[name] = _Checked(_dispatcher(name), name)
+    return _CHECKED[name]
+
+
+def _dispatcher(name: str):
+    """numba's dispatcher of kernel ``name``, its references to other kernels
+    pointing at their dispatchers (what compiled code calls)."""
     if name in _COMPILED:
         return _COMPILED[name]
     if not _numba_usable():
@@ -185,7 +224,7 @@ def compiled(name: str):
     env = dict(func.__globals__)
     for ref in _names(func.__code__):
         if ref in _KERNELS and env.get(ref) is _KERNELS[ref]:
-            env[ref] = compiled(ref)
+            env[ref] = _dispatcher(ref)
         elif ref in _SCALAR_FORMS and env.get(ref) is _SCALAR_FORMS[ref][0]:
             if ref not in _PRIMITIVES:
                 _PRIMITIVES[ref] = numba.njit(_SCALAR_FORMS[ref][1])
