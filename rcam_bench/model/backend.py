@@ -26,7 +26,10 @@ LLVM optimises: the RK4 stages' calls of the equations of motion, whose
 arguments are a dozen arrays each, cost a quarter of a plant step when
 they were calls). :func:`compiled` returns its
 numba compilation: a copy of the function whose global names for other
-kernels point at *their* compilations, handed to ``numba.njit``. The
+kernels point at *their* compilations, handed to ``numba.njit`` (for
+Python callers wrapped so that a failure to compile, which numba meets at
+the first call, is a :class:`~rcam_bench.errors.ParameterError` naming the
+numpy fallback). The
 machine code is cached on disk under the user cache directory, in a folder
 named by a hash of the kernels' source files and the numba and numpy
 versions, so a stale cache is never loaded.
