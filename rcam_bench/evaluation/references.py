@@ -59,18 +59,20 @@ class StraightLine:
         va = y[Y["VA"]] if self.VA_ref is None else self.VA_ref
         self.va = np.broadcast_to(np.asarray(va, dtype=float), (n,)).copy()
         self.steps = [np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for v in (self.dVA, self.dh, self.dlateral)]
+        # Constants of the line, computed once (a sample computed them for every aircraft again).
+        self._cos, self._sin, self._tan = np.cos(self.course), np.sin(self.course), np.tan(self.gamma)
+        self._no_step = np.zeros(n)
 
     def __call__(self, t: float, outputs: np.ndarray) -> np.ndarray:
         n = outputs.shape[1]
-        stepped = t >= self.step_time
-        dva, dh, dlat = (s if stepped else np.zeros(n) for s in self.steps)
+        dva, dh, dlat = self.steps if t >= self.step_time else (self._no_step,) * 3
         dx = outputs[Y["x"]] - self.origin[0]
         dy = outputs[Y["y"]] - self.origin[1]
         h = -outputs[Y["z"]]
-        c, s = np.cos(self.course), np.sin(self.course)
+        c, s = self._cos, self._sin
         along = dx * c + dy * s
         right = -dx * s + dy * c
-        h_ref = self.origin[2] + along * np.tan(self.gamma) + dh
+        h_ref = self.origin[2] + along * self._tan + dh
         refs = np.zeros((len(REFERENCES), n))
         refs[REF["VA_ref"]] = self.va + dva
         refs[REF["h_ref"]] = h_ref
