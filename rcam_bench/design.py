@@ -33,6 +33,7 @@ import numpy as np
 
 from rcam_bench.evaluation.scenarios import LOOP_GROUPS as EVALUATION_GROUPS
 from rcam_bench.model import parameters as P_
+from rcam_bench.model.backend import clamp
 from rcam_bench.model.linearize import LinearModel, linearize
 from rcam_bench.model.trim import trim
 
@@ -193,12 +194,12 @@ def is_stable(sys: control.StateSpace, tolerance: float = 1e-9) -> bool:
     return bool(np.all(np.real(sys.poles()) < -tolerance))
 
 
-def clip(x, lo, hi) -> np.ndarray:
-    """``np.clip(x, lo, hi)`` for floats, as ``np.minimum(np.maximum(x, lo), hi)``:
-    the same values, NaN kept (only a zero equal to a zero bound of the other
-    sign may keep its own sign), without np.clip's Python-level dispatch, which
-    costs twice the arithmetic on the few-aircraft arrays of a controller step."""
-    return np.minimum(np.maximum(x, lo), hi)
+clip = clamp
+"""``clip(x, lo, hi)``: the kernels' :func:`~rcam_bench.model.backend.clamp`,
+``np.minimum(np.maximum(x, lo), hi)``. It gives np.clip's values for floats,
+NaN kept (only a zero equal to a zero bound of the other sign may keep its
+own sign), without np.clip's Python-level dispatch, which costs twice the
+arithmetic on the few-aircraft arrays of a controller step."""
 
 
 def ground_speed(m) -> np.ndarray:
