@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
@@ -228,6 +229,10 @@ class _Table:
         """The segments ``rows`` (n,) at distances ``u`` (n,) from their starts."""
         return dict(zip(POINT, segment_point(self.columns[:, rows], u)))  # one gather for every column
 
+    def curvature(self, rows, s) -> tuple[np.ndarray, np.ndarray]:
+        """(curvature_h, curvature_v) of the segments ``rows`` (n,) at distances ``s`` (n,) along their plans."""
+        return segment_curvature(self.columns[:, rows], s - self.s_start[rows])
+
 
 def chain(specs, start=(0.0, 0.0, 0.0), course: float = 0.0, VA_ref: float = 80.0, step: Step | None = None
           ) -> FlightPlan:
@@ -252,6 +257,19 @@ def chain(specs, start=(0.0, 0.0, 0.0), course: float = 0.0, VA_ref: float = 80.
         pos = (float(end["x"][0]), float(end["y"][0]), float(end["h"][0]))
         chi, gamma, s = float(end["course"][0]), g1, s + length
     return FlightPlan(tuple(segs), VA_ref, step)
+
+
+class _Lookup(NamedTuple):
+    """A batch's distinct plans in one table: ``groups`` is (plan, its
+    aircraft, its first row) per plan; per aircraft, ``first`` is its plan's
+    first row, ``bounds`` the starts of its segments after the first
+    (n, longest - 1; +inf beyond its own) and ``own`` which of those are its own."""
+
+    table: _Table
+    groups: list
+    first: np.ndarray
+    bounds: np.ndarray
+    own: np.ndarray
 
 
 class BatchPlan:
@@ -283,11 +301,8 @@ class BatchPlan:
         return list(self._groups.values())
 
     @cached_property
-    def _table(self) -> tuple[_Table, list[tuple[FlightPlan, np.ndarray, int]], np.ndarray, np.ndarray, np.ndarray]:
-        """Every distinct plan's segments in one table, (plan, aircraft, first
-        row) per plan, and per aircraft its first row, the starts of its
-        segments after the first (n, longest - 1; +inf beyond its own) and
-        which of those are its own."""
+    def _lookup(self) -> _Lookup:
+        """Every distinct plan's segments in one table, and where each aircraft's are (see :class:`_Lookup`)."""
         groups, segments = [], []
         for plan, idx in self._groups.values():
             groups.append((plan, idx, len(segments)))
@@ -300,16 +315,16 @@ class BatchPlan:
             first[idx] = row
             bounds[idx, :len(plan.segments) - 1] = plan._table.s_start[1:]
             own[idx, :len(plan.segments) - 1] = True
-        return _Table(segments), groups, first, bounds, own
+        return _Lookup(_Table(segments), groups, first, bounds, own)
 
     def at(self, s) -> dict[str, np.ndarray]:
         """Each aircraft's plan at its own distance, shape (n,) (see :meth:`FlightPlan.at`)."""
         s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
-        table, groups, first = self._table[:3]
-        if len(groups) == 1:
-            return groups[0][0].at(s)
+        look = self._lookup
+        if len(look.groups) == 1:
+            return look.groups[0][0].at(s)
         k = self._segments(s)
-        out = table.evaluate(first + k, s)
+        out = look.table.evaluate(look.first + k, s)
         out["segment"] = k
         return out
 
@@ -317,18 +332,17 @@ class BatchPlan:
         """Each aircraft's ``(curvature_h, curvature_v)`` at its own distance
         (see :meth:`FlightPlan.curvature`), shape (n,) each. [1/m]"""
         s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
-        table, groups, first = self._table[:3]
-        if len(groups) == 1:
-            return groups[0][0].curvature(s)
-        rows = first + self._segments(s)
-        return segment_curvature(table.columns[:, rows], s - table.s_start[rows])
+        look = self._lookup
+        if len(look.groups) == 1:
+            return look.groups[0][0].curvature(s)
+        return look.table.curvature(look.first + self._segments(s), s)
 
     def _segments(self, s) -> np.ndarray:
         """Each aircraft's segment at s: how many of its own later starts lie
         at or below s (FlightPlan.segment_index for every plan at once; a NaN
         counts them all)."""
-        bounds, own = self._table[3:]
-        return np.count_nonzero(~(s[:, None] < bounds) & own, axis=1)
+        look = self._lookup
+        return np.count_nonzero(~(s[:, None] < look.bounds) & look.own, axis=1)
 
     def to_dict(self) -> dict:
         """Distinct plans and each aircraft's index into them (JSON)."""
