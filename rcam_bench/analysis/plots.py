@@ -2,24 +2,87 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+from matplotlib.figure import Figure, SubplotParams
 
 DEG = 180.0 / np.pi
 
 
-def subplots(nrows=1, ncols=1, *, figsize, **kwargs):
+_SPARE: dict | None = None
+"""Figures kept for the next figure of the same layout, inside :func:`reusing`; else None."""
+
+
+def subplots(nrows=1, ncols=1, *, figsize, reuse: bool = False, **kwargs):
     """A figure and its axes drawn outside pyplot: no global backend set, no
-    figure manager to close; a user's own matplotlib state is untouched."""
+    figure manager to close; a user's own matplotlib state is untouched.
+
+    With ``reuse``, inside :func:`reusing`, the last figure of the same
+    layout is handed back emptied (:func:`_empty`) instead of a new one:
+    building the axes and their ticks is a third of a report figure's
+    drawing, and a report draws each layout once per scenario. A recycled
+    figure draws the same PNG as a new one (tests/report). The figure must
+    be drawn before the next one of its layout is asked for."""
+    key = (nrows, ncols, tuple(figsize), repr(sorted(kwargs.items())))
+    if reuse and _SPARE is not None and key in _SPARE:
+        fig, axes = _SPARE[key]
+        _empty(fig)
+        return fig, axes
     fig = Figure(figsize=figsize)
     axes = fig.subplots(nrows, ncols, **kwargs)
     for ax in np.atleast_1d(axes).flat:
         # At most 6 ticks an axis: matplotlib builds every tick as several artists, and
         # ticks are most of a figure's drawing time.
         ax.locator_params(nbins=5)
+    if reuse and _SPARE is not None:
+        _SPARE[key] = fig, axes
     return fig, axes
+
+
+@contextlib.contextmanager
+def reusing():
+    """Within it, figures asked for with ``reuse`` are recycled by layout (:func:`subplots`)."""
+    global _SPARE
+    outer, _SPARE = _SPARE, {} if _SPARE is None else _SPARE
+    try:
+        yield
+    finally:
+        _SPARE = outer
+
+
+def _empty(fig) -> None:
+    """Back to the state :func:`subplots` builds: the data, texts, legends,
+    titles, labels, limits, colour cycle, dpi and margins go back; the axes,
+    their ticks and the settings a figure function applies the same way
+    every time (grid, shared axes, tick visibility, aspect) stay."""
+    for ax in fig.axes:
+        for artist in (*ax.lines, *ax.patches, *ax.collections, *ax.texts, *ax.images, *ax.tables, *ax.artists):
+            artist.remove()
+        if ax.legend_ is not None:
+            ax.legend_.remove()
+        for loc in ("left", "center", "right"):
+            ax.set_title("", loc=loc)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+        ax.set_prop_cycle(None)  # the colours start again at C0
+        ax.relim()
+        # A new axes' limits (for a panel left without data), each set alone: on shared axes a
+        # set_xlim that emits sets the siblings too and turns their autoscaling off.
+        ax.set_xlim(0.0, 1.0, emit=False)
+        ax.set_ylim(0.0, 1.0, emit=False)
+        ax.autoscale(True)
+    for legend in list(fig.legends):
+        legend.remove()
+    fig.suptitle("")
+    # A new figure's dpi and margins (png_base64 and the figure function changed them): a limit drawn
+    # across the axes (axhline) gets its data limits through the display transform of the moment.
+    fig.set_dpi(matplotlib.rcParams["figure.dpi"])
+    new = SubplotParams()
+    fig.subplots_adjust(left=new.left, bottom=new.bottom, right=new.right, top=new.top, wspace=new.wspace,
+                        hspace=new.hspace)
 
 
 def cmap(name):

@@ -252,7 +252,9 @@ def build_report(results, data: dict, with_analysis: bool = True, progress=None,
     figures = [fig for sec in sections for fig in sec["figures"]]
     if progress:
         progress(f"drawing {len(figures)} figures ({render.workers()} processes) ...")
-    for fig, png in zip(figures, render.render(fig.pop("draw") for fig in figures)):
+    with analysis_plots.reusing():  # each process recycles its figures by layout: the same bytes, faster
+        pngs = render.render(fig.pop("draw") for fig in figures)
+    for fig, png in zip(figures, pngs):
         fig["png"] = png
     fails = failures(data, results.criteria.criteria)
     graded = sorted((r for r in data["records"] if r["passed"] and r["margin"] is not None and r.get("graded", True)),

@@ -279,7 +279,7 @@ def legend(ax, loc="upper left"):
 
 def errors_along_path(g: Group):
     """e_lat and e_vert against progress s, at the scale of the errors."""
-    fig, axes = subplots(2, 1, figsize=(12, 6.4), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(12, 6.4), sharex=True, reuse=True)
     grid = np.linspace(0.0, g.path.gate, 2500)
     seg = np.asarray(g.path.segment(grid)).astype(int)
     fp = g.failure_progress()
@@ -319,7 +319,7 @@ def mark_end(ax, g: Group, x, y):
 def ground_track(g: Group):
     """The ground track and the altitude profile against the reference."""
     path = g.path
-    fig, axes = subplots(1, 2, figsize=(12, 4.5))
+    fig, axes = subplots(1, 2, figsize=(12, 4.5), reuse=True)
     s = np.linspace(0, path.gate, 2000)
     px, py, _ = path.ground(s)
     h_ref, _ = path.altitude(s)
@@ -360,7 +360,7 @@ def ground_track(g: Group):
 def histories(g: Group, series=SERIES):
     """The scored signals against time, with their limits, segments and events."""
     rows = -(-len(series) // 2)
-    fig, axes = subplots(rows, 2, figsize=(12, 2.3 * rows + 0.6), sharex=True)
+    fig, axes = subplots(rows, 2, figsize=(12, 2.3 * rows + 0.6), sharex=True, reuse=True)
     wv = g.worst_view
     on_path = wv.kind == FlightKind.PATH
     t_fail = None
@@ -400,7 +400,7 @@ def histories(g: Group, series=SERIES):
 
 def controls(g: Group):
     """Surface positions and rates against their limits."""
-    fig, axes = subplots(5, 2, figsize=(12, 10), sharex=True)
+    fig, axes = subplots(5, 2, figsize=(12, 10), sharex=True, reuse=True)
     ts = [v.t for v in g.views]
     for j, (a, name) in enumerate(zip(P.ACTUATORS, INCREMENTS)):
         pos = [g.rec.channel(f"{name}_pos", i) * DEG for i in g.idx]
@@ -432,7 +432,7 @@ def step_response(g: Group):
     label = {"altitude_response": "h - h0 [m]", "airspeed_response": "VA - 80 [m/s]",
              "lateral_response": "lateral displacement [m]"}[name]
     t, y, target = v.t, v.signals[name], v.extra["target"]
-    fig, ax = subplots(figsize=(9, 3.6))
+    fig, ax = subplots(figsize=(9, 3.6), reuse=True)
     ax.plot(t, y, label="response")
     ax.step([0, S.MANOEUVRE_STEP_TIME, t[-1]], [0, target, target], "k--", where="post", label="reference")
     ax.axhspan(0.95 * target, 1.05 * target, color="g", alpha=0.1, label="5 % band")

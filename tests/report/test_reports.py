@@ -259,22 +259,37 @@ def test_rerun_spawn_without_a_display_says_so_in_one_line_and_leaves_no_process
     assert "\n" not in note and not _rerun_processes(out / "recording.rrd")
 
 
-def test_figures_drawn_in_parallel_are_the_bytes_drawn_in_process(monkeypatch):
-    """The report's figures are drawn by a pool of forked processes: the same
-    PNGs, in the same order, as one process draws them; and if the pool
-    breaks (a child killed), they are drawn in process."""
+def test_figures_drawn_in_parallel_or_on_recycled_figures_are_the_bytes_of_new_figures(monkeypatch):
+    """The report's figures are drawn by a pool of forked processes, each
+    recycling its figures by layout: the same PNGs, in the same order, as
+    one process draws on a new figure each; and if the pool breaks (a child
+    killed), they are drawn in process."""
+    import contextlib
+
     import rcam_bench
+    from rcam_bench.analysis import plots
     from rcam_bench.report import render
     from rcam_bench.report.evaluation import build_report
 
-    res = rcam_bench.evaluate(str(REPO / "controllers/template.py"), scenarios=["nominal", "altitude-step", "margins"])
+    # Two path scenarios (one in a crosswind) and two manoeuvres: every recycled layout is drawn twice,
+    # the second time on the figure the first left.
+    res = rcam_bench.evaluate(str(REPO / "controllers/template.py"),
+                              scenarios=["nominal", "crosswind", "altitude-step", "lateral-step", "margins"])
     data = json.loads(json.dumps(res.to_dict()))
     monkeypatch.setattr(render, "workers", lambda: 1)
+    with monkeypatch.context() as m:
+        m.setattr(plots, "reusing", contextlib.nullcontext)
+        new = build_report(res, data, with_analysis=False)
+    emptied = []
+    empty = plots._empty
+    monkeypatch.setattr(plots, "_empty", lambda fig: (emptied.append(fig), empty(fig)))
     serial = build_report(res, data, with_analysis=False)
+    assert len(emptied) == 4 + 2, "the second path scenario's four figures and the second manoeuvre's two"
     monkeypatch.setattr(render, "workers", lambda: 2)
     pooled = build_report(res, data, with_analysis=False)
-    assert serial.count("data:image/png;base64,") == pooled.count("data:image/png;base64,") >= 4
-    assert pooled == serial
+    assert new.count("data:image/png;base64,") == 2 * 4 + 2 * 2 + 1
+    assert serial == new
+    assert pooled == new
     pids = render.render([os.getpid] * 4, processes=2)
     assert os.getpid() not in pids, "drawn by the pool's processes"
     parent = os.getpid()
