@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import threading
 
 import matplotlib
 import numpy as np
@@ -12,8 +13,9 @@ from matplotlib.figure import Figure, SubplotParams
 DEG = 180.0 / np.pi
 
 
-_SPARE: dict | None = None
-"""Figures kept for the next figure of the same layout, inside :func:`reusing`; else None."""
+_SPARE = threading.local()
+"""``figures``: this thread's figures kept for the next figure of the same layout, inside
+:func:`reusing` (a thread of its own never shares one)."""
 
 
 def subplots(nrows=1, ncols=1, *, figsize, reuse: bool = False, **kwargs):
@@ -27,8 +29,9 @@ def subplots(nrows=1, ncols=1, *, figsize, reuse: bool = False, **kwargs):
     figure draws the same PNG as a new one (tests/report). The figure must
     be drawn before the next one of its layout is asked for."""
     key = (nrows, ncols, tuple(figsize), repr(sorted(kwargs.items())))
-    if reuse and _SPARE is not None and key in _SPARE:
-        fig, axes = _SPARE[key]
+    spare = getattr(_SPARE, "figures", None) if reuse else None
+    if spare is not None and key in spare:
+        fig, axes = spare[key]
         _empty(fig)
         return fig, axes
     fig = Figure(figsize=figsize)
@@ -37,20 +40,20 @@ def subplots(nrows=1, ncols=1, *, figsize, reuse: bool = False, **kwargs):
         # At most 6 ticks an axis: matplotlib builds every tick as several artists, and
         # ticks are most of a figure's drawing time.
         ax.locator_params(nbins=5)
-    if reuse and _SPARE is not None:
-        _SPARE[key] = fig, axes
+    if spare is not None:
+        spare[key] = fig, axes
     return fig, axes
 
 
 @contextlib.contextmanager
 def reusing():
     """Within it, figures asked for with ``reuse`` are recycled by layout (:func:`subplots`)."""
-    global _SPARE
-    outer, _SPARE = _SPARE, {} if _SPARE is None else _SPARE
+    outer = getattr(_SPARE, "figures", None)
+    _SPARE.figures = {} if outer is None else outer
     try:
         yield
     finally:
-        _SPARE = outer
+        _SPARE.figures = outer
 
 
 def _empty(fig) -> None:
