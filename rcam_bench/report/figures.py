@@ -166,7 +166,9 @@ def mark_events(ax, x_failure=None, shear=None):
 def band_or_lines(ax, xs, ys, worst, grid=None, label=None):
     """Each aircraft's line, or for more than :data:`BAND` aircraft their
     min-max and 5-95 % bands on ``grid`` (x values; each aircraft
-    interpolated there, NaN beyond what it flew); the worst aircraft bold."""
+    interpolated there, NaN beyond what it flew); the worst aircraft bold.
+    Returns the y values drawn, for :func:`robust_ylim`: every aircraft's
+    samples, or the bands' samples and the worst aircraft's."""
     n = len(ys)
     if n > BAND:
         if grid is None:
@@ -195,12 +197,15 @@ def band_or_lines(ax, xs, ys, worst, grid=None, label=None):
                 p5[~full], p95[~full] = np.nanpercentile(stack[:, ~full], [5, 95], axis=0)
         ax.fill_between(g, lo, hi, color="C0", alpha=0.18, lw=0, label=f"{n} aircraft: min to max")
         ax.fill_between(g, p5, p95, color="C0", alpha=0.35, lw=0, label="5 to 95 %")
+        drawn = [stack, ys[worst]]
     else:
         for k, (x, y) in enumerate(zip(xs, ys)):
             if k != worst:
                 ax.plot(*thin(x, y), lw=0.8, alpha=0.6)
+        drawn = ys
     ax.plot(*thin(xs[worst], ys[worst], points=3 * POINTS), lw=1.7, color=_WORST if n > 1 else "C0",
             label=label if n > 1 else None)
+    return drawn
 
 
 def robust_ylim(ax, ys, limits=(), factor=1.0):
@@ -289,9 +294,9 @@ def errors_along_path(g: Group):
         mark_events(ax, fp, g.shear_zone())
         xs = [v.signals["s"] for v in g.views]
         ys = [v.signals[name] for v in g.views]
-        band_or_lines(ax, xs, ys, g.worst, grid=grid, label=f"bold: {g.label}")
+        drawn = band_or_lines(ax, xs, ys, g.worst, grid=grid, label=f"bold: {g.label}")
         draw_limits(ax, g.limits(name), grid, seg, failed)
-        robust_ylim(ax, ys, g.limits(name))
+        robust_ylim(ax, drawn, g.limits(name))
         mark_end(ax, g, xs[g.worst], ys[g.worst])
         mark_worst(ax, g.marks(name), axis="s")
         ax.axhline(0, color="k", lw=0.6)
@@ -378,9 +383,9 @@ def histories(g: Group, series=SERIES):
             shade_segments(ax, wv.t, wv.signals["segment"], label=ax in axes[0])
         mark_events(ax, t_fail, shear)
         ys = [v.signals[name] * factor for v in g.views]
-        band_or_lines(ax, [v.t for v in g.views], ys, g.worst, label=f"bold: {g.label}")
+        drawn = band_or_lines(ax, [v.t for v in g.views], ys, g.worst, label=f"bold: {g.label}")
         draw_limits(ax, g.limits(name), wv.t, wv.signals["segment"], wv.signals["failed"], factor)
-        robust_ylim(ax, ys, g.limits(name), factor)
+        robust_ylim(ax, drawn, g.limits(name), factor)
         mark_end(ax, g, wv.t, ys[g.worst])
         mark_worst(ax, g.marks(name), axis="t", factor=factor)
         ax.set_ylabel(f"{name} [{unit}]")
@@ -406,8 +411,7 @@ def controls(g: Group):
         pos = [g.rec.channel(f"{name}_pos", i) * DEG for i in g.idx]
         rate = [np.gradient(p, t) if t.size > 1 else np.zeros_like(p) for p, t in zip(pos, ts)]
         band_or_lines(axes[j, 0], ts, pos, g.worst, label=f"bold: {g.label}")
-        band_or_lines(axes[j, 1], ts, rate, g.worst)
-        robust_ylim(axes[j, 1], rate)
+        robust_ylim(axes[j, 1], band_or_lines(axes[j, 1], ts, rate, g.worst))
         for lim in (a.min, a.max):
             axes[j, 0].axhline(lim * DEG, color="#d32f2f", ls="--", lw=0.8)
         for lim in (-a.rate, a.rate):

@@ -1,0 +1,39 @@
+"""The report's figure pieces on synthetic data, where the right picture is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rcam_bench.analysis.plots import subplots
+from rcam_bench.report import figures as F
+
+
+@pytest.mark.parametrize("n", [5, 40])
+def test_a_divergence_at_the_end_of_one_flight_clips_the_axis_to_the_bulk_and_says_so(n):
+    """Lines (n <= BAND) or bands (n > BAND): one aircraft's last samples run
+    away to 1 000; the axis keeps the others' +-1 in view and names the peak
+    that it cut off (the peak is drawn: it is the worst aircraft's line)."""
+    t = np.linspace(0.0, 100.0, 5001)
+    ys = [np.sin(0.1 * t + k) for k in range(n)]
+    ys[2] = ys[2].copy()
+    ys[2][-20:] = 1000.0
+    fig, ax = subplots(figsize=(6, 3))
+    drawn = F.band_or_lines(ax, [t] * n, ys, worst=2)
+    F.robust_ylim(ax, drawn)
+    lo, hi = ax.get_ylim()
+    assert -1.3 < lo < -0.9 and 0.9 < hi < 1.3
+    texts = [a.get_text() for a in ax.texts]
+    assert texts == ["axis clipped: max 1e+03"]
+    if n > F.BAND:  # the bands' samples (at most BAND_POINTS + 1 a band, the last kept) and the worst line
+        stack, worst = drawn
+        assert stack.shape[0] == n and stack.shape[1] <= F.BAND_POINTS + 1 and worst is ys[2]
+        assert np.array_equal(stack[:, -1], [y[-1] for y in ys])
+
+
+def test_without_an_outlier_the_axis_is_left_to_matplotlib():
+    t = np.linspace(0.0, 10.0, 1001)
+    ys = [np.sin(t + k) * (1 + 0.1 * k) for k in range(20)]
+    fig, ax = subplots(figsize=(6, 3))
+    F.robust_ylim(ax, F.band_or_lines(ax, [t] * 20, ys, worst=0))
+    assert ax.get_autoscaley_on() and not ax.texts
