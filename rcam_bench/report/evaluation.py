@@ -208,10 +208,12 @@ def _scenario_figures(results, data, flight, scen, idx, records, columns=None) -
     return out
 
 
-def build_report(results, data: dict, with_analysis: bool = True, progress=None, columns: dict | None = None) -> str:
+def build_report(results, data: dict, with_analysis: bool = True, progress=None, columns: dict | None = None,
+                 meanwhile=None) -> str:
     """The report as one HTML string (``data`` is results.json's content,
     ``columns`` monte_carlo.npz's); ``progress`` is called with a line of
-    text before slow steps."""
+    text before slow steps; ``meanwhile`` is called once while the figures
+    are drawn (:func:`rcam_bench.report.render.render`)."""
     if columns is None and results.monte_carlo is not None:
         columns = monte_carlo_columns(results.monte_carlo)
     records_by_scen: dict[str, list] = {}
@@ -253,7 +255,7 @@ def build_report(results, data: dict, with_analysis: bool = True, progress=None,
     if progress:
         progress(f"drawing {len(figures)} figures ({render.workers()} processes) ...")
     with analysis_plots.reusing():  # each process recycles its figures by layout: the same bytes, faster
-        pngs = render.render(fig.pop("draw") for fig in figures)
+        pngs = render.render((fig.pop("draw") for fig in figures), meanwhile=meanwhile)
     for fig, png in zip(figures, pngs):
         fig["png"] = png
     fails = failures(data, results.criteria.criteria)
@@ -275,11 +277,13 @@ def write_analysis_page(out_dir: Path, progress=None) -> Path:
     return path
 
 
-def write_report(results, data: dict, out_dir: Path, with_analysis: bool = True, progress=None) -> Path:
-    """report.html, and analysis.html beside it unless ``with_analysis`` is False."""
+def write_report(results, data: dict, out_dir: Path, with_analysis: bool = True, progress=None,
+                 meanwhile=None) -> Path:
+    """report.html, and analysis.html beside it unless ``with_analysis`` is False; ``meanwhile`` is
+    called once while the figures are drawn."""
     path = out_dir / "report.html"
     columns = read_monte_carlo(out_dir / MC_FILE) if (out_dir / MC_FILE).is_file() else None
-    path.write_text(build_report(results, data, with_analysis, progress, columns), encoding="utf-8")
+    path.write_text(build_report(results, data, with_analysis, progress, columns, meanwhile), encoding="utf-8")
     if with_analysis:
         write_analysis_page(out_dir, progress)
     return path

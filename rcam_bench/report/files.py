@@ -15,21 +15,28 @@ def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool
     """report.html (with analysis.html beside it) and recording.rrd in
     ``out_dir``; returns ``written``, the (label, file name) pairs, each
     appended as soon as its file is complete (a caller that is interrupted
-    knows what is whole)."""
+    knows what is whole): the recording first when both are written, since
+    it is written while the report's figures are drawn."""
     written = [] if written is None else written
+
+    def record():
+        from rcam_bench.report.recording import write_recording  # rerun only when a recording is written
+
+        written.append(("recording", write_recording(results, data, out_dir / "recording.rrd").name))
+
     if report:
         from rcam_bench.report.evaluation import write_report  # matplotlib only when a report is drawn
 
         if progress:
-            progress("drawing the report ...")
-        written.append(("report", write_report(results, data, out_dir, with_analysis=analysis,
-                                               progress=progress).name))
+            progress("drawing the report" + (" (the recording is written meanwhile)" if recording else "") + " ...")
+        # The recording is written here while the pool of processes draws the figures.
+        name = write_report(results, data, out_dir, with_analysis=analysis, progress=progress,
+                            meanwhile=record if recording else None).name
+        written.append(("report", name))
         if analysis:
             written.append(("analysis", "analysis.html"))
-    if recording:
-        from rcam_bench.report.recording import write_recording  # rerun only when a recording is written
-
-        written.append(("recording", write_recording(results, data, out_dir / "recording.rrd").name))
+    elif recording:
+        record()
     return written
 
 

@@ -40,14 +40,19 @@ def _draw(i: int) -> str:
     return _JOBS[i]()
 
 
-def render(jobs, processes: int | None = None) -> list[str]:
-    """Run every job (a callable returning a figure's PNG as text); returns their results in order."""
+def render(jobs, processes: int | None = None, meanwhile=None) -> list[str]:
+    """Run every job (a callable returning a figure's PNG as text); returns their results in order.
+
+    ``meanwhile``, if given, is called once in this process while the pool
+    draws (the recording is written so), or after the jobs when they are
+    drawn here. If it raises, the figures not yet started are cancelled."""
     global _JOBS
     jobs = list(jobs)
     n = workers() if processes is None else processes
     if n <= 1 or len(jobs) < 2 or sys.platform != "linux" or "fork" not in multiprocessing.get_all_start_methods():
-        return [job() for job in jobs]
+        return _here(jobs, meanwhile)
     _JOBS = jobs
+    ran = False
     try:
         with warnings.catch_warnings():
             # Python >= 3.12 warns that forking a threaded process may deadlock: the children
@@ -55,8 +60,24 @@ def render(jobs, processes: int | None = None) -> list[str]:
             warnings.simplefilter("ignore", DeprecationWarning)
             with ProcessPoolExecutor(min(n, len(jobs)), mp_context=multiprocessing.get_context("fork"),
                                      initializer=_child) as pool:
-                return list(pool.map(_draw, range(len(jobs))))
+                # The first submit forks every process, before ``meanwhile`` starts any thread here.
+                futures = [pool.submit(_draw, i) for i in range(len(jobs))]
+                if meanwhile is not None:
+                    ran = True
+                    try:
+                        meanwhile()
+                    except BaseException:
+                        pool.shutdown(wait=True, cancel_futures=True)
+                        raise
+                return [f.result() for f in futures]
     except BrokenProcessPool:
-        return [job() for job in jobs]
+        return _here(jobs, None if ran else meanwhile)
     finally:
         _JOBS = []
+
+
+def _here(jobs, meanwhile) -> list[str]:
+    out = [job() for job in jobs]
+    if meanwhile is not None:
+        meanwhile()
+    return out

@@ -37,3 +37,35 @@ def test_without_an_outlier_the_axis_is_left_to_matplotlib():
     fig, ax = subplots(figsize=(6, 3))
     F.robust_ylim(ax, F.band_or_lines(ax, [t] * 20, ys, worst=0))
     assert ax.get_autoscaley_on() and not ax.texts
+
+
+def _slow_pid():
+    import os
+    import time
+
+    time.sleep(0.3)
+    return os.getpid(), time.monotonic()
+
+
+def test_the_recording_is_written_meanwhile_once_in_this_process_while_the_pool_draws():
+    import os
+    import time
+
+    from rcam_bench.report import render
+
+    calls = []
+    out = render.render([_slow_pid] * 4, processes=2, meanwhile=lambda: calls.append((os.getpid(), time.monotonic())))
+    assert len(calls) == 1 and calls[0][0] == os.getpid()
+    assert {pid for pid, _ in out} - {os.getpid()}, "drawn by the pool"
+    assert calls[0][1] < max(t for _, t in out), "called while the figures were still being drawn"
+    calls.clear()
+    out = render.render([_slow_pid] * 2, processes=1, meanwhile=lambda: calls.append((os.getpid(), time.monotonic())))
+    assert len(calls) == 1 and calls[0][1] > max(t for _, t in out), "drawn here: after the figures"
+
+    def fails():
+        raise OSError("disk full")
+
+    t0 = time.monotonic()
+    with pytest.raises(OSError, match="disk full"):
+        render.render([_slow_pid] * 40, processes=2, meanwhile=fails)
+    assert time.monotonic() - t0 < 0.3 * 40 / 2, "the figures not yet started were cancelled"
