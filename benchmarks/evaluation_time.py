@@ -1,8 +1,11 @@
-"""Where the time of `rcam-bench evaluate` goes: loading, flying, scoring, writing, report, recording.
+"""Where the time of `rcam-bench evaluate` goes: loading, flying, scoring, writing, report and recording.
 
 Runs the evaluation in process as the CLI does (default: the README's main
 job, controllers/classical.py with everything version 2 puts in the default
-run) and prints each part's wall time, the median over the repeats.
+run) and prints each part's wall time, the median over the repeats. The
+recording is written while the report's figures are drawn, as the CLI
+does, so with both they are timed together ("report+recording"); --apart
+times them one after the other.
 
 Run: python benchmarks/evaluation_time.py [--controller controllers/lqi.py] [--repeats 3]
      python benchmarks/evaluation_time.py --scenario nominal --no-report
@@ -34,19 +37,20 @@ def once(args) -> dict:
     data = write_results(res, out)
     parts = {"import": t_import, "loading": res.timing["load_s"], "flying": res.timing["fly_s"],
              "scoring": res.timing["score_s"], "writing": time.perf_counter() - t1}
-    if not args.no_report:
-        from rcam_bench.report.evaluation import write_report
+    if not (args.no_report and args.no_rerun):
+        # As the CLI writes them: the recording is written while the report's figures are drawn,
+        # so with both the two are one figure.
+        from rcam_bench.report.files import write_artifacts
 
-        t2 = time.perf_counter()
-        write_report(res, data, out, with_analysis=not args.no_analysis)
-        parts["report"] = time.perf_counter() - t2
-        parts["report.html"] = f"{(out / 'report.html').stat().st_size / 1e6:.2f} MB"
-    if not args.no_rerun:
-        from rcam_bench.report.recording import write_recording
-
-        t3 = time.perf_counter()
-        write_recording(res, data, out / "recording.rrd")
-        parts["recording"] = time.perf_counter() - t3
+        together = not args.apart or args.no_report or args.no_rerun
+        for report, recording in [(not args.no_report, not args.no_rerun)] if together else [(True, False),
+                                                                                            (False, True)]:
+            t2 = time.perf_counter()
+            write_artifacts(res, data, out, report=report, analysis=not args.no_analysis, recording=recording)
+            parts["report+recording" if report and recording else "report" if report else "recording"] = \
+                time.perf_counter() - t2
+        if not args.no_report:
+            parts["report.html"] = f"{(out / 'report.html').stat().st_size / 1e6:.2f} MB"
     parts["total"] = time.perf_counter() - t0
     parts["verdict"] = "PASSED" if res.passed else "FAILED"
     parts["backend"] = res.backend
@@ -60,6 +64,8 @@ def main(argv=None):
     parser.add_argument("--no-report", action="store_true")
     parser.add_argument("--no-rerun", action="store_true")
     parser.add_argument("--no-analysis", action="store_true")
+    parser.add_argument("--apart", action="store_true",
+                        help="the report, then the recording (the CLI writes the recording while the report draws)")
     parser.add_argument("--backend", default=None)
     parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args(argv)
