@@ -19,7 +19,7 @@ import sys
 import threading
 from contextlib import contextmanager
 
-_state = {"signal": None, "writing": False, "installed": False}
+_state = {"signal": None, "writing": False, "installed": False, "quiet": False}
 
 
 def requested() -> bool:
@@ -46,11 +46,19 @@ def _handler(signum, frame):
         sys.stderr.flush()
         os._exit(128 + signum)
     _state["signal"] = signum
-    sys.stderr.write(f"\nrcam-bench: {signal.Signals(signum).name}: stopping after this sample and keeping what "
-                     "was flown (again to exit at once)\n")
-    sys.stderr.flush()
+    if not _state["quiet"]:
+        what = ("stopping the writing and keeping results.json" if _state["writing"] else
+                "stopping after this sample and keeping what was flown")
+        sys.stderr.write(f"\nrcam-bench: {signal.Signals(signum).name}: {what} (again to exit at once)\n")
+        sys.stderr.flush()
     if _state["writing"]:
         raise KeyboardInterrupt
+
+
+def silence() -> None:
+    """In a process forked from a run (the report's drawing pool): a signal acts as in the run, but
+    only the run's own process says so."""
+    _state["quiet"] = True
 
 
 @contextmanager

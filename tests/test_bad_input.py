@@ -8,6 +8,7 @@ and what is on disk afterwards.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -191,6 +192,34 @@ def test_interruption_keeps_what_was_flown(tmp_path, sig, code):
     aircraft = data["monte_carlo"]["aircraft"]  # the campaign's aircraft: all 300, each once
     assert [a["index"] for a in aircraft] == list(range(300))
     assert aircraft[0]["end_reason"].startswith(("interrupted", "diverged"))
+
+
+def test_an_interruption_while_the_report_draws_keeps_results_and_says_so_once(tmp_path):
+    """A Ctrl-C (to the whole process group, as a terminal sends it) while the
+    figures are drawn and the recording written: exit 130, results.json and
+    junit.xml kept, the half-written report and recording dropped, and one
+    line saying what stops, not one per drawing process."""
+    out = tmp_path / "o"
+    classical = str(ROOT / "controllers" / "classical.py")
+    proc = subprocess.Popen([sys.executable, "-m", "rcam_bench.cli", "evaluate", classical, "--scenario", "nominal",
+                             "--scenario", "crosswind", "--scenario", "corners", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if line.startswith("drawing") and "figures" in line:
+            break
+    time.sleep(0.5)  # into the drawing
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    stderr = "".join(seen) + stderr
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "Traceback" not in stderr
+    said = [ln for ln in stderr.splitlines() if ln.startswith("rcam-bench: SIGINT")]
+    assert said == ["rcam-bench: SIGINT: stopping the writing and keeping results.json (again to exit at once)"], said
+    assert "interrupted while writing the report" in stderr
+    assert sorted(p.name for p in out.iterdir()) == ["histories.npz", "junit.xml", "results.json"]
+    jsonschema.validate(json.loads((out / "results.json").read_text()), schema())
 
 
 def test_help_shows_flags_as_flags_and_real_defaults():

@@ -34,6 +34,10 @@ def _child() -> None:
     # numba's OpenMP runtime does not survive a fork: any physics a figure
     # asks for in the child runs on the numpy backend (figures read records).
     os.environ["RCAM_BENCH_BACKEND"] = "numpy"
+    # A Ctrl-C reaches every process of the terminal's group: the run says once what it does.
+    from rcam_bench import interrupts
+
+    interrupts.silence()
 
 
 def _draw(i: int) -> str:
@@ -45,7 +49,8 @@ def render(jobs, processes: int | None = None, meanwhile=None) -> list[str]:
 
     ``meanwhile``, if given, is called once in this process while the pool
     draws (the recording is written so), or after the jobs when they are
-    drawn here. If it raises, the figures not yet started are cancelled."""
+    drawn here. If it raises, or a signal interrupts the wait, the figures
+    not yet started are cancelled."""
     global _JOBS
     jobs = list(jobs)
     n = workers() if processes is None else processes
@@ -62,14 +67,14 @@ def render(jobs, processes: int | None = None, meanwhile=None) -> list[str]:
                                      initializer=_child) as pool:
                 # The first submit forks every process, before ``meanwhile`` starts any thread here.
                 futures = [pool.submit(_draw, i) for i in range(len(jobs))]
-                if meanwhile is not None:
-                    ran = True
-                    try:
+                try:
+                    if meanwhile is not None:
+                        ran = True
                         meanwhile()
-                    except BaseException:
-                        pool.shutdown(wait=True, cancel_futures=True)
-                        raise
-                return [f.result() for f in futures]
+                    return [f.result() for f in futures]
+                except BaseException:  # an error, a signal (KeyboardInterrupt): no figure more is started
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
     except BrokenProcessPool:
         return _here(jobs, None if ran else meanwhile)
     finally:
