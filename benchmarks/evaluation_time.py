@@ -42,13 +42,16 @@ def once(args) -> dict:
         # so with both the two are one figure.
         from rcam_bench.report.files import write_artifacts
 
-        together = not args.apart or args.no_report or args.no_rerun
-        for report, recording in [(not args.no_report, not args.no_rerun)] if together else [(True, False),
-                                                                                            (False, True)]:
+        report, recording = not args.no_report, not args.no_rerun
+        if args.apart and report and recording:
+            passes = [("report", True, False), ("recording", False, True)]
+        else:
+            passes = [("report+recording" if report and recording else "report" if report else "recording",
+                       report, recording)]
+        for key, rep, rec in passes:
             t2 = time.perf_counter()
-            write_artifacts(res, data, out, report=report, analysis=not args.no_analysis, recording=recording)
-            parts["report+recording" if report and recording else "report" if report else "recording"] = \
-                time.perf_counter() - t2
+            write_artifacts(res, data, out, report=rep, analysis=not args.no_analysis, recording=rec)
+            parts[key] = time.perf_counter() - t2
         if not args.no_report:
             parts["report.html"] = f"{(out / 'report.html').stat().st_size / 1e6:.2f} MB"
     parts["total"] = time.perf_counter() - t0

@@ -518,8 +518,7 @@ def evaluate(
     if replaced:
         typer.echo(f"replaced the earlier run in {out_dir}", err=True)
     typer.echo(f"results: {out_dir / 'results.json'} (sha256 {digest})  junit: {out_dir / 'junit.xml'}")
-    order = ("report", "analysis", "recording")  # the recording is written first, while the figures are drawn
-    for label, name in sorted(written, key=lambda w: order.index(w[0]) if w[0] in order else len(order)):
+    for label, name in written:
         typer.echo(f"{label}: {out_dir / name}")
     if rerun_spawn and "recording.rrd" in {name for _, name in written} and not interrupts.requested():
         from rcam_bench.report.recording import open_viewer

@@ -9,14 +9,18 @@ from pathlib import Path
 from rcam_bench.evaluation.evaluate import Results
 from rcam_bench.evaluation.output import OutputFolder, write_results
 
+_ORDER = ("report", "analysis", "recording")
+"""The files' labels, in the order they are listed."""
+
 
 def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool = True, analysis: bool = True,
                     recording: bool = True, progress=None, written: list | None = None) -> list:
     """report.html (with analysis.html beside it) and recording.rrd in
     ``out_dir``; returns ``written``, the (label, file name) pairs, each
     appended as soon as its file is complete (a caller that is interrupted
-    knows what is whole): the recording first when both are written, since
-    it is written while the report's figures are drawn."""
+    knows what is whole; the recording, written while the report's figures
+    are drawn, comes first until the end, where they are put in the order
+    report, analysis, recording)."""
     written = [] if written is None else written
 
     def record():
@@ -37,6 +41,7 @@ def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool
             written.append(("analysis", "analysis.html"))
     elif recording:
         record()
+    written.sort(key=lambda w: _ORDER.index(w[0]))
     return written
 
 
