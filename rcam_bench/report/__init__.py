@@ -4,12 +4,13 @@
 def preload(report: bool = True, recording: bool = True) -> None:
     """Import every module the scorer uses after a flight, and load the
     report's templates, before an untrusted controller starts: nothing it
-    could do to the files on disk then reaches this process."""
+    could do to the files on disk then reaches this process. (The
+    comparison page is only drawn by ``rcam-bench compare``, which runs no
+    controller.)"""
     import json  # noqa: F401
     import xml.sax.saxutils  # noqa: F401
 
     import rcam_bench.evaluation.output  # noqa: F401
-    import rcam_bench.report.compare  # noqa: F401
     import rcam_bench.report.files  # noqa: F401
 
     if report:

@@ -179,3 +179,39 @@ def test_isolated_tampering_plugin_cannot_change_the_score(tmp_path):
     assert [(r["criterion"], r["scenario"], r["value"], r["passed"]) for r in t["records"]] == strip
     assert isolated.exit_code == honest.exit_code == 1
     assert t["controller"]["name"] == "tamper"
+
+
+_LATE_IMPORTS = """
+import atexit, sys
+import rcam_bench.report as report
+preload, after = report.preload, []
+def recorded(**kw):
+    preload(**kw)
+    after.append(set(sys.modules))
+report.preload = recorded
+WATCHED = ("rcam_bench", "jinja2", "matplotlib", "PIL", "rerun")
+atexit.register(lambda: print("LATE", sorted(m for m in set(sys.modules) - after[0] if m.split(".")[0] in WATCHED)))
+from rcam_bench.cli import app
+sys.argv = ["rcam-bench"] + sys.argv[1:]
+app()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("outputs", [["--no-report", "--no-rerun"], ["--no-analysis"]], ids=["verdict", "report"])
+def test_the_isolated_scorer_imports_nothing_of_its_own_after_the_controller_starts(tmp_path, outputs):
+    """What the scorer imports after an untrusted controller has run could
+    have been rewritten by it where the sandbox cannot stop writes:
+    ``preload`` imports it all first. Imports after it are only numba's and
+    the standard library's (nothing the scorer's verdict or report runs)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "late.py"
+    script.write_text(_LATE_IMPORTS)
+    done = subprocess.run([sys.executable, str(script), "evaluate", str(REPO / "controllers" / "template.py"),
+                           "--scenario", "nominal", "--isolate", "--quiet", "--out", str(tmp_path / "run"), *outputs],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    late = [line for line in done.stdout.splitlines() if line.startswith("LATE ")]
+    assert done.returncode == 1 and late, done.stdout[-2000:] + done.stderr[-2000:]
+    assert late == ["LATE []"]
