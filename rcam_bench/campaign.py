@@ -478,8 +478,11 @@ class DaskEngine:
                 self.client = Client(scheduler, timeout="10s")
             else:
                 # One thread per worker, numba's loops included: a worker per core, not a pool per worker.
+                # dask's own logs stay off the terminal, errors too: closing a cluster whose workers are busy
+                # (an interrupted run on a loaded machine) logs heartbeat tracebacks at ERROR, and what a
+                # campaign loses reaches the user through its futures, one line per reason.
                 self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                            dashboard_address=":0", silence_logs=logging.ERROR,
+                                            dashboard_address=":0", silence_logs=logging.CRITICAL,
                                             env={"NUMBA_NUM_THREADS": "1"})
                 self.client = Client(self.cluster)
         except (OSError, TimeoutError, ValueError) as exc:

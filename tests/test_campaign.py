@@ -332,3 +332,30 @@ def test_a_large_campaign_keeps_its_aircraft_in_the_npz(reference, tmp_path, mon
     html = files["report"].read_text()
     assert "4 of the 6 aircraft (the failing first; monte_carlo.npz has every one)" in html
     assert 'id="fig-monte-carlo-distributions"' in html
+
+
+_SCHEDULER_GONE = """
+import os, sys, time
+from rcam_bench.campaign import DaskEngine
+
+if __name__ == "__main__":
+    engine = DaskEngine(workers=1, scheduler=None)
+    engine.cluster.sync(engine.cluster.scheduler.close)  # the scheduler gone first, as under load
+    time.sleep(1)
+    engine.client.close(timeout=3)  # the client finds it gone
+    print("closed", flush=True)
+    sys.stderr.flush()
+    os._exit(0)  # a cluster without its scheduler takes 30 s of timeouts to close
+"""
+
+
+def test_dask_s_own_errors_while_its_cluster_closes_stay_off_the_terminal(tmp_path):
+    """Shutting a LocalCluster down while its workers or the client still
+    talk to the scheduler makes dask log tracebacks at ERROR (a heartbeat
+    that found the scheduler gone). They are not the user's to read: what a
+    campaign loses is named by rcam-bench, one line per reason."""
+    script = tmp_path / "gone.py"
+    script.write_text(_SCHEDULER_GONE)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 0 and done.stdout.strip() == "closed", done.stderr[-2000:]
+    assert "Traceback" not in done.stderr and "ERROR" not in done.stderr, done.stderr[-2000:]
