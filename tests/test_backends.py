@@ -4,6 +4,7 @@ aircraft's flight does not depend on the batch it flies in."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -198,7 +199,6 @@ def _untypable(x):
 
 def test_a_kernel_numba_fails_to_compile_is_a_clear_error_naming_the_fallback():
     pytest.importorskip("numba")
-    backend._cache_dir()  # the cache folder is named before this test module holds a kernel
     backend.kernel(_untypable)
     try:
         with pytest.raises(ParameterError, match=r"numba cannot compile the kernel _untypable \(TypingError: .*\); "
@@ -207,6 +207,40 @@ def test_a_kernel_numba_fails_to_compile_is_a_clear_error_naming_the_fallback():
     finally:
         for table in (backend._KERNELS, backend._COMPILED, backend._CHECKED):
             table.pop("_untypable", None)
+
+
+def test_every_kernel_of_the_package_is_in_a_file_that_names_the_compiled_cache():
+    import importlib
+    import pkgutil
+
+    import rcam_bench
+
+    for info in pkgutil.walk_packages(rcam_bench.__path__, "rcam_bench."):
+        try:
+            importlib.import_module(info.name)
+        except ImportError:  # an extra that is not installed registers no kernel
+            continue
+    package = Path(rcam_bench.__file__).parent
+    files = {str(Path(sys.modules[f.__module__].__file__).resolve().relative_to(package))
+             for f in backend._KERNELS.values() if f.__module__.startswith("rcam_bench.")}
+    assert len(files) > 5 and files <= set(backend.KERNEL_SOURCES), files - set(backend.KERNEL_SOURCES)
+
+
+_CACHE_DIR_AFTER = """
+import importlib, sys
+importlib.import_module(sys.argv[1])
+from rcam_bench.model import backend
+print(backend._cache_dir())
+"""
+
+
+def test_the_compiled_cache_folder_does_not_depend_on_what_a_process_imported_first(tmp_path):
+    """A process that only trims and one that flies share their compiled kernels."""
+    env = dict(os.environ, RCAM_BENCH_CACHE=str(tmp_path))
+    folders = {subprocess.run([sys.executable, "-c", _CACHE_DIR_AFTER, module], capture_output=True, text=True,
+                              env=env, timeout=120, check=True).stdout.strip()
+               for module in ("rcam_bench.model.trim", "rcam_bench.evaluation.evaluate")}
+    assert len(folders) == 1 and str(tmp_path) in folders.pop()
 
 
 def test_cli_without_numba_exits_2_in_one_line_and_auto_falls_back(tmp_path):

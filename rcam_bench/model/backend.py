@@ -276,6 +276,16 @@ def _names(code) -> set[str]:
     return names
 
 
+KERNEL_SOURCES = ("environment/dryden.py", "environment/windshear.py", "evaluation/advance.py",
+                  "evaluation/path.py", "flightplan.py", "model/backend.py", "model/equations.py", "model/plant.py",
+                  "model/trim.py")
+"""The package's files that hold kernels, relative to it. The compiled
+cache's folder is named by all of them, whichever a process has imported
+when it first compiles: named by the kernels registered so far, a process
+that had only trimmed and one that had flown wrote their machine code into
+different folders, and each compiled what the other had cached."""
+
+
 def _cache_dir():
     """Point numba's cache at a folder named by the kernels' sources and versions."""
     if _STATE["cache_dir"] is not None:
@@ -283,9 +293,10 @@ def _cache_dir():
     import numba
     import numpy
 
+    package = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
-    for module in sorted({f.__module__ for f in _KERNELS.values()}):
-        digest.update(Path(sys.modules[module].__file__).read_bytes())
+    for source in KERNEL_SOURCES:
+        digest.update((package / source).read_bytes())
     digest.update(f"{numba.__version__} {numpy.__version__} {sys.version}".encode())
     base = user_cache_dir() / "numba" / digest.hexdigest()[:16]
     try:
