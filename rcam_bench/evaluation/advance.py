@@ -76,8 +76,9 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
     """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module).
     ``scratch`` (n, SCRATCH + parameters) is each aircraft's working memory, so that the loop
     allocates nothing (an allocation per aircraft and call cost more than its
-    steps); the delay line ``buf`` (n, L, 5) and the records are laid out
-    aircraft by aircraft, so an aircraft's memory is contiguous."""
+    steps); the delay line ``buf`` (n, L, 5) and the records, ``rec_X`` (n, k, 17) and so on
+    (the (k, 17, n) records transposed: :func:`record_array`), are laid out aircraft by aircraft,
+    so an aircraft's memory is contiguous."""
     n = X.shape[1]
     L = buf.shape[1]
     per_step = inc.shape[0] > 1
@@ -120,15 +121,15 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     fail_step[1, a] = i
                 VA = wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w)
                 if rec:
-                    rec_X[j, :, a] = xa
+                    rec_X[a, j, :] = xa
                     for k in range(5):
-                        rec_inc[j, k, a] = inc[kk, k, a]
-                        rec_cmd[j, k, a] = cmd[k]
+                        rec_inc[a, j, k] = inc[kk, k, a]
+                        rec_cmd[a, j, k] = cmd[k]
                     if record_wind:
-                        rec_w[j, :, a] = w
+                        rec_w[a, j, :] = w
                     if record_fail:
-                        rec_fail[j, 0, a] = f1
-                        rec_fail[j, 1, a] = f2
+                        rec_fail[a, j, 0] = f1
+                        rec_fail[a, j, 1] = f2
                     end_index[a] = j
                 if i >= stop_step[a]:
                     act = False
@@ -141,15 +142,15 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                         s[0], s[1], s[2], s[3], s[4] = s0, s1, s2, s3, s4
                     xa[:] = xn
             elif rec:
-                rec_X[j, :, a] = xa
+                rec_X[a, j, :] = xa
                 for k in range(5):
-                    rec_inc[j, k, a] = 0.0
-                    rec_cmd[j, k, a] = trim[k, a]
+                    rec_inc[a, j, k] = 0.0
+                    rec_cmd[a, j, k] = trim[k, a]
                 if record_wind:
-                    rec_w[j, :, a] = 0.0
+                    rec_w[a, j, :] = 0.0
                 if record_fail:
-                    rec_fail[j, 0, a] = t >= fail_t[0, a]
-                    rec_fail[j, 1, a] = t >= fail_t[1, a]
+                    rec_fail[a, j, 0] = t >= fail_t[0, a]
+                    rec_fail[a, j, 1] = t >= fail_t[1, a]
         if act:  # the check of step i0 + m, before the controller reads that state
             code = diverged(xa)
             if code != RUNNING:
@@ -176,6 +177,8 @@ def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, s
                  rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, scratch):
     """:func:`advance_columns` step by step over the whole batch (the numpy backend;
     ``scratch`` is not used)."""
+    rec_X, rec_inc, rec_cmd, rec_w, rec_fail = (r.transpose(1, 2, 0) for r in (rec_X, rec_inc, rec_cmd, rec_w,
+                                                                                rec_fail))
     n = X.shape[1]
     L = buf.shape[1]
     cols = np.arange(n)
@@ -293,11 +296,11 @@ class PlantBatch:
         self.ts = np.zeros((5, n))
         self.W20 = np.zeros(n)
         if environment is None:
-            self.steady = np.ascontiguousarray(held_wind[:3], dtype=float)
+            self.steady = np.array(held_wind[:3], dtype=float, order="C")  # writable: one compilation
             if np.any(held_wind[3:] != 0):
                 raise ValueError("a held wind with gusts needs an environment")  # pragma: no cover
         else:
-            self.steady = np.ascontiguousarray(environment.steady_wind, dtype=float)
+            self.steady = np.array(environment.steady_wind, dtype=float, order="C")
             if environment.windshear is not None:
                 self.sh = np.ascontiguousarray(environment.windshear.packed)
                 self.shear_on = environment.windshear.circulation > 0
@@ -316,6 +319,11 @@ class PlantBatch:
         self.rec_cmd = record_array(k_max, len(CONTROLS), n)
         self.rec_w = record_array(k_max if self.record_wind else 1, len(WINDS), n)
         self.rec_fail = record_array(k_max if record_fail else 1, 2, n, dtype=bool)
+        # What the loops are handed: the records (n, k, channels), C-contiguous for every n and k, so that numba
+        # compiles one loop (the (k, channels, n) views are C-, F- or neither-contiguous by n and k, each a
+        # compilation of its own, some 10 s each on an empty cache).
+        self._by_aircraft = tuple(r.transpose(2, 0, 1) for r in (self.rec_X, self.rec_inc, self.rec_cmd, self.rec_w,
+                                                                  self.rec_fail))
         self.y = np.zeros((len(OUTPUTS), n))
         self.wind = np.zeros((len(WINDS), n))
         self.backend = backend_name
@@ -355,8 +363,7 @@ class PlantBatch:
         self._loop(self.X, self.i, m, inc, self.d_steps, self.buf, self.trim, self.fail_t, self.fail_step,
                    self.steady, self.sh, self.shear_on, self.ts, noise, self.W20, self.turb_on, self.prm, self.dt,
                    self.stop_step, self.active, self.end_step, self.end_code, self.end_index, self.record_every,
-                   self.rec_X, self.rec_inc, self.rec_cmd, self.rec_w, self.rec_fail, self.record_wind,
-                   self.record_fail, self.y, self.wind, self._scratch)
+                   *self._by_aircraft, self.record_wind, self.record_fail, self.y, self.wind, self._scratch)
         self.i += m
         return self.y, self.wind
 

@@ -160,11 +160,13 @@ def initial_plant_state(state, controls):
 
 @kernel
 def outputs_columns(states, winds, prm, y):
-    """The outputs (k, 21, n) of recorded histories states (k, 17, n) in winds
-    (k or 1, 6, n), aircraft by aircraft (the compiled form of :func:`batch_outputs`;
-    records are laid out aircraft by aircraft, so the samples are the inner loop)."""
-    k, _, n = states.shape
-    per_sample = winds.shape[0] > 1
+    """The outputs y (n, k, 21) of recorded histories ``states`` (n, k, 17) in
+    ``winds`` (n, k or 1, 6), aircraft by aircraft (the compiled form of
+    :func:`batch_outputs`, which hands it the (k, channels, n) records
+    transposed; they are laid out aircraft by aircraft, so the samples are the
+    inner loop)."""
+    n, k, _ = states.shape
+    per_sample = winds.shape[1] > 1
     for a in prange(n):
         xdot = np.empty(17)
         xa = np.empty(17)
@@ -172,12 +174,12 @@ def outputs_columns(states, winds, prm, y):
         ya = np.empty(21)
         for i in range(k):
             for r in range(17):
-                xa[r] = states[i, r, a]
+                xa[r] = states[a, i, r]
             for r in range(6):
-                wa[r] = winds[i, r, a] if per_sample else winds[0, r, a]
+                wa[r] = winds[a, i, r] if per_sample else winds[a, 0, r]
             rates(xa, clipped_positions(xa), wa, prm[:, a], xdot, ya, True)
             for r in range(21):
-                y[i, r, a] = ya[r]
+                y[a, i, r] = ya[r]
 
 
 outputs_columns.parallel = True
@@ -200,12 +202,17 @@ def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
         from rcam_bench.model.backend import compiled, threads_for
 
         threads_for(k * n)
-        # In the records' layout, aircraft by aircraft (a view of (n, k, 21)); read in place.
-        y = np.empty((n, k, len(OUTPUTS))).transpose(1, 2, 0)
-        w = winds[:1] if winds.strides[0] == 0 else winds
+        # In the records' layout, aircraft by aircraft: the kernel reads and writes (n, k, channels), which
+        # for records is C-contiguous whatever n and k (one compilation; the (k, channels, n) views are C-, F- or
+        # neither-contiguous by n and k, and numba compiles each layout anew).
+        y = np.empty((n, k, len(OUTPUTS)))
+        if winds.strides[0] == 0:  # one wind held over the flight (a broadcast, read-only): a writable copy
+            w = np.array(winds[:1].transpose(2, 0, 1), order="C")
+        else:
+            w = winds.transpose(2, 0, 1)
         prm = aircraft.packed if aircraft.n == n else aircraft.take(np.zeros(n, dtype=int)).packed
-        compiled("outputs_columns")(states, w, np.ascontiguousarray(prm), y)
-        return y
+        compiled("outputs_columns")(states.transpose(2, 0, 1), w, np.ascontiguousarray(prm), y)
+        return y.transpose(1, 2, 0)
     x = states[:, :N_AC].transpose(1, 0, 2).reshape(N_AC, k * n)
     pos = clip_positions(states[:, N_AC:].transpose(1, 0, 2).reshape(len(CONTROLS), k * n))
     w = winds.transpose(1, 0, 2).reshape(len(WINDS), k * n)
