@@ -256,3 +256,17 @@ def test_cli_without_numba_exits_2_in_one_line_and_auto_falls_back(tmp_path):
     assert len(lines) == 1 and "numba" in lines[0] and "--backend numpy" in lines[0], bad.stderr
     ok = subprocess.run(cmd + ["trim", "--va", "75"], capture_output=True, text=True, env=env, timeout=120, cwd=ROOT)
     assert ok.returncode == 0, ok.stderr
+
+
+def test_the_compiled_plant_loop_is_one_compilation_for_every_batch_size_and_wind():
+    """numba compiles a kernel anew for each array layout it is handed (10-15 s
+    for the plant loop on an empty cache): one aircraft or many, with or
+    without an environment, the loop is handed the same layouts."""
+    pytest.importorskip("numba")
+    for n, with_environment in ((1, False), (3, False), (1, True), (4, True)):
+        point = trim(np.full(n, 75.0), 0.0)
+        wind = Environment(n, steady_wind=np.tile([[3.0], [-2.0], [0.0]], n)) if with_environment else None
+        record = simulate(point.state, point.controls, point.aircraft, 0.05, wind=wind, backend="numba")
+        assert np.isfinite(record.states).all()
+    signatures = backend._dispatcher("advance_columns").signatures
+    assert len(signatures) == 1, signatures
