@@ -342,7 +342,10 @@ if __name__ == "__main__":
     engine = DaskEngine(workers=1, scheduler=None)
     engine.cluster.sync(engine.cluster.scheduler.close)  # the scheduler gone first, as under load
     time.sleep(1)
-    engine.client.close(timeout=3)  # the client finds it gone
+    try:
+        engine.client.close(timeout=3)  # the client finds it gone (logged, if at all, by dask)
+    except Exception:  # how the client's close ends is not what is checked
+        pass
     print("closed", flush=True)
     sys.stderr.flush()
     os._exit(0)  # a cluster without its scheduler takes 30 s of timeouts to close
