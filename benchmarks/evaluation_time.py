@@ -46,8 +46,8 @@ def once(args) -> dict:
         if args.apart and report and recording:
             passes = [("report", True, False), ("recording", False, True)]
         else:
-            passes = [("report+recording" if report and recording else "report" if report else "recording",
-                       report, recording)]
+            key = "+".join(name for name, on in (("report", report), ("recording", recording)) if on)
+            passes = [(key, report, recording)]
         for key, rep, rec in passes:
             t2 = time.perf_counter()
             write_artifacts(res, data, out, report=rep, analysis=not args.no_analysis, recording=rec)

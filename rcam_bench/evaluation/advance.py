@@ -296,11 +296,11 @@ class PlantBatch:
         self.ts = np.zeros((5, n))
         self.W20 = np.zeros(n)
         if environment is None:
-            self.steady = np.array(held_wind[:3], dtype=float, order="C")  # writable: one compilation
+            self.steady = backend.kernel_input(held_wind[:3])
             if np.any(held_wind[3:] != 0):
                 raise ValueError("a held wind with gusts needs an environment")  # pragma: no cover
         else:
-            self.steady = np.array(environment.steady_wind, dtype=float, order="C")
+            self.steady = backend.kernel_input(environment.steady_wind)
             if environment.windshear is not None:
                 self.sh = np.ascontiguousarray(environment.windshear.packed)
                 self.shear_on = environment.windshear.circulation > 0

@@ -249,7 +249,7 @@ class PathReferences:
         table, geometry = self.path.plan._table.columns, self.path.geometry
         if self.backend == "numba":
             backend.compiled("path_references_columns")(table, geometry, self.VA_ref,
-                                                        np.require(outputs, float, ["C", "W"]), self.progress, refs)
+                                                        backend.kernel_input(outputs), self.progress, refs)
         else:
             self.progress = path_references(table, geometry, self.VA_ref, outputs, self.progress, refs)
         return refs

@@ -201,6 +201,15 @@ def _numba_errors():
 _CHECKED: dict[str, _Checked] = {}
 
 
+def kernel_input(a, dtype=float) -> np.ndarray:
+    """``a`` as an input array of a compiled kernel is handed over: C-contiguous
+    and writable (copied only when it is not). numba compiles a kernel anew
+    for each layout and mutability it meets, 10-15 s for the plant loop on an
+    empty cache, so inputs that callers hold as views, transposes or
+    broadcasts reach it in one form."""
+    return np.require(a, dtype, ["C", "W"])
+
+
 def compiled(name: str):
     """The numba compilation of kernel ``name`` (compiled on first call, cached on disk).
 

@@ -199,17 +199,15 @@ def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
     """
     k, _, n = states.shape
     if backend == "numba":
-        from rcam_bench.model.backend import compiled, threads_for
+        from rcam_bench.model.backend import compiled, kernel_input, threads_for
 
         threads_for(k * n)
         # In the records' layout, aircraft by aircraft: the kernel reads and writes (n, k, channels), which
         # for records is C-contiguous whatever n and k (one compilation; the (k, channels, n) views are C-, F- or
         # neither-contiguous by n and k, and numba compiles each layout anew).
         y = np.empty((n, k, len(OUTPUTS)))
-        if winds.strides[0] == 0:  # one wind held over the flight (a broadcast, read-only): a writable copy
-            w = np.array(winds[:1].transpose(2, 0, 1), order="C")
-        else:
-            w = winds.transpose(2, 0, 1)
+        # One wind held over the flight is a read-only broadcast: its first sample, as a kernel input.
+        w = kernel_input(winds[:1].transpose(2, 0, 1)) if winds.strides[0] == 0 else winds.transpose(2, 0, 1)
         prm = aircraft.packed if aircraft.n == n else aircraft.take(np.zeros(n, dtype=int)).packed
         compiled("outputs_columns")(states.transpose(2, 0, 1), w, np.ascontiguousarray(prm), y)
         return y.transpose(1, 2, 0)

@@ -475,7 +475,7 @@ def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft,
     """The residuals (9, n) of unknowns z (9, n), compiled or on numpy (None: the default backend's)."""
     n = VA.size
     z = np.ascontiguousarray(z, dtype=float)
-    wind = np.require(wind, float, ["C", "W"])  # one layout for numba whatever the caller's (one compilation)
+    wind = backend.kernel_input(wind)
     prm = aircraft.packed if aircraft.packed.shape[1] == n else np.repeat(aircraft.packed, n, axis=1)
     fixed, th = th_fixed is not None, np.zeros(n) if th_fixed is None else np.ascontiguousarray(th_fixed, float)
     code = LATERAL_CONDITIONS.index(lateral)
