@@ -21,7 +21,8 @@ the nose down, positive dR yaws the nose left):
 Pitch attitude and heading are not measured; the loops use q, nz, wV, V,
 VA, chi, phi, beta, p, r and the path's references only.
 
-Design (``design()``, run once at reset): trim and linearise the RCAM at
+Design (``design()``, read at reset from the user cache, computed once per
+version of this file and of rcam-bench): trim and linearise the RCAM at
 80 m/s and 120 t with :mod:`rcam_bench.design` (actuator and engine lags
 in series), then close the loops one at a time, inner to outer. The yaw
 damper gain gives the Dutch roll a damping of 0.6; every other gain puts
@@ -60,8 +61,8 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from rcam_bench import design as D
@@ -69,6 +70,9 @@ from rcam_bench.controller import BaseController
 from rcam_bench.evaluation.path import coordinated_bank
 from rcam_bench.model.parameters import G
 from rcam_bench.model.trim import trim
+
+if TYPE_CHECKING:  # imported by the design, which a reset reads from the cache (D.cached_design)
+    import control
 
 VA_DESIGN = 80.0
 MASS_DESIGN = 120e3
@@ -134,6 +138,8 @@ def _term(gain, inputs, channels, pi_zero=None):
     """gain * [b] * PI * [c]: a controller term from signal combination c to plant inputs b.
 
     inputs: {plant input: factor}; channels: {output: factor}."""
+    import control
+
     b = np.zeros((len(D.INPUTS), 1))
     for k, v in inputs.items():
         b[D.INPUTS.index(k), 0] = v
@@ -147,6 +153,8 @@ def _term(gain, inputs, channels, pi_zero=None):
 @functools.cache
 def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     """Gains by successive loop closure on the linear model at (VA, mass)."""
+    import control
+
     plant = D.plant(D.linear_model(VA=VA, mass=mass))
     terms = {}  # name -> (gain, inputs, channels, pi zero): the controller, term by term
 
@@ -255,6 +263,14 @@ def design(VA: float = VA_DESIGN, mass: float = MASS_DESIGN) -> Design:
     return result
 
 
+def flight_gains() -> tuple[dict, dict]:
+    """design()'s gains and feed-forwards, what a flight reads, kept in the
+    user cache for this file and this installation (D.cached_design): a
+    reset then imports no python-control and closes no loop."""
+    doc = D.cached_design(__file__, lambda: {"gains": design().gains, "feedforward": design().feedforward})
+    return doc["gains"], doc["feedforward"]
+
+
 class Classical(BaseController):
     name = "classical"
     version = "1.0"
@@ -262,7 +278,7 @@ class Classical(BaseController):
 
     def reset(self, n, info):
         super().reset(n, info)
-        self.d = design()
+        self.gains, self.ff = flight_gains()
         self.trim_th = info.trim_controls[3].copy()
         self.i_beta = np.zeros(n)
         self.i_y = np.zeros(n)
@@ -275,7 +291,7 @@ class Classical(BaseController):
         self.speed_target = D.ShearSpeedTarget(C_WIND)
 
     def step(self, t, m, r):
-        k, ff, dt = self.d.gains, self.d.feedforward, self.info.sample_time
+        k, ff, dt = self.gains, self.ff, self.info.sample_time
         VA = np.maximum(m["VA"], 1.0)
         v_ground = np.maximum(D.ground_speed(m), 1.0)
         gamma = D.flight_path_angle(m)

@@ -1,4 +1,4 @@
-"""An LQ controller with integral action, designed at reset on rcam-bench's own linear model.
+"""An LQ controller with integral action, designed on rcam-bench's own linear model.
 
 How to design against the tool's models, in one file:
 
@@ -26,6 +26,8 @@ How to design against the tool's models, in one file:
 
 Signals are deviations from the level trim at 80 m/s; path quantities
 (track and flight-path angle, e_lat, e_vert) are relative to the path.
+A reset reads the design from the user cache, computed once per version of
+this file and of rcam-bench (``design.cached_design``).
 ``python controllers/lqi.py`` prints the closed-loop poles and the loop
 margins at the evaluation's four loop groups.
 """
@@ -33,9 +35,9 @@ margins at the evaluation's four loop groups.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from rcam_bench import design as D
@@ -43,6 +45,9 @@ from rcam_bench.controller import BaseController
 from rcam_bench.evaluation.path import coordinated_bank
 from rcam_bench.model.parameters import DEG
 from rcam_bench.model.trim import trim
+
+if TYPE_CHECKING:  # imported by the design, which a reset reads from the cache (flight_design)
+    import control
 
 VA_DESIGN = 80.0
 MASS_DESIGN = 120e3
@@ -94,9 +99,9 @@ class Design:
     y_glide: np.ndarray       # reference measurements (MEASURED), deviations
     y_turn: np.ndarray
     y_level: np.ndarray       # level trim's absolute measurements
-    poles: np.ndarray
-    poles_turn: np.ndarray
-    plant: control.StateSpace  # the continuous design plant the gains were computed on
+    poles: np.ndarray | None = None
+    poles_turn: np.ndarray | None = None
+    plant: control.StateSpace | None = None  # the continuous design plant the gains were computed on
 
     @functools.cached_property
     def margins(self) -> list:
@@ -142,6 +147,8 @@ def _reference(point, level) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _point(VA, mass, turn_rate):
     """LQI and Kalman gains on the linear model about one trim (northbound)."""
+    import control
+
     model = D.linear_model(VA=VA, mass=mass, turn_rate=turn_rate)
     plant = D.plant(model)
     sel = D.rows(MEASURED, D.OUTPUTS)
@@ -204,6 +211,8 @@ def controller_system(K, A, B, C, L) -> control.StateSpace:
     u = -Kx x_hat - Ki xi;  x_hat+ = A x_hat + B u + L (y - C x_hat);
     xi+ = xi + DT (the integrated measurements), as :meth:`LQI.step` runs it.
     """
+    import control
+
     n, ni = A.shape[0], len(INTEGRATED)
     Kx, Ki = K[:, :n], K[:, n:]
     Sz = D.rows(INTEGRATED, MEASURED)
@@ -216,7 +225,18 @@ def controller_system(K, A, B, C, L) -> control.StateSpace:
 
 def _margins(plant, K, A, B, C, L):
     """Loop margins of the controller around the plant discretised alike (the ZOH of the 50 Hz loop)."""
+    import control
+
     return D.loop_margins(control.c2d(plant, DT, method="zoh"), controller_system(K, A, B, C, L))
+
+
+def flight_design() -> Design:
+    """design()'s matrices a flight reads (not its poles and plant), kept in
+    the user cache for this file and this installation (D.cached_design): a
+    reset then imports no python-control and solves no Riccati equation."""
+    names = [f.name for f in fields(Design) if f.name not in ("poles", "poles_turn", "plant")]
+    doc = D.cached_design(__file__, lambda: {k: getattr(design(), k).tolist() for k in names})
+    return Design(**{k: np.array(doc[k], dtype=float) for k in names})
 
 
 class LQI(BaseController):
@@ -228,7 +248,7 @@ class LQI(BaseController):
         super().reset(n, info)
         if abs(info.sample_time - DT) > 1e-12:
             raise ValueError(f"lqi is designed for a {DT} s sample time, not {info.sample_time}")
-        self.d = design()
+        self.d = flight_design()
         self.trim_th = info.trim_controls[3].copy()
         self.x_hat = np.zeros((self.d.A.shape[0], n))
         self.xi = np.zeros((len(INTEGRATED), n))

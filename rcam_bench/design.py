@@ -27,8 +27,9 @@ Example::
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from rcam_bench.evaluation.scenarios import LOOP_GROUPS as EVALUATION_GROUPS
@@ -36,6 +37,9 @@ from rcam_bench.model import parameters as P_
 from rcam_bench.model.backend import clamp
 from rcam_bench.model.linearize import LinearModel, linearize
 from rcam_bench.model.trim import trim
+
+if TYPE_CHECKING:  # python-control is imported where a design uses it: a flight needs only the helpers below
+    import control
 
 INPUTS = ("dA", "dT", "dR", "TH")
 """Plant inputs: aileron, tailplane, rudder, both throttles together. [rad]"""
@@ -97,11 +101,15 @@ def plant(model: LinearModel, actuators: bool = True) -> control.StateSpace:
         C = np.hstack((C, D))
         D = np.zeros((C.shape[0], na))
         states += [f"{u}_act" for u in INPUTS]
+    import control
+
     return control.ss(A, B, C, D, states=states, inputs=list(INPUTS), outputs=list(OUTPUTS), name="rcam-design")
 
 
 def static(matrix, inputs=None, outputs=None) -> control.StateSpace:
     """A static gain matrix as a state-space system (no states)."""
+    import control
+
     matrix = np.atleast_2d(np.asarray(matrix, dtype=float))
     return control.ss(np.zeros((0, 0)), np.zeros((0, matrix.shape[1])), np.zeros((matrix.shape[0], 0)), matrix,
                       inputs=inputs, outputs=outputs)
@@ -139,6 +147,8 @@ class LoopMargins:
 
 def closed_loop(plant_sys: control.StateSpace, controller: control.StateSpace) -> control.StateSpace:
     """u = u_ext + K y around the plant (positive feedback: K carries its own signs)."""
+    import control
+
     return control.feedback(plant_sys, controller, sign=+1)
 
 
@@ -155,6 +165,8 @@ def broken_loop(plant_sys: control.StateSpace, controller: control.StateSpace, c
 
 def loop_margins(plant_sys: control.StateSpace, controller: control.StateSpace, groups=None) -> list[LoopMargins]:
     """Gain, phase and delay margins of each loop group (default :data:`LOOP_GROUPS`)."""
+    import control
+
     found = []
     for loop, channel in (groups or LOOP_GROUPS).items():
         L = broken_loop(plant_sys, controller, channel)
@@ -200,6 +212,30 @@ clip = clamp
 NaN kept (only a zero equal to a zero bound of the other sign may keep its
 own sign), without np.clip's Python-level dispatch, which costs twice the
 arithmetic on the few-aircraft arrays of a controller step."""
+
+
+def cached_design(source, compute, name: str = "design") -> dict:
+    """A controller's design numbers, computed once per source and installation.
+
+    A design (gains, feed-forwards, filter matrices) is a constant of its
+    controller file and of the model it was designed on, but computing it
+    means importing python-control (about a second) and a second or so of
+    trims and loop closures, at every reset of every run. This keeps
+    ``compute()``'s result (a JSON document: dicts, lists, floats) in the
+    user cache (:mod:`rcam_bench.cache`, kind "design"), keyed by the bytes
+    of the file ``source`` (a controller passes ``__file__``), of every
+    source file of rcam-bench, and the versions of Python, numpy, scipy and
+    python-control. A stale, corrupt or unreadable entry is recomputed;
+    where the cache cannot be read or written (an isolated run's sandbox)
+    every reset computes. A computed design is returned through JSON, as a
+    cached one is, so both give a flight the same floats.
+    """
+    from rcam_bench import cache
+
+    digest = cache.source_digest([Path(source)])
+    digest.update(f"{name} {cache.versions('numpy', 'scipy', 'control')}".encode())
+    cache.source_digest(sorted(cache.PACKAGE.rglob("*.py")), digest)
+    return cache.cached("design", digest.hexdigest()[:32], compute)[0]
 
 
 def ground_speed(m) -> np.ndarray:

@@ -13,7 +13,7 @@ LAYERS = ("base", "model", "environment", "contract", "plugins", "simulator", "e
 """Lowest first."""
 
 _MODULES = {
-    "rcam_bench.errors": "base", "rcam_bench.interrupts": "base",
+    "rcam_bench.errors": "base", "rcam_bench.interrupts": "base", "rcam_bench.cache": "model",
     "rcam_bench.controller": "contract", "rcam_bench.flightplan": "contract",
     "rcam_bench.evaluation.simulator": "simulator", "rcam_bench.evaluation.advance": "simulator",
     "rcam_bench.design": "analysis", "rcam_bench.campaign": "evaluation", "rcam_bench.sweep": "report",

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rcam_bench.analysis import compute as C
-
 SECTIONS = ("trim", "trim_curves", "linear_model", "modes", "frequency_responses", "performance",
             "performance_by_mass", "turning", "engine_failure", "windshear", "backside")
 
@@ -40,6 +38,10 @@ class Analysis:
 
 def analyze(VA: float = 80.0, mass: float = 120000.0) -> Analysis:
     """Compute every section at airspeed VA [m/s] and mass [kg] (cg 0.23 c)."""
+    # Here, not at the top: a report reads the analysis from the cache, and the
+    # computation's python-control takes a second to import.
+    from rcam_bench.analysis import compute as C
+
     sections = {
         "trim": C.trim_point(VA, mass),
         "trim_curves": C.trim_curves(),

@@ -15,8 +15,8 @@ single call. Two methods:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from rcam_bench.errors import ParameterError
@@ -33,6 +33,9 @@ from rcam_bench.model.signals import (
     STATES,
 )
 from rcam_bench.model.trim import TrimResult
+
+if TYPE_CHECKING:  # imported by LinearModel.ss, the one place that uses it (a second to import)
+    import control
 
 METHODS = ("central", "report")
 RIGID_BODY_STATES = STATES[:9]
@@ -99,6 +102,8 @@ class LinearModel:
 
     def ss(self, name: str = "rcam") -> control.StateSpace:
         """The model as a python-control state-space system with signal names."""
+        import control
+
         return control.ss(
             self.A, self.B, self.C, self.D,
             states=list(self.states), inputs=list(self.inputs), outputs=list(self.outputs), name=name,

@@ -36,6 +36,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+from rcam_bench.cache import READ_ONLY as READ_ONLY_CACHE
+from rcam_bench.model.backend import user_cache_dir
 from rcam_bench.plugins import landlock
 
 PR_SET_DUMPABLE = 4
@@ -334,6 +336,10 @@ def child_environment(private_dir: str) -> dict[str, str]:
             env[k] = v
     env.update(HOME=private_dir, TMPDIR=private_dir, MPLCONFIGDIR=private_dir, MPLBACKEND="Agg",
                NUMBA_CACHE_DIR=private_dir, PYTHONDONTWRITEBYTECODE="1")
+    # The scorer's user cache, read only (rcam_bench.cache): a reference controller's design
+    # (rcam_bench.design.cached_design) is not computed again in every isolated run; the
+    # child writes only into its private folder.
+    env[READ_ONLY_CACHE] = str(user_cache_dir())
     return env
 
 

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from rcam_bench import __version__
-from rcam_bench.analysis import analyze
 from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
 from rcam_bench.evaluation.evaluate import MC_FILE, margins
@@ -36,6 +35,8 @@ TIGHTEST = 6
 def report_analyses(progress=None) -> list[dict]:
     """The analysis sections (data and figures), from the user cache when it holds them."""
     def compute():
+        from rcam_bench.analysis import analyze
+
         if progress:
             progress("computing the open-loop analysis (once per version; cached for later reports) ...")
         out = []

@@ -206,14 +206,14 @@ def test_report_analysis_and_leaderboard_load_in_headless_chromium(run, tmp_path
 
 
 def test_a_second_report_reads_the_analysis_from_the_cache_and_no_analysis_leaves_it_out(run, tmp_path, monkeypatch):
-    import rcam_bench.report.evaluation as report
+    import rcam_bench.analysis as analysis
 
     out, data, html = run
 
     def no_recomputing(*args, **kwargs):
         raise AssertionError("the analysis was recomputed although the cache holds it")
 
-    monkeypatch.setattr(report, "analyze", no_recomputing)
+    monkeypatch.setattr(analysis, "analyze", no_recomputing)  # what the report's cache miss calls
     again = runner.invoke(app, ["evaluate", str(REPO / "controllers/template.py"), "--scenario", "nominal", "--out",
                                 str(tmp_path / "again"), "--quiet", "--no-rerun"])
     assert again.exit_code == 1, again.output
