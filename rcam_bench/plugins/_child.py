@@ -67,7 +67,7 @@ def main(fd: int) -> None:
     from rcam_bench.plugins.runner import validate_increments
     from rcam_bench.plugins.sandbox import Limits, confine
 
-    applied = confine(Limits(**start["limits"]), start["private_dir"])
+    applied = confine(Limits(**start["limits"]), start["private_dir"], start.get("scorer_pid"))
     os.chdir(start["private_dir"])
     _send(sock, {"kind": "confined", "confinement": applied})
 

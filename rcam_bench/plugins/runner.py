@@ -321,7 +321,7 @@ class IsolatedRunner(_Budget):
         child_spec = (source + (f":{attr}" if attr else "")) if _is_file_spec(part) and source else spec
         self._conn.send(json.dumps({
             "spec": child_spec, "params": dict(params or {}), "sys_path": [p for p in sys.path if isinstance(p, str)],
-            "private_dir": self._private, "limits": dataclasses.asdict(self.limits),
+            "private_dir": self._private, "limits": dataclasses.asdict(self.limits), "scorer_pid": os.getpid(),
         }).encode())
         confined = self._receive(start_timeout, "load", None, expect="confined")
         self.confinement = self._confinement(confined.get("confinement"))

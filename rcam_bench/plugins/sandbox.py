@@ -44,6 +44,7 @@ PR_SET_DUMPABLE = 4
 PR_CAPBSET_DROP = 24
 PR_SET_SECUREBITS = 28
 PR_SET_CHILD_SUBREAPER = 36
+PR_SET_PDEATHSIG = 1
 PR_CAP_AMBIENT = 47
 PR_CAP_AMBIENT_CLEAR_ALL = 4
 # SECBIT_NOROOT, _LOCKED, NO_SETUID_FIXUP, _LOCKED, KEEP_CAPS_LOCKED, NO_CAP_AMBIENT_RAISE, _LOCKED
@@ -301,7 +302,19 @@ def read_paths() -> list[str]:
                   "/dev/null", "/dev/zero", "/dev/urandom", "/dev/random"]
 
 
-def confine(limits: Limits, private_dir: str) -> dict:
+def die_with_scorer(scorer_pid: int | None) -> None:
+    """The kernel kills this (child) process when the scorer's thread that
+    started it ends, however it ends: a scorer killed (SIGKILL, a CI
+    job's timeout) leaves no controller behind, even one asleep in a step,
+    which no closed socket would wake. A scorer already gone: exit now."""
+    if sys.platform != "linux" or scorer_pid is None:
+        return
+    _libc().prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != scorer_pid:  # it died before the line above
+        os._exit(1)
+
+
+def confine(limits: Limits, private_dir: str, scorer_pid: int | None = None) -> dict:
     """Confine the calling (child) process before the plugin is imported.
 
     Returns what was applied, for the record; ``landlock`` is None where
@@ -322,6 +335,7 @@ def confine(limits: Limits, private_dir: str) -> dict:
     libc = _libc()
     if libc.prctl(landlock.PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) == 0:
         applied["no_new_privs"] = True
+    die_with_scorer(scorer_pid)  # last: a change of group (leave_group) clears the setting
     return applied
 
 

@@ -184,12 +184,41 @@ def test_a_killed_run_leaves_no_older_verdict(tmp_path):
             break
         time.sleep(0.1)
     time.sleep(1.0)
+    (controller,) = _children(proc.pid)  # asleep in its reset
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     data = json.loads((out / "results.json").read_text())
     assert data["summary"]["passed"] is False and data["summary"]["complete"] is False
     assert "in progress" in data["errors"][0]["message"]
     assert sorted(p.name for p in out.iterdir()) == ["junit.xml", "results.json"]
+    # The controller's process dies with the scorer (it slept on, orphaned, before).
+    deadline = time.monotonic() + 10
+    while _alive(controller) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(controller)
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_bytes()
+            except OSError:
+                continue
+            if int(stat[stat.rfind(b")") + 2:].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie not yet reaped counts as gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_bytes()
+    except OSError:
+        return False
+    return stat[stat.rfind(b")") + 2:].split()[0] != b"Z"
 
 
 def test_confinement_in_a_fresh_process(tmp_path):
