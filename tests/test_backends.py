@@ -129,6 +129,25 @@ def environment(n, seeds):
     return Environment(n, steady_wind=steady, turbulence=DrydenTurbulence(seeds), windshear=shear)
 
 
+def test_each_primitive_s_batch_form_gives_its_per_aircraft_form_s_values_bit_for_bit():
+    """A primitive's two forms (numpy over rows, numba per aircraft) are the same
+    operations: the batch form equals the scalar form, run aircraft by aircraft in
+    Python, exactly (the compiled one flies the same bits: the backends' flights)."""
+    rng = np.random.default_rng(3)
+    x, k1, k2, k3, k4 = (rng.normal(0.0, 50.0, (17, 6)) for _ in range(5))
+    cases = {"stage": (x, 0.005, k1), "rk4_sum": (x, k1, k2, k3, k4, 0.01 / 6.0)}
+    for name, args in cases.items():
+        batch_form, scalar_form = backend._SCALAR_FORMS[name]
+        batch = np.full((17, 6), np.nan)
+        batch_form(batch, *args)
+        per = np.full((17, 6), np.nan)
+        for a in range(6):
+            column = np.empty(17)
+            scalar_form(column, *(v[:, a] if isinstance(v, np.ndarray) else v for v in args))
+            per[:, a] = column
+        assert np.array_equal(batch, per) and np.isfinite(batch).all(), name
+
+
 def test_open_loop_flights_agree_in_wind_shear_and_turbulence():
     n = 4
     point = trim(np.full(n, 75.0), -3.0 * DEG, altitude=600.0, mass=np.linspace(100000, 150000, n))

@@ -16,8 +16,10 @@ sample loop's per-sample work outside the controller is compiled as well.
 A *primitive* (:func:`primitive`) is a building block with two forms
 written side by side because numpy and numba need different code for the
 same result: :func:`select` (``np.where`` over a batch, a conditional per
-aircraft) and :func:`after` (``np.searchsorted`` over a batch, a scan per
-aircraft).
+aircraft), :func:`after` (``np.searchsorted`` over a batch, a scan per
+aircraft), and :func:`stage` and :func:`rk4_sum` (the RK4 step's updates of
+every state row: one operation on the whole (17, n) block over a batch, a
+loop over the rows per aircraft).
 
 :func:`kernel` registers such a function. Two attributes set on a kernel
 tell numba how to compile it: ``parallel`` (its ``prange`` loop runs on
@@ -96,6 +98,33 @@ def after(bounds, value):
     """How many of the ascending ``bounds`` lie at or below ``value``
     (``np.searchsorted(bounds, value, side="right")``; a NaN counts them all)."""
     return np.searchsorted(bounds, value, side="right")
+
+
+def _stage_scalar(out, x, h, k):
+    for i in range(out.shape[0]):
+        out[i] = x[i] + h * k[i]
+
+
+@primitive(_stage_scalar)
+def stage(out, x, h, k):
+    """``out[i] = x[i] + h k[i]`` for every row i of ``out`` (an RK4 stage's
+    state): over a batch, one operation on all the rows at once (the same
+    operations per element as row by row); compiled, a loop over the rows."""
+    rows = out.shape[0]
+    np.add(x[:rows], h * k[:rows], out=out)
+
+
+def _rk4_sum_scalar(out, x, k1, k2, k3, k4, sixth):
+    for i in range(out.shape[0]):
+        out[i] = x[i] + ((k1[i] + k4[i]) + 2.0 * (k2[i] + k3[i])) * sixth
+
+
+@primitive(_rk4_sum_scalar)
+def rk4_sum(out, x, k1, k2, k3, k4, sixth):
+    """``out[i] = x[i] + ((k1[i] + k4[i]) + 2 (k2[i] + k3[i])) sixth`` for every
+    row i of ``out``: the RK4 step's weighted sum (see :func:`stage`)."""
+    rows = out.shape[0]
+    np.add(x[:rows], ((k1[:rows] + k4[:rows]) + 2.0 * (k2[:rows] + k3[:rows])) * sixth, out=out)
 
 
 def clamp(value, low, high):
@@ -239,7 +268,8 @@ def _dispatcher(name: str):
             env[ref] = _dispatcher(ref)
         elif ref in _SCALAR_FORMS and env.get(ref) is _SCALAR_FORMS[ref][0]:
             if ref not in _PRIMITIVES:
-                _PRIMITIVES[ref] = numba.njit(_SCALAR_FORMS[ref][1])
+                # Inlined like the code it stands for (an RK4 stage's loop was written in place).
+                _PRIMITIVES[ref] = numba.njit(inline="always")(_SCALAR_FORMS[ref][1])
             env[ref] = _PRIMITIVES[ref]
         elif ref == "prange" and env.get(ref) is range:
             env[ref] = numba.prange

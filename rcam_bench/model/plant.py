@@ -16,7 +16,7 @@ import numpy as np
 
 from rcam_bench.errors import StateError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.backend import clamp, kernel, prange, select
+from rcam_bench.model.backend import clamp, kernel, prange, rk4_sum, select, stage
 from rcam_bench.model.equations import check_finite, dynamics, rates
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
@@ -99,18 +99,13 @@ def rk4(X, cmd, w, prm, fail1, fail2, dt, work, out):
     k1, k2, k3, k4, Xs = work[0], work[1], work[2], work[3], work[4]
     h2 = 0.5 * dt
     plant_rates(X, cmd, w, prm, fail1, fail2, lim, k1)
-    for i in range(17):
-        Xs[i] = X[i] + h2 * k1[i]
+    stage(Xs, X, h2, k1)
     plant_rates(Xs, cmd, w, prm, fail1, fail2, lim, k2)
-    for i in range(17):
-        Xs[i] = X[i] + h2 * k2[i]
+    stage(Xs, X, h2, k2)
     plant_rates(Xs, cmd, w, prm, fail1, fail2, lim, k3)
-    for i in range(17):
-        Xs[i] = X[i] + dt * k3[i]
+    stage(Xs, X, dt, k3)
     plant_rates(Xs, cmd, w, prm, fail1, fail2, lim, k4)
-    sixth = dt / 6.0
-    for i in range(17):
-        out[i] = X[i] + ((k1[i] + k4[i]) + 2.0 * (k2[i] + k3[i])) * sixth
+    rk4_sum(out, X, k1, k2, k3, k4, dt / 6.0)
     c = clipped_positions(out)
     for i in range(5):
         out[12 + i] = c[i]
