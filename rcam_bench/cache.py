@@ -31,6 +31,7 @@ PACKAGE = Path(__file__).resolve().parent
 
 
 def schema(kind: str) -> str:
+    """The schema line of a ``kind``'s documents (a changed layout gets a new number)."""
     return f"rcam-bench-{kind}-cache/1"
 
 

@@ -11,6 +11,7 @@ unreadable cache is recomputed (and rewritten atomically), never trusted.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Callable
 
@@ -24,7 +25,7 @@ _PACKAGES = ("model", "environment", "analysis")
 
 def cache_key(conditions) -> str:
     """The key of the analysis at ``conditions`` for this installation."""
-    digest = _cache.source_digest(())
+    digest = hashlib.sha256()
     digest.update(f"{SCHEMA} {package_version()} {_cache.versions('numpy', 'scipy', 'control', 'matplotlib')} "
                   f"{json.dumps(conditions)}".encode())
     for pkg in _PACKAGES:
