@@ -113,6 +113,11 @@ def cached(kind: str, key: str, compute: Callable[[], object]) -> tuple[object, 
     payload = load(kind, key)
     if payload is not None:
         return payload, True
-    payload = json.loads(json.dumps(compute()))
+    value = compute()
+    try:
+        payload = json.loads(json.dumps(value))
+    except TypeError as exc:  # an array, a set: a document is plain JSON
+        raise TypeError(f"a cached {kind} must be plain JSON (dicts, lists, numbers, strings; an array's "
+                        f".tolist()): {exc}") from None
     store(kind, key, payload)
     return payload, False

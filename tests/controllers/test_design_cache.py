@@ -100,3 +100,12 @@ def test_an_unwritable_cache_designs_every_time(tmp_path, monkeypatch):
         design = D.cached_design(CONTROLLERS / "lqi.py", lambda: calls.append(1) or {"x": [1.5, 2.5]})
         assert design == {"x": [1.5, 2.5]}
     assert len(calls) == 2
+
+
+def test_a_design_that_is_not_json_says_so(tmp_path, monkeypatch):
+    import numpy as np
+
+    monkeypatch.setenv("RCAM_BENCH_CACHE", str(tmp_path))
+    with pytest.raises(TypeError, match=r"must be plain JSON .*tolist\(\).*ndarray"):
+        D.cached_design(CONTROLLERS / "lqi.py", lambda: {"K": np.eye(2)})
+    assert not list(tmp_path.glob("design/*.json"))  # nothing stored
