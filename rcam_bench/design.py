@@ -226,9 +226,10 @@ def cached_design(source, compute, name: str = "design") -> dict:
     of the file ``source`` (a controller passes ``__file__``), of every
     source file of rcam-bench, and the versions of Python, numpy, scipy and
     python-control. A stale, corrupt or unreadable entry is recomputed;
-    where the cache cannot be read or written (an isolated run's sandbox)
-    every reset computes. A computed design is returned through JSON, as a
-    cached one is, so both give a flight the same floats.
+    where the cache cannot be written every reset computes. An isolated
+    controller reads the scorer's cache and writes only its private folder
+    (:data:`rcam_bench.cache.READ_ONLY`). A computed design is returned
+    through JSON, as a cached one is, so both give a flight the same floats.
     """
     from rcam_bench import cache
 

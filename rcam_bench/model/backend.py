@@ -110,8 +110,7 @@ def stage(out, x, h, k):
     """``out[i] = x[i] + h k[i]`` for every row i of ``out`` (an RK4 stage's
     state): over a batch, one operation on all the rows at once (the same
     operations per element as row by row); compiled, a loop over the rows."""
-    rows = out.shape[0]
-    np.add(x[:rows], h * k[:rows], out=out)
+    np.add(x, h * k, out=out)
 
 
 def _rk4_sum_scalar(out, x, k1, k2, k3, k4, sixth):
@@ -123,8 +122,7 @@ def _rk4_sum_scalar(out, x, k1, k2, k3, k4, sixth):
 def rk4_sum(out, x, k1, k2, k3, k4, sixth):
     """``out[i] = x[i] + ((k1[i] + k4[i]) + 2 (k2[i] + k3[i])) sixth`` for every
     row i of ``out``: the RK4 step's weighted sum (see :func:`stage`)."""
-    rows = out.shape[0]
-    np.add(x[:rows], ((k1[:rows] + k4[:rows]) + 2.0 * (k2[:rows] + k3[:rows])) * sixth, out=out)
+    np.add(x, ((k1 + k4) + 2.0 * (k2 + k3)) * sixth, out=out)
 
 
 def clamp(value, low, high):

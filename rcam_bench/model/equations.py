@@ -275,9 +275,7 @@ def dynamics_split(x, controls, wind, aircraft, outputs: bool = False, out=None)
     c, w, prm = np.asarray(controls, dtype=float), np.asarray(wind, dtype=float), aircraft.packed
     if x.ndim == 2 and backend.default_backend() == "numba":
         n = x.shape[1]
-        if prm.shape[1] != n:
-            prm = np.repeat(prm, n, axis=1)
-            prm.flags.writeable = False  # read-only like every aircraft's packed parameters: one compilation
+        prm = aircraft.packed_for(n)
         y_out = np.empty((N_OUTPUTS, n)) if y is None else y
         backend.compiled("rates_columns")(x, np.broadcast_to(c, (5, n)), np.broadcast_to(w, (6, n)), prm, xdot,
                                           y_out, outputs)

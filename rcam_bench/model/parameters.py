@@ -263,6 +263,18 @@ class Aircraft:
             Ixz=ixz * mass,
         )
 
+    def packed_for(self, n: int) -> np.ndarray:
+        """:attr:`packed` with one column per aircraft of a batch of n: itself,
+        or this one aircraft's column repeated n times, read-only like it
+        (numba compiles a kernel once per layout and mutability it is handed)."""
+        if self.packed.shape[1] == n:
+            return self.packed
+        if self.n != 1:
+            raise ValueError(f"parameters of {self.n} aircraft cannot serve a batch of {n}")
+        repeated = np.repeat(self.packed, n, axis=1)
+        repeated.setflags(write=False)
+        return repeated
+
     def take(self, index) -> Aircraft:
         """The sub-batch at ``index`` (an int, slice or index array)."""
         idx = np.atleast_1d(np.arange(self.n)[index])

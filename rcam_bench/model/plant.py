@@ -203,8 +203,7 @@ def batch_outputs(states, winds, aircraft, backend: str = "numpy"):
         y = np.empty((n, k, len(OUTPUTS)))
         # One wind held over the flight is a read-only broadcast: its first sample, as a kernel input.
         w = kernel_input(winds[:1].transpose(2, 0, 1)) if winds.strides[0] == 0 else winds.transpose(2, 0, 1)
-        prm = aircraft.packed if aircraft.n == n else aircraft.take(np.zeros(n, dtype=int)).packed
-        compiled("outputs_columns")(states.transpose(2, 0, 1), w, np.ascontiguousarray(prm), y)
+        compiled("outputs_columns")(states.transpose(2, 0, 1), w, aircraft.packed_for(n), y)
         return y.transpose(1, 2, 0)
     x = states[:, :N_AC].transpose(1, 0, 2).reshape(N_AC, k * n)
     pos = clip_positions(states[:, N_AC:].transpose(1, 0, 2).reshape(len(CONTROLS), k * n))

@@ -476,7 +476,7 @@ def _residual(z, VA, gamma_a, chi_a, turn_rate, wind, failed, lateral, aircraft,
     n = VA.size
     z = np.ascontiguousarray(z, dtype=float)
     wind = backend.kernel_input(wind)
-    prm = aircraft.packed if aircraft.packed.shape[1] == n else np.repeat(aircraft.packed, n, axis=1)
+    prm = aircraft.packed_for(n)
     fixed, th = th_fixed is not None, np.zeros(n) if th_fixed is None else np.ascontiguousarray(th_fixed, float)
     code = LATERAL_CONDITIONS.index(lateral)
     res = np.empty((_NZ, n))
