@@ -13,11 +13,75 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     # rather than two workers' thread pools fighting over two cores.
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
 import pytest  # noqa: E402
 
 from rcam_bench.model.trim import trim  # noqa: E402
 
 _HERE = Path(__file__).resolve().parent
+
+# What an empty user cache makes every process of the run compute for itself (the
+# kernels' compilation, 30-40 s, and the report's open-loop analysis): both workers and
+# the command-line runs they start met it at once and each compiled the same kernels, some
+# 80 s of the run's wall time from a fresh clone. Two processes fill the cache first, side
+# by side, calling what the tests call (the plant loop alone is half of the compilation).
+_WARM_UP = {
+    "the compiled plant loop": """
+import numpy as np
+from rcam_bench.evaluation.simulator import simulate
+from rcam_bench.model import backend
+from rcam_bench.model.trim import trim
+with backend.use("numpy"):
+    point = trim(np.full(2, 75.0), 0.0)
+simulate(point.state, point.controls, point.aircraft, 0.05, backend="numba")
+""",
+    "the compiled trim, references and outputs, and the report's analysis": """
+import numpy as np
+from rcam_bench.evaluation.advance import record_array
+from rcam_bench.evaluation.path import ApproachPath, PathReferences
+from rcam_bench.model import backend
+from rcam_bench.model.plant import batch_outputs
+from rcam_bench.model.trim import trim
+from rcam_bench.report.evaluation import report_analyses
+with backend.use("numba"):
+    point = trim(np.full(2, 75.0), 0.0)
+    refs = PathReferences(ApproachPath())
+    refs.use_backend("numba")
+    refs.reset(point)
+    refs(0.0, point.outputs)
+    batch_outputs(record_array(1, 17, 2), record_array(1, 6, 2), point.aircraft, "numba")  # a record's layout
+    report_analyses()
+""",
+}
+
+
+def _cache_is_cold() -> bool:
+    from rcam_bench.analysis.cache import cache_key, load
+    from rcam_bench.model import backend
+    from rcam_bench.report.evaluation import ANALYSIS_CONDITIONS
+
+    if load(cache_key([list(c) for c in ANALYSIS_CONDITIONS])) is None:
+        return True
+    if not backend._numba_usable() or backend._cache_dir() is None:
+        return False
+    return not any(backend._cache_dir().glob("*/advance.advance_columns-*.nbi"))
+
+
+def pytest_configure(config):
+    """Fill an empty user cache before the tests start (see _WARM_UP); the workers skip it."""
+    if os.environ.get("PYTEST_XDIST_WORKER") or not _cache_is_cold():
+        return
+    t0 = time.perf_counter()
+    jobs = {what: subprocess.Popen([sys.executable, "-c", code], cwd=_HERE.parent, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True) for what, code in _WARM_UP.items()}
+    for what, job in jobs.items():
+        output, _ = job.communicate()
+        if job.returncode != 0:  # the tests meet the same failure and report it
+            print(f"warming the user cache ({what}) failed:\n{output}", file=sys.stderr)
+    print(f"\nuser cache filled in {time.perf_counter() - t0:.0f} s (compiled kernels, open-loop analysis)")
 
 
 def _tables_dir() -> Path:
