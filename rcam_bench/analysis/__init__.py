@@ -11,6 +11,8 @@ by ``rcam-bench analyze --json`` is :meth:`Analysis.to_dict`, whose
 
 from __future__ import annotations
 
+import copy
+import functools
 from dataclasses import dataclass
 
 SECTIONS = ("trim", "trim_curves", "linear_model", "modes", "frequency_responses", "performance",
@@ -44,18 +46,26 @@ def analyze(VA: float = 80.0, mass: float = 120000.0) -> Analysis:
 
     sections = {
         "trim": C.trim_point(VA, mass),
-        "trim_curves": C.trim_curves(),
         "linear_model": C.linear_model(VA, mass),
         "modes": C.modes_table(VA),
         "frequency_responses": C.frequency_responses(VA, mass),
-        "performance": C.performance(mass),
-        "performance_by_mass": [C.performance(m) for m in C.MASSES],
         "turning": C.turning(mass, VA),
         "engine_failure": C.engine_failure(mass, VA),
         "windshear": C.windshear_profile(VA),
-        "backside": C.backside(mass),
+        **copy.deepcopy(_by_mass(mass)),
     }
-    return Analysis(VA, mass, sections)
+    return Analysis(VA, mass, {name: sections[name] for name in SECTIONS})
+
+
+@functools.lru_cache(maxsize=4)
+def _by_mass(mass: float) -> dict:
+    """The sections that do not depend on the airspeed, computed once per mass in a
+    process (the report analyses two airspeeds); the same calls give the same numbers."""
+    from rcam_bench.analysis import compute as C
+
+    performance = {m: C.performance(m) for m in dict.fromkeys((*C.MASSES, mass))}
+    return {"trim_curves": C.trim_curves(), "performance": performance[mass],
+            "performance_by_mass": [performance[m] for m in C.MASSES], "backside": C.backside(mass)}
 
 
 __all__ = ["SECTIONS", "Analysis", "analyze"]

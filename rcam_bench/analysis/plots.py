@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import threading
 
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure, SubplotParams
+from matplotlib.ticker import NullLocator
 
 DEG = 180.0 / np.pi
 
@@ -184,6 +186,14 @@ def pole_map(d):
     return fig
 
 
+def _minor_grid(ax, at):
+    """The minor gridlines of a log x axis at ``at``, one collection (its 40
+    minor ticks a panel were a third of the figure's 4 s, 28 panels)."""
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.vlines(at, 0.0, 1.0, transform=ax.get_xaxis_transform(), colors=matplotlib.rcParams["grid.color"],
+              linewidths=matplotlib.rcParams["grid.linewidth"], alpha=0.3)
+
+
 def bode(d):
     """Magnitude over phase of each input-output pair, two pairs a row,
     large enough to read, with frequency ticks on every panel."""
@@ -192,6 +202,9 @@ def bode(d):
     pairs = fr["pairs"]
     cols = 2
     rows = int(np.ceil(len(pairs) / cols))
+    decades = 10.0 ** np.arange(np.floor(np.log10(w[0])), np.ceil(np.log10(w[-1])))
+    minor = (decades[:, None] * np.arange(2, 10)).ravel()
+    minor = minor[(minor > w[0]) & (minor < w[-1])]
     fig = Figure(figsize=(13, 4.4 * rows + 0.6))
     outer = fig.add_gridspec(rows, cols, hspace=0.42, wspace=0.2, left=0.07, right=0.98,
                              top=1 - 0.6 / fig.get_figheight(), bottom=0.45 / fig.get_figheight())
@@ -205,9 +218,10 @@ def bode(d):
         ph.set_ylabel("phase [deg]", fontsize=8)
         ph.set_xlabel("omega [rad/s]", fontsize=8)
         for ax in (mag, ph):
-            ax.grid(True, which="both", alpha=0.3)
+            ax.grid(True, alpha=0.3)
             ax.set_xlim(w[0], w[-1])
             ax.tick_params(labelsize=8)
+            _minor_grid(ax, minor)
     fig.suptitle("Frequency responses (SI units, rad)", y=1 - 0.15 / fig.get_figheight())
     return fig
 
@@ -294,9 +308,26 @@ FIGURES = {"trim_curves": trim_curves, "modes": pole_map, "frequency_responses":
            "performance": performance, "turning": turning, "windshear": windshear, "backside": backside}
 
 
-def images(d) -> dict[str, str]:
-    """Every figure of an analysis (:data:`FIGURES`), drawn from its data, as base64 PNGs."""
-    return {name: png_base64(figure(d)) for name, figure in FIGURES.items()}
+READS = {"trim_curves": ("trim_curves",), "modes": ("modes",), "frequency_responses": ("frequency_responses",),
+         "performance": ("performance", "performance_by_mass"), "turning": ("turning",), "windshear": ("windshear",),
+         "backside": ("backside",)}
+"""The sections of the analysis each figure of :data:`FIGURES` draws (and nothing else)."""
+
+
+def images(d, drawn: dict | None = None) -> dict[str, str]:
+    """Every figure of an analysis (:data:`FIGURES`), drawn from its data, as base64 PNGs.
+
+    ``drawn`` keeps the figures drawn so far by the data they draw: a figure
+    whose sections another analysis shares (the performance at another
+    airspeed) is that figure, not drawn again."""
+    drawn = {} if drawn is None else drawn
+    out = {}
+    for name, figure in FIGURES.items():
+        key = (name, json.dumps([d[section] for section in READS[name]], sort_keys=True))
+        if key not in drawn:
+            drawn[key] = png_base64(figure(d))
+        out[name] = drawn[key]
+    return out
 
 
 def png_base64(fig, dpi: float = 90) -> str:

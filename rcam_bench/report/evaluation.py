@@ -39,10 +39,10 @@ def report_analyses(progress=None) -> list[dict]:
 
         if progress:
             progress("computing the open-loop analysis (once per version; cached for later reports) ...")
-        out = []
+        out, drawn = [], {}
         for va, mass in ANALYSIS_CONDITIONS:
             a = json.loads(json.dumps(analyze(va, mass).to_dict(), default=_plain))
-            images = analysis_plots.images(a)
+            images = analysis_plots.images(a, drawn)  # a figure both airspeeds share is drawn once
             out.append({"d": a, "images": images, "prefix": f"a{int(va)}-", "title": f"{va:g} m/s"})
         return out
 

@@ -141,3 +141,26 @@ def test_html_report_is_self_contained(analysis, tmp_path):
     assert html.count("data:image/png;base64,") == 7
     assert not re.search(r"""(src|href)=["']https?://""", html)
     assert f"{analysis.speeds['vmc']:.2f}" in html
+
+
+def test_what_two_airspeeds_share_is_what_each_computes_alone(analysis):
+    """The report analyses 80 and 70 m/s: the sections that do not depend on the airspeed are computed once
+    per mass, and their figures drawn once; each must equal its own fresh computation, and the airspeed's
+    own sections must differ."""
+    from rcam_bench.analysis import compute as C
+    from rcam_bench.analysis import plots
+
+    slow = analyze(70.0, MASS)
+    assert slow.sections["performance"] == C.performance(MASS) == analysis.sections["performance"]
+    assert slow.sections["performance_by_mass"] == [C.performance(m) for m in C.MASSES]
+    assert slow.sections["backside"] == C.backside(MASS) and slow.sections["trim_curves"] == C.trim_curves()
+    assert slow.sections["performance"] is not analysis.sections["performance"]  # copies: a caller may edit one
+    assert slow.sections["trim"] != analysis.sections["trim"]
+    assert list(slow.sections) == list(SECTIONS)
+    drawn = {}
+    d80, d70 = (json.loads(json.dumps(a.to_dict(), default=lambda v: v.tolist())) for a in (analysis, slow))
+    fast = plots.images(d80, drawn)
+    shared = plots.images(d70, drawn)
+    assert len(drawn) == 2 * len(plots.FIGURES) - 3  # trim curves, performance and back side drawn once
+    assert shared["performance"] == plots.png_base64(plots.performance(d70))
+    assert shared["modes"] == plots.png_base64(plots.pole_map(d70)) != fast["modes"]
