@@ -93,6 +93,16 @@ ROWS = [
                                 "--out", "{tmp}/o"], 2, "controller step raised GeneratorExit"),
     ("lying-array", ["evaluate", HOSTILE / "lying_array.py", *QUICK, "--out", "{tmp}/o"], 2,
      "step returned an array of shape (3, 3)"),
+    # A controller that cannot be built is checked before any flight, in process and isolated alike.
+    ("param-unknown", ["evaluate", str(ROOT / "controllers/classical.py"), "--param", "gain=oops", *QUICK,
+                       "--out", "{tmp}/o"], 2, "takes no parameter 'gain' (it takes none); drop --param gain"),
+    ("param-misspelt-isolated", ["evaluate", TEMPLATE, "--param", "k_ph=2", *QUICK, "--isolate", "--out", "{tmp}/o"],
+     2, "takes no parameter 'k_ph' (its parameters: k_phi, k_p, k_r, k_q)"),
+    ("constructor-raises", ["evaluate", HOSTILE / "raises.py", "--param", "where=construct", *QUICK,
+                            "--out", "{tmp}/o"], 2, "raised RuntimeError: boom in the constructor"),
+    ("constructor-raises-isolated", ["evaluate", HOSTILE / "raises.py", "--param", "where=construct", *QUICK,
+                                     "--isolate", "--out", "{tmp}/o"], 2,
+     "raised RuntimeError: boom in the constructor"),
     ("check-system-exit", ["check", HOSTILE / "system_exit.py", "--param", "where=reset", "--duration", "1"], 1,
      None),
     ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),
@@ -138,6 +148,9 @@ def test_bad_input_row(tmp_path, case, args, code, says):
         assert data["summary"]["complete"] is False and data["errors"]
     if case.startswith(("monte-carlo", "out-", "seed")):
         assert not out.exists()
+    if case.startswith(("param-", "constructor-")):  # a failed start: no records, the reason, nothing flown
+        data = json.loads(out.read_text())
+        assert data["records"] == [] and says in data["errors"][0]["message"] and not data.get("flights")
 
 
 def test_threads_left_by_the_plugin_do_not_keep_rcam_bench_alive(tmp_path):

@@ -389,6 +389,8 @@ def fly_batch(flights, new_runner, path, progress, backend, isolate: bool, run_t
         try:
             runner = new_runner()
         except ControllerError as exc:
+            if exc.phase in ("load", "construct"):
+                raise  # the controller cannot start: bad input, said in one line before any flight
             for f in flights:
                 f.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
             errors.append(dict(flights[0].error, flight=_batch_name(flights)))

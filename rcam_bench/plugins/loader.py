@@ -93,6 +93,36 @@ def parse_params(pairs) -> dict[str, Any]:
     return params
 
 
+def _params_problem(factory, params: dict) -> str | None:
+    """Why ``params`` (from --param) cannot be the arguments of ``factory``, with
+    the fix, or None (also when its signature cannot be read)."""
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return None
+    try:
+        sig.bind(**params)
+        return None
+    except TypeError:
+        pass
+    name = getattr(factory, "__qualname__", repr(factory))
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    known = [p.name for p in sig.parameters.values() if p.kind in kinds]
+    takes = f"its parameters: {', '.join(known)}" if known else "it takes none"
+    open_ended = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
+    unknown = [k for k in params if k not in known and not open_ended]
+    if unknown:
+        drop = ", ".join(f"--param {k}" for k in unknown)
+        return (f"--param {unknown[0]}: controller {name!r} takes no parameter {unknown[0]!r} ({takes}); "
+                f"drop {drop}" + ("" if not known else " or name one of its parameters"))
+    missing = [p.name for p in sig.parameters.values() if p.kind in kinds and p.default is inspect.Parameter.empty
+               and p.name not in params]
+    if missing:
+        return (f"controller {name!r} needs a value for {', '.join(missing)} ({takes}); "
+                f"give it with --param {missing[0]}=...")
+    return f"controller {name!r} cannot take the parameters {sorted(params)} ({takes})"
+
+
 def is_controller_class(obj) -> bool:
     return inspect.isclass(obj) and callable(getattr(obj, "reset", None)) and callable(getattr(obj, "step", None))
 
@@ -322,6 +352,9 @@ def load_controller(spec: str, params: dict | None = None):
     if _model_suffix(part):
         return _load_model_file(spec, Path(part), attr, params)
     factory, source, dist_version = _resolve(spec)
+    problem = _params_problem(factory, params)
+    if problem:
+        raise PluginLoadError(problem)
     try:
         controller = factory(**params)
     except BaseException as exc:
