@@ -131,15 +131,23 @@ def draw_limits(ax, criteria, x, segment, failed, factor=1.0):
                      ls=_LIMIT_STYLES[k % len(_LIMIT_STYLES)])
         ax.plot(x, prof, **style)
         first = int(np.argmax(mask))
-        sense = "|x| <=" if c.metric == "max_abs" else (">=" if c.bound == "lower" else "<=")
-        ax.annotate(f"{c.id} {sense} {c.limit:g}", (x[first], lim), textcoords="offset points", xytext=(2, 2),
-                    fontsize=6.5, color=style["color"], clip_on=True)
+        lower = c.metric != "max_abs" and c.bound == "lower"
+        sense = "|x| <=" if c.metric == "max_abs" else (">=" if lower else "<=")
+        # On the side of the line the samples must keep to: a limit at the panel's edge keeps its label
+        # inside the frame, on a box that segment names and curves do not show through.
+        ax.annotate(f"{c.id} {sense} {c.limit:g}", (x[first], lim), textcoords="offset points",
+                    xytext=(2, 2 if lower else -2), va="bottom" if lower else "top", fontsize=6.5,
+                    color=style["color"], clip_on=True, bbox=_LABEL_BOX)
         if c.metric == "max_abs":
             ax.plot(x, -prof, **style)
 
 
+_LABEL_BOX = {"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.75}
+"""The box under a label drawn over curves and limits."""
+
+
 def shade_segments(ax, x, segment, label=True):
-    """Alternate shading of the path's segments along ``x``, each named at the top."""
+    """Alternate shading of the path's segments along ``x``, each named at the bottom."""
     if segment.size == 0:
         return
     change = np.flatnonzero(np.diff(segment)) + 1
@@ -153,7 +161,7 @@ def shade_segments(ax, x, segment, label=True):
             ax.axvspan(x[a], x[b], color="#9e9e9e", alpha=0.12, lw=0)
         if label:
             ax.text(0.5 * (x[a] + x[b]), 0.02, SEGMENTS[seg], transform=tr, ha="center", va="bottom", fontsize=7,
-                    color="#555")
+                    color="#555", bbox=_LABEL_BOX)
 
 
 def mark_events(ax, x_failure=None, shear=None):
@@ -232,6 +240,12 @@ def robust_ylim(ax, ys, limits=(), factor=1.0):
                 ha="right", va="top", fontsize=6.5, color="#555")
 
 
+def title(fig, text: str, fontsize: float = 10) -> None:
+    """The figure's title, 0.08 in from its top whatever its height (at matplotlib's 98 % of a tall figure
+    it sat on the figure legend below it)."""
+    fig.suptitle(text, fontsize=fontsize, y=1 - 0.08 / fig.get_figheight(), va="top")
+
+
 def figure_legend(fig, axes):
     """One legend for what every panel shares (the aircraft, bands, events), outside the curves."""
     seen = {}
@@ -305,7 +319,7 @@ def errors_along_path(g: Group):
     axes[-1].set_xlabel("progress along the path s [m]")
     axes[-1].set_xlim(0, g.path.gate * 1.01)
     figure_legend(fig, axes)
-    fig.suptitle(f"{g.scenario}: tracking errors along the path (crosses: each failing criterion's worst sample)",
+    title(fig, f"{g.scenario}: tracking errors along the path (crosses: each failing criterion's worst sample)",
                  fontsize=10)
     adjust(fig)
     return fig
@@ -357,7 +371,7 @@ def ground_track(g: Group):
     for ax, loc in zip(axes, ("upper left", "upper right")):
         ax.grid(True, alpha=0.3)
         legend(ax, loc)
-    fig.suptitle(f"{g.scenario}: ground track and altitude (the errors are drawn to scale above)", fontsize=10)
+    title(fig, f"{g.scenario}: ground track and altitude (the errors are drawn to scale above)", fontsize=10)
     adjust(fig, top=0.5, wspace=0.2)
     return fig
 
@@ -398,7 +412,7 @@ def histories(g: Group, series=SERIES):
         axes[-2, 1].tick_params(labelbottom=True)
         axes[-2, 1].set_xlabel("t [s]")
     figure_legend(fig, axes)
-    fig.suptitle(f"{g.scenario}: the scored signals against time, with their limits over their windows", fontsize=10)
+    title(fig, f"{g.scenario}: the scored signals against time, with their limits over their windows", fontsize=10)
     adjust(fig)
     return fig
 
@@ -423,7 +437,7 @@ def controls(g: Group):
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     figure_legend(fig, axes)
-    fig.suptitle(f"{g.scenario}: surfaces and throttles (dashed: position and rate limits)", fontsize=10)
+    title(fig, f"{g.scenario}: surfaces and throttles (dashed: position and rate limits)", fontsize=10)
     adjust(fig)
     return fig
 
@@ -508,7 +522,7 @@ def monte_carlo_distributions(mc: dict, columns: dict, criteria):
         ax.axis("off")
     pops = "; ".join(f"{pid}: {p['passed']}/{p['N']} passed, {p['confidence']:.0%} lower bound "
                      f"{p['lower_bound']:.4f} against {p['limit']:g}" for pid, p in mc["populations"].items())
-    fig.suptitle(f"Monte Carlo, N = {mc['N']}: {pops}", fontsize=9)
+    title(fig, f"Monte Carlo, N = {mc['N']}: {pops}", fontsize=9)
     adjust(fig, top=0.75, bottom=0.5, hspace=0.75, wspace=0.28)
     return fig
 
@@ -551,6 +565,6 @@ def margins_chart(stable: dict, records: list[dict]):
         ax.grid(True, axis="x", alpha=0.3)
         ax.legend(fontsize=6.5, loc="center left", bbox_to_anchor=(1.01, 0.5))
     axes[-1].set_xlabel("gain factor on the loop group (log scale)", fontsize=8)
-    fig.suptitle("Robustness margins: the stability boundary over delay and gain", fontsize=10)
+    title(fig, "Robustness margins: the stability boundary over delay and gain", fontsize=10)
     adjust(fig, top=0.5, bottom=0.5, left=1.0, right=2.8, hspace=0.9)
     return fig
