@@ -29,6 +29,7 @@ import select
 import shutil
 import signal
 import socket
+import stat
 import struct
 import subprocess
 import sys
@@ -258,6 +259,42 @@ def _text(value, limit: int, lines: bool = False) -> str:
     return printable(text[:limit], "\n\t" if lines else "")
 
 
+PRIVATE_PREFIX = "rcam-bench-controller-"
+"""An isolated controller's private folder in the temporary directory: this, the scorer's pid, a dash."""
+STALE_AFTER = 24 * 3600.0
+"""Age after which a private folder whose scorer is gone is removed by the next isolated run. [s]"""
+
+
+def remove_stale_private_folders(now: float | None = None) -> list[str]:
+    """Remove the private folders left by killed scorers (a SIGKILLed scorer
+    cannot remove its controller's folder): this user's own folders, not
+    symbolic links, whose scorer pid is not running and unchanged for a day
+    (a scorer in another pid namespace sharing the folder keeps its own).
+    Returns the folders removed."""
+    now = time.time() if now is None else now
+    removed = []
+    base = Path(tempfile.gettempdir())
+    for path in base.glob(f"{PRIVATE_PREFIX}*-*"):
+        pid_text = path.name[len(PRIVATE_PREFIX):].partition("-")[0]
+        try:
+            st = path.lstat()
+            pid = int(pid_text)
+        except (OSError, ValueError):
+            continue
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or now - st.st_mtime < STALE_AFTER:
+            continue
+        try:
+            os.kill(pid, 0)
+            continue  # the scorer (or a process reusing its pid) is alive: leave it
+        except ProcessLookupError:
+            pass
+        except OSError:
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(str(path))
+    return removed
+
+
 class IsolatedRunner(_Budget):
     """Runs the controller named by ``spec`` in its own confined process.
 
@@ -292,7 +329,8 @@ class IsolatedRunner(_Budget):
         source, sha256 = resolve_source(spec)
         self.scorer = protect_scorer()
         self._own_limits = own_limits()
-        self._private = tempfile.mkdtemp(prefix="rcam-bench-controller-")
+        remove_stale_private_folders()
+        self._private = tempfile.mkdtemp(prefix=f"{PRIVATE_PREFIX}{os.getpid()}-")
         self._conn, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         self._proc = subprocess.Popen(

@@ -194,3 +194,40 @@ def test_an_isolated_controller_gets_the_flight_plans_of_thousands_of_aircraft(h
         runner.close()
     assert rec.error is None
     assert rec.end_reason == ["time limit"] * n
+
+
+def test_an_isolated_run_removes_the_private_folders_its_killed_predecessors_left(tmp_path, monkeypatch, hostile):
+    """A SIGKILLed scorer cannot remove its controller's private folder: the next isolated run removes those
+    of scorers no longer running, a day old, and nothing else (a live scorer's, a recent one, a symlink)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    from rcam_bench.plugins.runner import PRIVATE_PREFIX, STALE_AFTER
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # its pid now names no process
+    old = time.time() - 2 * STALE_AFTER
+    folders = {}
+    for name, pid, age in (("stale", gone.pid, old), ("recent", gone.pid, time.time()), ("alive", os.getpid(), old)):
+        folders[name] = tmp_path / f"{PRIVATE_PREFIX}{pid}-{name}"
+        folders[name].mkdir()
+        (folders[name] / "left.txt").write_text("from a killed run")
+        os.utime(folders[name], (age, age))
+    outside = tmp_path / "precious"
+    outside.mkdir()
+    (outside / "keep.txt").write_text("not rcam-bench's")
+    link = tmp_path / f"{PRIVATE_PREFIX}{gone.pid}-link"
+    link.symlink_to(outside, target_is_directory=True)
+    os.utime(link, (old, old), follow_symlinks=False)
+    runner = IsolatedRunner(str(hostile("benign")))
+    try:
+        assert os.path.basename(runner._private).startswith(f"{PRIVATE_PREFIX}{os.getpid()}-")
+    finally:
+        runner.close()
+    assert not folders["stale"].exists()
+    assert folders["recent"].exists() and folders["alive"].exists()
+    assert link.is_symlink() and (outside / "keep.txt").read_text() == "not rcam-bench's"
+    assert not os.path.exists(runner._private)  # its own folder goes when it closes
