@@ -6,7 +6,9 @@ hash of everything the result is made of (the caller's business: see
 its schema, its key and the sha256 of its payload all match; a stale,
 corrupt or unreadable file is recomputed and rewritten atomically, never
 trusted. A cache that cannot be written (read-only, or a sandbox) only
-costs the computation.
+costs the computation. Every change of the sources makes new keys: when an
+entry is written, those of its kind unused for a month (a read marks an
+entry used) are removed.
 
 Two kinds use it: the report's open-loop analysis
 (:mod:`rcam_bench.analysis.cache`) and a controller's design
@@ -24,7 +26,7 @@ import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from rcam_bench.model.backend import package_version, user_cache_dir
+from rcam_bench.model.backend import package_version, remove_unused, user_cache_dir
 
 PACKAGE = Path(__file__).resolve().parent
 """rcam-bench's own source folder."""
@@ -84,6 +86,8 @@ def _load_from(folder: Path, kind: str, key: str):
             return None
         if doc.get("sha256") != _payload_digest(doc["payload"]):
             return None
+        if folder == user_cache_dir():
+            _touch(path)  # in use: kept when entries of other sources are removed (see store)
         return doc["payload"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
@@ -99,9 +103,17 @@ def store(kind: str, key: str, payload) -> Path | None:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(doc, fh)
         os.replace(tmp, folder / f"{key}.json")
-        return folder / f"{key}.json"
     except OSError:
         return None
+    remove_unused(folder.glob("*.json"), folder / f"{key}.json")  # entries of earlier sources, unused a month
+    return folder / f"{key}.json"
+
+
+def _touch(path: Path) -> None:
+    try:
+        os.utime(path)
+    except OSError:  # a read-only cache: its entries are never removed either
+        pass
 
 
 def cached(kind: str, key: str, compute: Callable[[], object]) -> tuple[object, bool]:

@@ -34,7 +34,8 @@ the first call, is a :class:`~rcam_bench.errors.ParameterError` naming the
 numpy fallback). The
 machine code is cached on disk under the user cache directory, in a folder
 named by a hash of the kernels' source files and the numba and numpy
-versions, so a stale cache is never loaded.
+versions, so a stale cache is never loaded; the folders of other sources
+unused for a month are removed.
 
 The backend is chosen by name: ``"numba"`` (the default when numba is
 installed), ``"numpy"`` (the reference), or ``"auto"``; the environment
@@ -344,7 +345,36 @@ def _cache_dir():
         return None  # compile every run rather than fail
     numba.config.CACHE_DIR = str(base)
     _STATE["cache_dir"] = base
+    # Each process that compiles touches its folder's probe (above): the folders of other sources unused a month go.
+    remove_unused(base.parent.iterdir(), base, used_at=lambda p: (p / ".writable").stat().st_mtime)
     return base
+
+
+UNUSED_FOR = 30 * 86400.0
+"""A user-cache entry unused this long is removed when a new entry of its kind is written. [s]"""
+
+
+def remove_unused(entries, keep: Path, used_at=lambda p: p.stat().st_mtime, now: float | None = None) -> list[Path]:
+    """Remove the cache ``entries`` (files or folders) other than ``keep`` last
+    used (``used_at``) more than :data:`UNUSED_FOR` ago: those of earlier
+    versions of the sources, which nothing reads again. Returns those removed."""
+    import shutil
+    import time
+
+    now = time.time() if now is None else now
+    removed = []
+    for entry in entries:
+        try:
+            if entry == keep or entry.is_symlink() or now - used_at(entry) < UNUSED_FOR:
+                continue
+            if entry.is_dir():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+            removed.append(entry)
+        except OSError:
+            continue
+    return removed
 
 
 def user_cache_dir() -> Path:

@@ -70,3 +70,32 @@ def test_an_unwritable_cache_still_gives_the_analysis(tmp_path, monkeypatch):
     monkeypatch.setenv("RCAM_BENCH_CACHE", str(blocker))  # a file where the folder should be
     compute, calls = counting([1, 2])
     assert cache.cached([[80.0, 1.0]], compute) == ([1, 2], False)
+
+
+def test_entries_of_other_sources_unused_for_a_month_are_removed_when_a_new_one_is_written(user_cache):
+    """Every change of the sources makes new keys: what they leave is removed once unused for a month; an
+    entry read since (in use) and a recent one stay, and so do the compiled kernels' folder in use."""
+    import os
+    import time
+
+    from rcam_bench import cache as docs
+    from rcam_bench.model import backend
+
+    month_ago = time.time() - backend.UNUSED_FOR - 3600
+    old, read, recent = (docs.store("analysis", key, {"k": key}) for key in ("old", "read", "recent"))
+    for path in (old, read):
+        os.utime(path, (month_ago, month_ago))
+    assert docs.load("analysis", "read") == {"k": "read"}  # a read marks it in use
+    docs.store("analysis", "new", {"k": "new"})
+    assert sorted(p.stem for p in (user_cache / "analysis").glob("*.json")) == ["new", "read", "recent"]
+    # The compiled kernels: a folder per version of their sources, its probe touched by each process using it.
+    stale = user_cache / "numba" / "0123456789abcdef"
+    stale.mkdir(parents=True)
+    (stale / ".writable").write_text("")
+    os.utime(stale / ".writable", (month_ago, month_ago))
+    in_use = user_cache / "numba" / "fedcba9876543210"
+    in_use.mkdir()
+    (in_use / ".writable").write_text("")
+    backend.remove_unused((user_cache / "numba").iterdir(), None,
+                          used_at=lambda p: (p / ".writable").stat().st_mtime)
+    assert not stale.exists() and in_use.exists()
