@@ -371,13 +371,24 @@ def _verdict(data: dict) -> str:
             f"{s['records_passed']}/{s['records_total']} criterion-scenario records; {tail}")
 
 
+def value_text(value, limit, digits: int = 4) -> str:
+    """A criterion's value as people read it: ``digits`` significant digits,
+    and 0 where it is rounding noise against its limit (under 1e-9 of it:
+    the 1e-30 deg of bank of an aircraft flown wings level)."""
+    if value is None:
+        return "-"
+    if abs(value) < 1e-9 * (abs(limit) if limit else 1.0):
+        value = 0.0
+    return f"{value:.{digits}g}"
+
+
 def verdict_lines(data: dict) -> list[str]:
     """What --quiet still prints: the controller, why the run ended early,
     one line per failing record, and the verdict."""
     out = [controller_line(data)]
     for r in data.get("records", []):
         if not r["passed"]:
-            value = "-" if r["value"] is None else f"{r['value']:.4g}"
+            value = value_text(r["value"], r["limit"])
             op = "<=" if r["bound"] == "upper" else ">="
             note = f" ({r['note']})" if r.get("note") else ""
             out.append(f"FAIL {r['criterion']} [{r['scenario']}]: {value} {r['unit']}, limit {op} {r['limit']:g}"
@@ -393,7 +404,7 @@ def summary_lines(data: dict, width: int = 100) -> list[str]:
     if worst:
         out.append(f"{'criterion':<30} {'worst scenario':<18} {'value':>10} {'limit':>10} {'unit':<5} {'margin':>8}  ")
         for cid, w in worst.items():
-            value = "-" if w["value"] is None else f"{w['value']:.3g}"
+            value = value_text(w["value"], w["limit"], 3)
             op = "<=" if next((r["bound"] for r in data["records"] if r["criterion"] == cid), "upper") == "upper" else ">="
             margin = "-" if w["margin"] is None else f"{w['margin']:+.2f}"
             out.append(f"{cid:<30} {w['scenario']:<18} {value:>10} {op}{w['limit']:>8g} {w['unit']:<5} {margin:>8}  "

@@ -169,7 +169,8 @@ def refly_rows(data: dict) -> list[dict]:
     for cid, e in mc["criteria"].items():
         w = e.get("worst_aircraft")
         if w:
-            rows.append({"criterion": cid, "value": e.get("worst"), "unit": e["unit"], "label": w["label"],
+            rows.append({"criterion": cid, "value": e.get("worst"), "limit": e["limit"], "unit": e["unit"],
+                         "label": w["label"],
                          "command": refly_command(data, w["index"])})
     return rows
 

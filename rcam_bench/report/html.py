@@ -10,6 +10,7 @@ import jinja2
 
 from rcam_bench import __version__
 from rcam_bench.analysis import Analysis, plots
+from rcam_bench.evaluation.output import value_text
 
 DEG = 180.0 / math.pi
 
@@ -28,6 +29,7 @@ def _env() -> jinja2.Environment:
     env.filters["deg"] = lambda v, p=2: "-" if v is None else f"{v * DEG + 0.0:.{p}f}".replace("-0.00", "0.00")
     env.filters["num"] = lambda v, p=3: "-" if v is None else f"{v:.{p}g}" if abs(v) < 1e-3 and v != 0 else \
         f"{v:.{p}f}"
+    env.filters["value"] = value_text
     env.filters["margin"] = lambda m: "-" if m is None else f"{m:.3f}" if abs(m) < 100 else f"{m:.4g}"
     return env
 

@@ -13,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rcam_bench.cli import app
+from rcam_bench.evaluation.output import value_text
 
 REPO = Path(__file__).resolve().parents[2]
 """The repository: tests name its files from here, whatever the working folder."""
@@ -44,7 +45,7 @@ def test_report_structure_and_numbers(run):
     for cid, w in s["worst_by_criterion"].items():
         if w["value"] is not None:
             row = re.search(rf'data-criterion="{re.escape(cid)}">(.*?)</tr>', html, re.S).group(1)
-            assert f'{w["value"]:.4g}' in row, cid
+            assert value_text(w["value"], w["limit"]) in row, cid
     # Figures embedded (4 per path scenario, 2 per manoeuvre), nothing fetched; the open-loop analysis at 80
     # and 70 m/s is its own page beside the report, linked, not inlined.
     assert html.count("data:image/png;base64,") == 3 * 4 + 2
@@ -74,7 +75,7 @@ def test_every_failure_is_listed_with_its_worst_aircraft_and_when(run):
     for r in bad:
         row = rows[H.escape(f"{r['criterion']}|{r['scenario']}")]
         assert H.escape(r["worst_aircraft"]) in row, r["criterion"]
-        assert ("no value" if r["value"] is None else f"{r['value']:.4g}") in row
+        assert ("no value" if r["value"] is None else value_text(r["value"], r["limit"])) in row
         assert f"{'&gt;=' if r['bound'] == 'lower' else '&lt;='} {r['limit']:g}" in row
         if r.get("where"):
             assert f"t = {r['where']['t']:.1f} s" in row
@@ -300,3 +301,13 @@ def test_figures_drawn_in_parallel_or_on_recycled_figures_are_the_bytes_of_new_f
         return "drawn in process"
 
     assert render.render([dies_in_a_child, os.getpid], processes=2) == ["drawn in process", parent]
+
+
+def test_values_read_as_numbers_and_rounding_noise_as_zero():
+    """Four significant digits; what is under 1e-9 of the limit (the 1e-13 m of cross track, the 1e-30 deg
+    of bank of a template flown wings level) is 0, not an exponent that reads like a result."""
+    assert value_text(1.999e-13, 10.0) == "0" and value_text(-2.891e-30, 30.0) == "0"
+    assert value_text(11.2749, 20.0) == "11.27" and value_text(0.14571, 0.15) == "0.1457"
+    assert value_text(3e-9, 1.0) == "3e-09"  # small against its limit, but not noise
+    assert value_text(1e-12, 0.0) == "0" and value_text(None, 5.0) == "-"
+    assert value_text(0.992352, 0.99, 3) == "0.992"
