@@ -308,10 +308,8 @@ FIGURES = {"trim_curves": trim_curves, "modes": pole_map, "frequency_responses":
            "performance": performance, "turning": turning, "windshear": windshear, "backside": backside}
 
 
-READS = {"trim_curves": ("trim_curves",), "modes": ("modes",), "frequency_responses": ("frequency_responses",),
-         "performance": ("performance", "performance_by_mass"), "turning": ("turning",), "windshear": ("windshear",),
-         "backside": ("backside",)}
-"""The sections of the analysis each figure of :data:`FIGURES` draws (and nothing else)."""
+ALSO_READS = {"performance": ("performance_by_mass",)}
+"""Each figure of :data:`FIGURES` draws the section of its name, and these figures the sections listed too."""
 
 
 def images(d, drawn: dict | None = None) -> dict[str, str]:
@@ -323,7 +321,7 @@ def images(d, drawn: dict | None = None) -> dict[str, str]:
     drawn = {} if drawn is None else drawn
     out = {}
     for name, figure in FIGURES.items():
-        key = (name, json.dumps([d[section] for section in READS[name]], sort_keys=True))
+        key = (name, json.dumps([d[section] for section in (name, *ALSO_READS.get(name, ()))], sort_keys=True))
         if key not in drawn:
             drawn[key] = png_base64(figure(d))
         out[name] = drawn[key]

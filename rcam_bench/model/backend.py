@@ -48,8 +48,10 @@ import contextlib
 import hashlib
 import importlib.metadata
 import os
+import shutil
 import sys
 import threading
+import time
 import types
 from pathlib import Path
 
@@ -358,9 +360,6 @@ def remove_unused(entries, keep: Path, used_at=lambda p: p.stat().st_mtime, now:
     """Remove the cache ``entries`` (files or folders) other than ``keep`` last
     used (``used_at``) more than :data:`UNUSED_FOR` ago: those of earlier
     versions of the sources, which nothing reads again. Returns those removed."""
-    import shutil
-    import time
-
     now = time.time() if now is None else now
     removed = []
     for entry in entries:
