@@ -293,15 +293,16 @@ class Classical(BaseController):
     def step(self, t, m, r):
         k, ff, dt = self.gains, self.ff, self.info.sample_time
         VA = np.maximum(m["VA"], 1.0)
-        v_ground = np.maximum(D.ground_speed(m), 1.0)
+        ground = D.ground_speed(m)
+        v_ground = np.maximum(ground, 1.0)
         gamma = D.flight_path_angle(m)
-        phi = m["phi"]
+        phi, beta, gamma_ref = m["phi"], m["beta"], r["gamma_ref"]
 
         # The roll into (or out of) the turn takes bank / ROLL_RATE: look ahead
         # half of it, plus the roll's lag, so the roll is centred on the turn.
         turn_bank = coordinated_bank(v_ground / self.preview.turn_radius, v_ground)
         lead = LEAD_LAG + 0.5 * turn_bank / ROLL_RATE
-        chi_dot_ahead, gamma_dot_ahead = self.preview.ahead(m, r, lead)
+        chi_dot_ahead, gamma_dot_ahead = self.preview.ahead(m, r, lead, ground)
         # Lateral: cross track (PI) -> track -> bank -> aileron.
         e_y = r["e_lat"]
         # Integrate the cross-track error on straight legs and near the path
@@ -323,13 +324,13 @@ class Classical(BaseController):
         phi_c = D.clip(phi_ff + correction, -bank_max, bank_max)
         dA = k["k_p"] * m["p"] + k["k_phi"] * (phi - phi_c) + ff["dA_per_phi"] * phi_ff
         # Directional: turn-compensated yaw damper, sideslip PI.
-        self.i_beta = D.clip(self.i_beta + m["beta"] * dt, -2.0, 2.0)
-        dR = k["k_r"] * (m["r"] - G * np.sin(phi) / VA) - k["k_beta"] * m["beta"] - k["k_beta_i"] * self.i_beta \
+        self.i_beta = D.clip(self.i_beta + beta * dt, -2.0, 2.0)
+        dR = k["k_r"] * (m["r"] - G * np.sin(phi) / VA) - k["k_beta"] * beta - k["k_beta_i"] * self.i_beta \
             + ff["dR_per_phi"] * phi_ff + ff["ari"] * (dA - ff["dA_per_phi"] * phi_ff)
 
         # Vertical: e_vert -> gamma command -> flight-path PI -> tailplane.
-        gamma_c = r["gamma_ref"] - k["k_h"] * r["e_vert"]
-        gamma_c = D.clip(gamma_c, r["gamma_ref"] - GAMMA_AUTHORITY, r["gamma_ref"] + GAMMA_AUTHORITY)
+        gamma_c = gamma_ref - k["k_h"] * r["e_vert"]
+        gamma_c = D.clip(gamma_c, gamma_ref - GAMMA_AUTHORITY, gamma_ref + GAMMA_AUTHORITY)
         # The elevator and the throttles' energy feed-forward follow gamma_c
         # at most GAMMA_RATE, so the engines (1.5 s lag, 1.6 deg/s) keep up
         # with the thrust a path change needs. With the throttles at idle and
@@ -339,7 +340,7 @@ class Classical(BaseController):
         # airspeed follow a fast change of the along-track wind (see
         # design.ShearSpeedTarget), so it does not pay for energy a dying
         # tailwind will give back.
-        VA_target = self.speed_target(m, r, dt)
+        VA_target = self.speed_target(m, r, dt, ground, gamma)
         e_v = VA_target - VA
         target = gamma_c - np.where(self.idle_fast & (e_v < 0.0), K_SPEED_ON_ELEVATOR * e_v, 0.0)
         change = D.clip(target - self.gamma_e, -GAMMA_RATE * dt, GAMMA_RATE * dt)
@@ -357,7 +358,7 @@ class Classical(BaseController):
         e_g = gamma - self.gamma_e
         self.i_gamma = D.clip(self.i_gamma + e_g * dt, -0.3, 0.3)
         dT = (k["k_q"] * m["q"] + k["k_gamma"] * e_g + k["k_gamma_i"] * self.i_gamma
-              + ff["dT_per_nz"] * extra_nz + ff["dT_per_gamma"] * r["gamma_ref"]
+              + ff["dT_per_nz"] * extra_nz + ff["dT_per_gamma"] * gamma_ref
               - 2.0 * gamma_dot_ahead)
         inc = np.empty((5, m.n))
         inc[0], inc[1], inc[2], inc[3], inc[4] = dA, dT, dR, th_c, th_c

@@ -275,12 +275,13 @@ class PathPreview:
         """Radius of the first turn in each aircraft's plan (inf without one). [m]"""
         return self._radius.copy()
 
-    def ahead(self, m, r, lead) -> tuple[np.ndarray, np.ndarray]:
+    def ahead(self, m, r, lead, v_ground=None) -> tuple[np.ndarray, np.ndarray]:
         """(chi_dot, gamma_dot) of the path ``lead`` seconds ahead at the
-        current ground speed. [rad/s]"""
+        current ground speed (``v_ground``, :func:`ground_speed` of ``m``
+        unless a step that has it already passes it). [rad/s]"""
         if self.plan is None:
             return r["chi_dot_ref"], r["gamma_dot_ref"]
-        v_ground = ground_speed(m)
+        v_ground = ground_speed(m) if v_ground is None else v_ground
         curvature_h, curvature_v = self.plan.curvature(r["s"] + v_ground * lead)
         return curvature_h * v_ground, curvature_v * v_ground / np.cos(r["gamma_ref"])
 
@@ -304,8 +305,12 @@ class ShearSpeedTarget:
     def reset(self, n: int) -> None:
         self._w_fast = self._w_slow = None
 
-    def __call__(self, m, r, dt: float) -> np.ndarray:
-        w_tail = ground_speed(m) - m["VA"] * np.cos(flight_path_angle(m))
+    def __call__(self, m, r, dt: float, v_ground=None, gamma=None) -> np.ndarray:
+        """The target now; ``v_ground`` and ``gamma`` are :func:`ground_speed` and
+        :func:`flight_path_angle` of ``m``, computed here unless passed. [m/s]"""
+        v_ground = ground_speed(m) if v_ground is None else v_ground
+        gamma = flight_path_angle(m) if gamma is None else gamma
+        w_tail = v_ground - m["VA"] * np.cos(gamma)
         if self._w_fast is None:
             self._w_fast, self._w_slow = w_tail.copy(), w_tail.copy()
         self._w_fast = self._w_fast + (w_tail - self._w_fast) * (dt / self.fast)

@@ -319,7 +319,7 @@ class BatchPlan:
 
     def at(self, s) -> dict[str, np.ndarray]:
         """Each aircraft's plan at its own distance, shape (n,) (see :meth:`FlightPlan.at`)."""
-        s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
+        s = self._per_aircraft(s)
         look = self._lookup
         if len(look.groups) == 1:
             return look.groups[0][0].at(s)
@@ -331,11 +331,17 @@ class BatchPlan:
     def curvature(self, s) -> tuple[np.ndarray, np.ndarray]:
         """Each aircraft's ``(curvature_h, curvature_v)`` at its own distance
         (see :meth:`FlightPlan.curvature`), shape (n,) each. [1/m]"""
-        s = np.broadcast_to(np.asarray(s, float), (len(self.plans),))
+        s = self._per_aircraft(s)
         look = self._lookup
         if len(look.groups) == 1:
             return look.groups[0][0].curvature(s)
         return look.table.curvature(look.first + self._segments(s), s)
+
+    def _per_aircraft(self, s) -> np.ndarray:
+        """``s`` as floats, one per aircraft (a controller's look-ahead asks at
+        every sample: an array that already is one is not broadcast)."""
+        s = np.asarray(s, float)
+        return s if s.shape == (len(self.plans),) else np.broadcast_to(s, (len(self.plans),))
 
     def _segments(self, s) -> np.ndarray:
         """Each aircraft's segment at s: how many of its own later starts lie

@@ -114,6 +114,13 @@ class Stacked:
 
     def __init__(self, parts):
         self.parts = [(sl, src) for sl, src in parts]
+        self._whole = None
+
+    def _alone(self, n: int):
+        """The one source, when it covers every aircraft of the batch (asked at every sample)."""
+        if len(self.parts) == 1 and range(n)[self.parts[0][0]] == range(n):
+            return self.parts[0][1]
+        return None
 
     def use_backend(self, name: str) -> None:
         """Tell each source that can use a backend which one the flight uses."""
@@ -124,8 +131,11 @@ class Stacked:
     def reset(self, trim: TrimResult) -> None:
         for sl, src in self.parts:
             src.reset(trim.take(sl))
+        self._whole = self._alone(trim.n)
 
     def __call__(self, t: float, outputs: np.ndarray) -> np.ndarray:
+        if self._whole is not None:
+            return self._whole(t, outputs)
         refs = np.zeros((len(REFERENCES), outputs.shape[1]))
         for sl, src in self.parts:
             refs[:, sl] = src(t, outputs[:, sl])
@@ -139,6 +149,8 @@ class Stacked:
 
     def status(self, t, outputs, refs):
         n = outputs.shape[1]
+        if self._whole is not None and hasattr(self._whole, "status"):
+            return self._whole.status(t, outputs, refs)
         finished, failures = np.zeros(n, dtype=bool), {}
         for sl, src in self.parts:
             if hasattr(src, "status"):
@@ -149,6 +161,8 @@ class Stacked:
         return finished, failures
 
     def engine_failures(self, t, outputs, refs):
+        if self._whole is not None and hasattr(self._whole, "engine_failures"):
+            return np.asarray(self._whole.engine_failures(t, outputs, refs), bool)
         out = np.zeros((2, outputs.shape[1]), dtype=bool)
         for sl, src in self.parts:
             if hasattr(src, "engine_failures"):

@@ -264,7 +264,7 @@ class _Ends:
 
     def collect(self, plant, before, finishing, engine_seen):
         """Name the ends and engine failures the plant met in its last advance."""
-        ended = before & ~plant.active
+        ended = before > plant.active  # flying before, not now
         for a in np.flatnonzero(ended) if ended.any() else ():
             code, t = int(plant.end_code[a]), float(plant.end_step[a] * plant.dt)
             if code == STOPPED:
@@ -273,7 +273,7 @@ class _Ends:
                 reason = f"{END_TEXT[code]} at t = {t:.2f} s"
             self.reason[a] = reason
             self.events.append(Event(t, int(a), "end", reason))
-        failed = (plant.fail_step >= 0) & ~engine_seen
+        failed = (plant.fail_step >= 0) > engine_seen  # failed, not yet named
         for e, a in zip(*np.nonzero(failed)) if failed.any() else ():
             t = float(plant.fail_step[e, a] * plant.dt)
             self.events.append(Event(t, int(a), "engine failure", f"engine {e + 1}"))
@@ -431,7 +431,7 @@ class ClosedLoop:
         apply; the plant advances."""
         plant, ends = self.plant, self.ends
         bad = ~np.isfinite(increments).all(axis=0) & plant.active
-        for a in np.flatnonzero(bad):
+        for a in np.flatnonzero(bad) if bad.any() else ():
             rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(increments[:, a]))]
             ends.end(plant, np.eye(1, plant.n, a, dtype=bool)[0],
                      f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
@@ -445,14 +445,18 @@ class ClosedLoop:
         if hasattr(refsrc, "status"):
             finished, failures = refsrc.status(t, y, self.refs)
             for reason, mask in failures.items():
-                self.ends.end(plant, np.asarray(mask, bool), f"diverged: {reason} at t = {t:.2f} s", t)
+                mask = np.asarray(mask, bool)
+                if mask.any():  # the reason's text only for an aircraft it ends
+                    self.ends.end(plant, mask, f"diverged: {reason} at t = {t:.2f} s", t)
             done = np.asarray(finished, bool) & plant.active
-            self.finishing |= done
-            plant.stop_step[done] = np.minimum(plant.stop_step[done], self.i)
+            if done.any():
+                self.finishing |= done
+                plant.stop_step[done] = np.minimum(plant.stop_step[done], self.i)
         if hasattr(refsrc, "engine_failures"):
             trigger = np.asarray(refsrc.engine_failures(t, y, self.refs), bool)
-            trigger &= np.isinf(plant.fail_t) & plant.active
-            plant.fail_t[trigger] = t
+            if trigger.any():
+                trigger &= np.isinf(plant.fail_t) & plant.active
+                plant.fail_t[trigger] = t
 
     def _advance(self, held: np.ndarray, m: int) -> None:
         """The plant over m plant steps with ``held`` (1 or m, 5, n); the ends it met named."""
