@@ -10,9 +10,11 @@ costs the computation. Every change of the sources makes new keys: when an
 entry is written, those of its kind unused for a month (a read marks an
 entry used) are removed.
 
-Two kinds use it: the report's open-loop analysis
-(:mod:`rcam_bench.analysis.cache`) and a controller's design
-(:func:`rcam_bench.design.cached_design`).
+Three kinds use it: the report's open-loop analysis
+(:mod:`rcam_bench.analysis.cache`), a controller's design
+(:func:`rcam_bench.design.cached_design`) and solved trims
+(:class:`rcam_bench.model.trim._TrimCache`, each entry also checked to be
+an equilibrium before it is used).
 """
 
 from __future__ import annotations

@@ -16,15 +16,19 @@ calls the equations of motion (:func:`equations.rates`), compiled on the
 numba backend and run over rows on numpy. Unknowns per aircraft: alpha, beta, phi, theta, psi,
 dA, dT, dR and the throttle(s); equations: zero body and angular
 accelerations relative to the air mass, the air-relative direction, and
-one lateral condition (zero sideslip, zero bank or zero rudder).
+one lateral condition (zero sideslip, zero bank or zero rudder). A solved
+aircraft is kept in the user cache by the exact bytes of its solver inputs
+(:class:`_TrimCache`): asked again, in this run or a later one, it is read
+back, checked to be an equilibrium, and is the solve's result to the bit.
 """
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
-import scipy.optimize
 
 from rcam_bench.errors import ParameterError, TrimInfeasibleError
 from rcam_bench.model import backend
@@ -239,13 +243,7 @@ def trim(
     _check_lift(c["VA"], gamma_a, c["turn_rate"], aircraft)
 
     args = (c["VA"], gamma_a, chi_a, c["turn_rate"], wind, failed, lateral, aircraft, th_fixed)
-    z = _initial_guess(*args)
-    if lateral != "zero_sideslip":
-        # Continuation: the zero-sideslip equilibrium is a good start for
-        # the others (a zero-rudder engine-out trim needs large sideslip).
-        z = _solve(z, args[:6] + ("zero_sideslip", aircraft, th_fixed))
-    z = _solve(z, args)
-    res = np.abs(_residual(z, *args)).max(axis=0)
+    z, res = _solved(_initial_guess(*args), args)
     if th_fixed is None and np.any(res > 1e-8):
         # No equilibrium: where even the least drag beats full thrust, say so
         # (the solver alone can only report its residual).
@@ -276,6 +274,121 @@ def trim(
     )
 
 
+def _solved(z0, args):
+    """(z, residual): every aircraft's unknowns at equilibrium and the largest
+    of its residuals, from the trim cache where an earlier run solved the same
+    inputs, else solved (and kept there).
+
+    A cached aircraft is used only when its residual, computed again here on
+    numpy, is below :data:`_CHECK`: an entry that is not an equilibrium is
+    solved again, whatever wrote it. Its unknowns are the bytes the solve
+    gave, so a trim from the cache equals the solve bit for bit."""
+    n = z0.shape[1]
+    compiled = backend.default_backend() == "numba"
+    keys = [_TRIMS.entry_key(_key(z0[:, i:i + 1], _take(args, i)), compiled) for i in range(n)]
+    known = _TRIMS.get(keys)
+    z, res = np.empty_like(z0), np.empty(n)
+    hit = [i for i in range(n) if known[i] is not None]
+    if hit:
+        z_hit = np.column_stack([known[i][0] for i in hit])
+        check = np.abs(_residual(z_hit, *_take(args, hit), compiled=False)).max(axis=0)
+        for j, i in enumerate(hit):
+            if check[j] <= _CHECK:
+                z[:, i], res[i] = z_hit[:, j], known[i][1]
+            else:
+                known[i] = None
+    miss = [i for i in range(n) if known[i] is None]
+    if miss:
+        sub = _take(args, miss)
+        z_miss = z0[:, miss]
+        if sub[6] != "zero_sideslip":
+            # Continuation: the zero-sideslip equilibrium is a good start for
+            # the others (a zero-rudder engine-out trim needs large sideslip).
+            z_miss = _solve(z_miss, sub[:6] + ("zero_sideslip",) + sub[7:])
+        z_miss = _solve(z_miss, sub)
+        z[:, miss], res[miss] = z_miss, np.abs(_residual(z_miss, *sub)).max(axis=0)
+        _TRIMS.add([(keys[i], z[:, i], float(res[i])) for i in miss if res[i] <= _STORE])
+    return z, res
+
+
+_CHECK = 1e-9
+"""The largest residual a cached trim may show when checked (a trim is infeasible above 1e-8)."""
+_STORE = 1e-10
+"""The largest residual of a solve that is kept (a sound one is near 1e-16)."""
+
+
+class _TrimCache:
+    """Solved trims kept between runs: one document of the user cache
+    (:mod:`rcam_bench.cache`) per source of the model and version of numpy,
+    scipy and Python, mapping a hash of an aircraft's exact solver inputs
+    (:func:`_key`, and the backend its residuals ran on) to the bytes of its
+    solution and its residual. Read once per process; written when a trim
+    solved something new, merged with what other processes wrote."""
+
+    KIND = "trim"
+    LIMIT = 20_000
+    """Entries kept per document (the default evaluation solves about 300): the oldest go first."""
+
+    def __init__(self):
+        self.entries: dict | None = None
+        self._doc = None
+
+    def doc_key(self) -> str:
+        if self._doc is None:
+            import platform
+
+            from rcam_bench import cache
+
+            digest = hashlib.sha256(f"{cache.schema(self.KIND)} {cache.versions('numpy', 'scipy')} "
+                                    f"{platform.machine()}".encode())
+            cache.source_digest(sorted(Path(__file__).resolve().parent.glob("*.py")), digest)
+            self._doc = digest.hexdigest()[:32]
+        return self._doc
+
+    @staticmethod
+    def entry_key(solver_inputs: bytes, compiled: bool) -> str:
+        return hashlib.sha256(solver_inputs + (b"numba" if compiled else b"numpy")).hexdigest()[:40]
+
+    def _read(self) -> dict:
+        from rcam_bench import cache
+
+        payload = cache.load(self.KIND, self.doc_key())
+        return payload if isinstance(payload, dict) else {}
+
+    def get(self, keys) -> list:
+        """For each key, (unknowns (9,), residual) or None."""
+        if self.entries is None:
+            self.entries = self._read()
+        out = []
+        for key in keys:
+            value = self.entries.get(key)
+            try:
+                z = np.frombuffer(bytes.fromhex(value[0]), dtype="<f8")
+                out.append((z, float(value[1])) if z.shape == (_NZ,) and np.isfinite(z).all() else None)
+            except (TypeError, ValueError, IndexError):
+                out.append(None)
+        return out
+
+    def add(self, new) -> None:
+        """Keep ``new`` [(key, unknowns, residual)] with what the cache holds now."""
+        if not new:
+            return
+        from rcam_bench import cache
+
+        merged = self._read()
+        merged.update(self.entries or {})
+        for key, z, r in new:
+            merged.pop(key, None)
+            merged[key] = [np.ascontiguousarray(z, dtype="<f8").tobytes().hex(), r]
+        for key in list(merged)[:max(0, len(merged) - self.LIMIT)]:
+            del merged[key]
+        self.entries = merged
+        cache.store(self.KIND, self.doc_key(), merged)
+
+
+_TRIMS = _TrimCache()
+
+
 def _solve(z0, args):
     """Least-squares solve of each aircraft on its own.
 
@@ -299,6 +412,8 @@ def _solve(z0, args):
                 solved[key] = _solve(z0[:, i:i + 1], one)[:, 0]
             columns.append(solved[key])
         return np.column_stack(columns)
+    import scipy.optimize  # here: a run whose trims all come from the cache never imports it (0.3-0.5 s)
+
     compiled = backend.default_backend() == "numba"  # asked once per solve, not at each of its ~50 residuals
     sol = scipy.optimize.least_squares(
         lambda z: _residual(z.reshape(1, _NZ).T, *args, compiled=compiled).T.ravel(),
@@ -325,14 +440,14 @@ def _key(z0, args) -> bytes:
     return b"".join(len(p).to_bytes(8, "little") + p for p in parts)
 
 
-def _take(args, i: int):
-    """The solver arguments of aircraft i alone."""
+def _take(args, i):
+    """The solver arguments of aircraft i alone (an int), or of the aircraft of a list of indices."""
     out = []
     for a in args:
         if isinstance(a, P.Aircraft):
-            out.append(a.take([i]))
+            out.append(a.take([i] if isinstance(i, int) else i))
         elif isinstance(a, np.ndarray):
-            out.append(a[..., i:i + 1])
+            out.append(a[..., i:i + 1] if isinstance(i, int) else a[..., i])
         else:
             out.append(a)
     return tuple(out)
