@@ -81,16 +81,41 @@ class ControllerIdentity:
 def parse_params(pairs) -> dict[str, Any]:
     """``["k=v", ...]`` to a dict; values are read as JSON when they parse
     (numbers, true/false, lists), else kept as strings."""
-    params = {}
+    params, given = {}, {}
     for pair in pairs or ():
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():
             raise PluginLoadError(f"--param {pair!r}: expected key=value, e.g. --param gain=0.5")
+        key = key.strip()
+        if key in given:
+            raise PluginLoadError(f"--param {key} is given twice ({given[key]!r} and {value!r}); give it once")
+        given[key] = value
         try:
-            params[key.strip()] = json.loads(value)
+            params[key] = json.loads(value)
         except json.JSONDecodeError:
-            params[key.strip()] = value
+            params[key] = value
     return params
+
+
+def _value_problem(sig, params: dict, name: str) -> str | None:
+    """Why a --param value cannot be what its parameter's default is (a
+    number or true/false given a word, or NaN), with the fix, or None. Only
+    what the default shows is checked: a parameter without one takes anything."""
+    for key, value in params.items():
+        param = sig.parameters.get(key)
+        default = None if param is None else param.default
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                return (f"--param {key}={value!r}: controller {name!r} defaults {key} to {json.dumps(default)}, "
+                        f"a true/false; give --param {key}=true or --param {key}=false")
+        elif isinstance(default, (int, float)):
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                return (f"--param {key}={value!r}: controller {name!r} defaults {key} to {default!r}, a number "
+                        f"(values are read as JSON: 0.5, 1e-3, true, [1, 2]; anything else is a word); "
+                        f"give a number, e.g. --param {key}={default!r}")
+            if value != value:
+                return f"--param {key}=NaN: {key} must be a number (its default is {default!r}); give a number"
+    return None
 
 
 def _params_problem(factory, params: dict) -> str | None:
@@ -100,12 +125,13 @@ def _params_problem(factory, params: dict) -> str | None:
         sig = inspect.signature(factory)
     except (TypeError, ValueError):
         return None
+    name = getattr(factory, "__qualname__", repr(factory))
     try:
         sig.bind(**params)
-        return None
     except TypeError:
         pass
-    name = getattr(factory, "__qualname__", repr(factory))
+    else:
+        return _value_problem(sig, params, name)
     kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
     known = [p.name for p in sig.parameters.values() if p.kind in kinds]
     takes = f"its parameters: {', '.join(known)}" if known else "it takes none"

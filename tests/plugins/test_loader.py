@@ -132,3 +132,39 @@ def test_parse_params():
         "a": 1, "b": 0.5, "c": True, "d": "hello", "e": [1, 2]}
     with pytest.raises(PluginLoadError, match=r"--param 'gain': expected key=value"):
         parse_params(["gain"])
+    with pytest.raises(PluginLoadError, match=r"^--param k is given twice \('1' and '2'\); give it once$"):
+        parse_params(["k=1", "j=0", " k =2"])
+
+
+def _flag_controller(tmp_path):
+    path = tmp_path / "flags.py"
+    path.write_text(
+        "import numpy as np\n"
+        "class Flags:\n"
+        "    def __init__(self, gain=0.5, steps=3, damper=True, mode=None):\n"
+        "        self.args = (gain, steps, damper, mode)\n"
+        "    def reset(self, n, info):\n"
+        "        self.n = n\n"
+        "    def step(self, t, m, r):\n"
+        "        return np.zeros((5, self.n))\n")
+    return str(path)
+
+
+@pytest.mark.parametrize("given, says", [
+    ("gain=abc", r"--param gain='abc': controller 'Flags' defaults gain to 0.5, a number .*give a number, "
+                 r"e.g. --param gain=0.5$"),
+    ("steps=[1, 2]", r"defaults steps to 3, a number"),
+    ("gain=true", r"defaults gain to 0.5, a number"),
+    ("damper=1", r"defaults damper to true, a true/false; give --param damper=true or --param damper=false$"),
+    ("gain=NaN", r"^--param gain=NaN: gain must be a number \(its default is 0.5\); give a number$"),
+])
+def test_a_value_that_cannot_be_what_its_default_is_is_refused_before_the_controller_is_built(tmp_path, given,
+                                                                                             says):
+    with pytest.raises(PluginLoadError, match=says):
+        load_controller(_flag_controller(tmp_path), parse_params([given]))
+
+
+def test_values_of_the_kind_of_their_default_and_parameters_without_one_are_passed_as_given(tmp_path):
+    params = parse_params(["gain=2", "steps=4.5", "damper=false", "mode=fast"])
+    controller, ident = load_controller(_flag_controller(tmp_path), params)
+    assert controller.args == (2, 4.5, False, "fast") and ident.params == params
