@@ -195,8 +195,10 @@ def _scenario_figures(results, data, flight, scen, idx, records, columns=None) -
                     "draw": png(F.errors_along_path, g)})
         if scen == Scenario.MONTE_CARLO and data.get("monte_carlo"):
             out.append(_distributions(data, columns, crit))
+        ends = (" Each aircraft's history ends where it reached the gate or ended: the band runs on as long as the "
+                "slowest aircraft (against a headwind) flies, the bold one stops at its own end.") if len(idx) > 1 else ""
         out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits "
-                    "(over their windows), the segments, the engine failure and the windshear zone.",
+                    "(over their windows), the segments, the engine failure and the windshear zone." + ends,
                     "draw": png(F.histories, g, F.PATH_SERIES)})
         out.append({"id": f"fig-{scen}-controls", "caption": "Surface positions and rates against their limits.",
                     "draw": png(F.controls, g)})

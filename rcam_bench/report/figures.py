@@ -22,6 +22,7 @@ from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS
 from rcam_bench.evaluation.kinds import FlightKind
 from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
+from rcam_bench.evaluation.output import value_text
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import shear_zone
 from rcam_bench.model import parameters as P
@@ -505,7 +506,16 @@ def monte_carlo_distributions(mc: dict, columns: dict, criteria):
         vals = vals[np.isfinite(vals)]
         if vals.size:
             res = ecdf(vals).cdf
-            ax.step(res.quantiles, res.probabilities, where="post", color="C0")
+            # From 0 at the smallest value: a population that all shows one value is a jump from 0 to 1 there.
+            ax.step(np.r_[res.quantiles[0], res.quantiles], np.r_[0.0, res.probabilities], where="post", color="C0",
+                    lw=2.5 if res.quantiles.size == 1 else 1.5)
+            if res.quantiles.size == 1:  # the jump may sit on the limit: say it, and give the panel a width
+                v = float(res.quantiles[0])
+                span = 0.5 * max(abs(v), abs(c.limit), 1.0)
+                ax.set_xlim(v - span, v + span)
+                ax.annotate(f"every aircraft: {value_text(v, c.limit)}", xy=(v, 0.5), xytext=(6, 0),
+                            textcoords="offset points", fontsize=8, color="C0", va="center", bbox=_LABEL_BOX)
+        ax.set_ylim(-0.03, 1.05)
         ax.axvline(c.limit, color="#d32f2f", ls="--", lw=1.2, label=f"limit {'>=' if c.bound == 'lower' else '<='} "
                                                                       f"{c.limit:g}")
         frac = e["fraction"]
@@ -517,7 +527,7 @@ def monte_carlo_distributions(mc: dict, columns: dict, criteria):
         if vals.size and vals.max() > 20 * max(abs(c.limit), 1e-9) and vals.min() >= 0:
             ax.set_xscale("symlog", linthresh=max(abs(c.limit), 1e-6))
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="best")  # clear of the curve, wherever it runs
     for ax in axes.ravel()[len(ids):]:
         ax.axis("off")
     pops = "; ".join(f"{pid}: {p['passed']}/{p['N']} passed, {p['confidence']:.0%} lower bound "
