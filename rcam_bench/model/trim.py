@@ -363,9 +363,10 @@ class _TrimCache:
         for key in keys:
             value = self.entries.get(key)
             try:
-                z = np.frombuffer(bytes.fromhex(value[0]), dtype="<f8")
-                out.append((z, float(value[1])) if z.shape == (_NZ,) and np.isfinite(z).all() else None)
-            except (TypeError, ValueError, IndexError):
+                z, r = np.frombuffer(bytes.fromhex(value[0]), dtype="<f8"), float(value[1])
+                sound = z.shape == (_NZ,) and np.isfinite(z).all() and 0.0 <= r <= _STORE
+                out.append((z, r) if sound else None)
+            except (TypeError, ValueError, IndexError, KeyError):  # not an entry this code wrote
                 out.append(None)
         return out
 

@@ -74,7 +74,7 @@ def test_only_the_new_aircraft_are_solved_and_the_batch_equals_a_cold_one(solves
     _equal(part, T.trim(np.array([70.0, 77.0, 80.0]), 0.0, mass=masses))
 
 
-@pytest.mark.parametrize("damage", ["not an equilibrium", "not numbers", "short"])
+@pytest.mark.parametrize("damage", ["not an equilibrium", "not numbers", "short", "a residual of NaN", "a dict"])
 def test_an_entry_that_is_not_an_equilibrium_is_solved_again(solves, tmp_path, damage):
     good = T.trim(np.array([80.0]), 0.0)
     path, doc = _document(tmp_path)
@@ -85,6 +85,10 @@ def test_an_entry_that_is_not_an_equilibrium_is_solved_again(solves, tmp_path, d
         doc["payload"][key][0] = z.tobytes().hex()
     elif damage == "not numbers":
         doc["payload"][key][0] = "zz"
+    elif damage == "a residual of NaN":
+        doc["payload"][key][1] = float("nan")
+    elif damage == "a dict":
+        doc["payload"][key] = {"z": doc["payload"][key][0]}
     else:
         doc["payload"][key][0] = z[:4].tobytes().hex()
     # A well-formed document (its sha256 matches): what a careless or hostile writer of the cache could leave.
