@@ -24,11 +24,14 @@ import importlib.metadata
 import importlib.util
 import inspect
 import json
+import numbers
 import sys
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME
 from rcam_bench.errors import ControllerError, PluginLoadError
@@ -105,11 +108,11 @@ def _value_problem(sig, params: dict, name: str) -> str | None:
         param = sig.parameters.get(key)
         default = None if param is None else param.default
         if isinstance(default, bool):
-            if not isinstance(value, bool):
+            if not isinstance(value, (bool, np.bool_)):
                 return (f"--param {key}={value!r}: controller {name!r} defaults {key} to {json.dumps(default)}, "
                         f"a true/false; give --param {key}=true or --param {key}=false")
         elif isinstance(default, (int, float)):
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
+            if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):  # numpy's numbers too
                 return (f"--param {key}={value!r}: controller {name!r} defaults {key} to {default!r}, a number "
                         f"(values are read as JSON: 0.5, 1e-3, true, [1, 2]; anything else is a word); "
                         f"give a number, e.g. --param {key}={default!r}")
