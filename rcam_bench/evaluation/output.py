@@ -371,6 +371,11 @@ def _verdict(data: dict) -> str:
             f"{s['records_passed']}/{s['records_total']} criterion-scenario records; {tail}")
 
 
+def unit_suffix(unit) -> str:
+    """`` m``, `` deg``: a unit as it follows a number; nothing for a ratio's ``-`` (it read as a minus sign)."""
+    return "" if unit in (None, "", "-") else f" {unit}"
+
+
 def value_text(value, limit, digits: int = 4) -> str:
     """A criterion's value as people read it: ``digits`` significant digits,
     and 0 where it is rounding noise against its limit (under 1e-9 of it:

@@ -18,7 +18,7 @@ from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
 from rcam_bench.evaluation.evaluate import MC_FILE, margins
 from rcam_bench.evaluation.kinds import FlightKind, Scenario
-from rcam_bench.evaluation.output import monte_carlo_columns, read_monte_carlo, refly_command
+from rcam_bench.evaluation.output import monte_carlo_columns, read_monte_carlo, refly_command, unit_suffix
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
@@ -89,12 +89,12 @@ def where_text(record: dict, signal=None) -> str:
     sv = w.get("signal_value")
     if sv is not None and record.get("value") is not None and abs(sv - record["value"]) > 1e-9 * max(1.0, abs(sv)):
         name, unit = (signal.signal, signal.unit) if signal is not None else ("the signal", record["unit"])
-        text += f" ({name} = {sv:.3g} {unit})"
+        text += f" ({name} = {sv:.3g}{unit_suffix(unit)})"
     return text
 
 
 def limit_text(record: dict) -> str:
-    return f"{'>=' if record['bound'] == 'lower' else '<='} {record['limit']:g} {record['unit']}"
+    return f"{'>=' if record['bound'] == 'lower' else '<='} {record['limit']:g}{unit_suffix(record['unit'])}"
 
 
 def failures(data: dict, criteria) -> list[dict]:

@@ -22,7 +22,7 @@ from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS
 from rcam_bench.evaluation.kinds import FlightKind
 from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
-from rcam_bench.evaluation.output import value_text
+from rcam_bench.evaluation.output import unit_suffix, value_text
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.scenarios import shear_zone
 from rcam_bench.model import parameters as P
@@ -283,7 +283,7 @@ def mark_worst(ax, marks, axis="t", factor=1.0):
         ax.plot([x], [shown], ("x" if shown == y else "^" if y > hi else "v") if fail else ".",
                 color=_WORST if fail else "k", ms=9 if fail else 6, mew=2, zorder=5, clip_on=False)
         if fail:
-            text = "\n".join(f"{r['criterion']} {r['value']:.3g} {r['unit']}" for r in fail)
+            text = "\n".join(f"{r['criterion']} {r['value']:.3g}{unit_suffix(r['unit'])}" for r in fail)
             ax.annotate(text, (x, shown), textcoords="offset points", xytext=(6, -10 if shown >= hi else 4),
                         fontsize=6.5, color=_WORST, annotation_clip=False)
 

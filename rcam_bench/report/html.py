@@ -10,7 +10,7 @@ import jinja2
 
 from rcam_bench import __version__
 from rcam_bench.analysis import Analysis, plots
-from rcam_bench.evaluation.output import value_text
+from rcam_bench.evaluation.output import unit_suffix, value_text
 
 DEG = 180.0 / math.pi
 
@@ -30,6 +30,7 @@ def _env() -> jinja2.Environment:
     env.filters["num"] = lambda v, p=3: "-" if v is None else f"{v:.{p}g}" if abs(v) < 1e-3 and v != 0 else \
         f"{v:.{p}f}"
     env.filters["value"] = value_text
+    env.filters["unit"] = unit_suffix
     env.filters["margin"] = lambda m: "-" if m is None else f"{m:.3f}" if abs(m) < 100 else f"{m:.4g}"
     return env
 
