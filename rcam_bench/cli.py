@@ -660,15 +660,41 @@ def compare(
     typer.echo(f"leaderboard: {path}")
 
 
+_EXIT = {"code": 0}
+
+
+def _exit_now() -> None:
+    """The process's last exit handler (:func:`main` registers it before any
+    other): every other handler has run (a pool's, a cluster's, a weakref
+    finalizer's), results and reports are closed files, so what is left is
+    the interpreter's and LLVM's teardown, which writes nothing and takes
+    0.4-0.6 s once numba has run a kernel. It is skipped, unless a tracer
+    or coverage, which write their data then, is running."""
+    import os
+    import sys
+
+    if sys.gettrace() is not None or "coverage" in sys.modules:
+        return
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more can reach it
+            pass
+    os._exit(_EXIT["code"])
+
+
 def main() -> None:
-    """Entry point of the ``rcam-bench`` console script.
+    """Entry point of the ``rcam-bench`` console script; it ends the process.
 
     Threads a plugin left running never keep rcam-bench alive once its
-    results are written: with any non-daemon thread left, it exits at once."""
+    results are written: with any non-daemon thread left, it exits at once.
+    The interpreter's own teardown is skipped (:func:`_exit_now`)."""
+    import atexit
     import os
     import sys
     import threading
 
+    atexit.register(_exit_now)  # before any other handler, so it runs after all of them
     try:
         app()
         code = 0
@@ -685,6 +711,7 @@ def main() -> None:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
+    _EXIT["code"] = code
     sys.exit(code)
 
 
