@@ -660,7 +660,8 @@ def compare(
     typer.echo(f"leaderboard: {path}")
 
 
-_EXIT = {"code": 0}
+_EXIT = {"code": 1}
+"""The code :func:`_exit_now` exits with: main's, once it has one (an exception out of main exits 1, as Python would)."""
 
 
 def _exit_now() -> None:
