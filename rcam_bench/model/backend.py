@@ -356,15 +356,17 @@ UNUSED_FOR = 30 * 86400.0
 """A user-cache entry unused this long is removed when a new entry of its kind is written. [s]"""
 
 
-def remove_unused(entries, keep: Path, used_at=lambda p: p.stat().st_mtime, now: float | None = None) -> list[Path]:
-    """Remove the cache ``entries`` (files or folders) other than ``keep`` last
-    used (``used_at``) more than :data:`UNUSED_FOR` ago: those of earlier
-    versions of the sources, which nothing reads again. Returns those removed."""
+def remove_unused(entries, keep: Path | None, used_at=lambda p: p.stat().st_mtime, now: float | None = None,
+                  older_than: float = UNUSED_FOR) -> list[Path]:
+    """Remove the ``entries`` (files or folders; never a symbolic link) other
+    than ``keep`` last used (``used_at``) more than ``older_than`` seconds ago:
+    in the cache, those of earlier versions of the sources, which nothing
+    reads again. Returns those removed."""
     now = time.time() if now is None else now
     removed = []
     for entry in entries:
         try:
-            if entry == keep or entry.is_symlink() or now - used_at(entry) < UNUSED_FOR:
+            if entry == keep or entry.is_symlink() or now - used_at(entry) < older_than:
                 continue
             if entry.is_dir():
                 shutil.rmtree(entry)

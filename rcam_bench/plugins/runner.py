@@ -271,28 +271,29 @@ def remove_stale_private_folders(now: float | None = None) -> list[str]:
     symbolic links, whose scorer pid is not running and unchanged for a day
     (a scorer in another pid namespace sharing the folder keeps its own).
     Returns the folders removed."""
-    now = time.time() if now is None else now
-    removed = []
-    base = Path(tempfile.gettempdir())
-    for path in base.glob(f"{PRIVATE_PREFIX}*-*"):
-        pid_text = path.name[len(PRIVATE_PREFIX):].partition("-")[0]
-        try:
-            st = path.lstat()
-            pid = int(pid_text)
-        except (OSError, ValueError):
-            continue
-        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or now - st.st_mtime < STALE_AFTER:
-            continue
-        try:
-            os.kill(pid, 0)
-            continue  # the scorer (or a process reusing its pid) is alive: leave it
-        except ProcessLookupError:
-            pass
-        except OSError:
-            continue
-        shutil.rmtree(path, ignore_errors=True)
-        removed.append(str(path))
-    return removed
+    from rcam_bench.model.backend import remove_unused
+
+    orphans = [path for path in Path(tempfile.gettempdir()).glob(f"{PRIVATE_PREFIX}*-*") if _orphaned(path)]
+    return [str(path) for path in remove_unused(orphans, None, used_at=lambda p: p.lstat().st_mtime, now=now,
+                                                older_than=STALE_AFTER)]
+
+
+def _orphaned(path: Path) -> bool:
+    """Whether ``path`` is a private folder of this user whose scorer (the pid in its name) is gone."""
+    try:
+        st = path.lstat()
+        pid = int(path.name[len(PRIVATE_PREFIX):].partition("-")[0])
+    except (OSError, ValueError):
+        return False
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+        return False
+    try:
+        os.kill(pid, 0)
+        return False  # the scorer (or a process reusing its pid) is alive: leave it
+    except ProcessLookupError:
+        return True
+    except OSError:
+        return False
 
 
 class IsolatedRunner(_Budget):
