@@ -70,9 +70,26 @@ def _cache_is_cold() -> bool:
     return not any(backend._cache_dir().glob("*/advance.advance_columns-*.nbi"))
 
 
+def _compile_the_package() -> None:
+    """Write rcam_bench's bytecode once, beside its sources, before any process starts.
+
+    With PYTHONDONTWRITEBYTECODE set (as on these machines), no process writes
+    it, so each of the 150-odd Python processes a run starts (the command-line
+    runs and their isolated controllers) compiled the package's modules from
+    source again: 0.2 s a process, measured on a nominal run. compileall writes
+    nothing that is already current; __pycache__ is ignored by git.
+    """
+    import compileall
+
+    compileall.compile_dir(str(_HERE.parent / "rcam_bench"), quiet=1, workers=0)
+
+
 def pytest_configure(config):
     """Fill an empty user cache before the tests start (see _WARM_UP); the workers skip it."""
-    if os.environ.get("PYTEST_XDIST_WORKER") or not _cache_is_cold():
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    _compile_the_package()
+    if not _cache_is_cold():
         return
     t0 = time.perf_counter()
     jobs = {what: subprocess.Popen([sys.executable, "-c", code], cwd=_HERE.parent, stdout=subprocess.PIPE,

@@ -83,9 +83,11 @@ def test_gust_spectra_follow_eq_2_56(long_run, altitude):
 
 
 def test_std_at_the_simulation_step():
-    turb = DrydenTurbulence(np.arange(32) + 5)
-    VA, h = np.full(32, 80.0), np.full(32, 1000.0)
-    gusts = fly_filters(turb, VA, h, 0.01, 40000)
+    """128 aircraft for 100 s each at the plant's 0.01 s: the 12 800 aircraft-seconds (some 3 400
+    correlation times L/V) of 32 aircraft for 400 s, in a quarter of the steps."""
+    turb = DrydenTurbulence(np.arange(128) + 5)
+    VA, h = np.full(128, 80.0), np.full(128, 1000.0)
+    gusts = fly_filters(turb, VA, h, 0.01, 10000)
     np.testing.assert_allclose(gusts.std(axis=(0, 2)), 1.54, rtol=0.05)
 
 

@@ -100,6 +100,28 @@ def test_vectorised_contract_of_the_equations():
         np.testing.assert_allclose(y[:, i], yi[:, 0], rtol=1e-13, atol=1e-15)
 
 
+_DOP853 = {}
+
+
+def _dop853(nominal, x0: bytes, t_eval: bytes):
+    """The DOP853 solution of the doublet of test_rk4_matches_solve_ivp, solved once for both backends'
+    RK4 (same initial state and times) with the compiled derivatives when numba runs: at n = 1 numpy's
+    ~20 000 calls of the derivatives cost 7 s, and the two backends' derivatives agree to 1e-12 relative
+    (tests/test_backends.py)."""
+    from rcam_bench.model import backend
+
+    inc = doublet(1)
+
+    def f(t, X):
+        return plant_derivatives(X[:, None], nominal.controls + inc(t), nominal.wind, nominal.aircraft)[:, 0]
+
+    if (x0, t_eval) not in _DOP853:
+        with backend.use("numba" if backend._numba_usable() else "numpy"):
+            _DOP853[x0, t_eval] = solve_ivp(f, (0.0, 60.0), np.frombuffer(x0), method="DOP853", rtol=1e-11,
+                                            atol=1e-11, t_eval=np.frombuffer(t_eval), max_step=0.05)
+    return _DOP853[x0, t_eval]
+
+
 def test_rk4_matches_solve_ivp(nominal):
     """60 s after an aileron/rudder/tailplane doublet small enough to keep
     every actuator inside its rate limit (the lag of a 0.5 deg step peaks
@@ -109,14 +131,7 @@ def test_rk4_matches_solve_ivp(nominal):
     rates = np.abs(np.diff(res.states[:, len(PLANT_STATES) - 5 :, 0], axis=0)) / 0.01
     limits = np.array([a.rate for a in P.ACTUATORS])
     assert (rates.max(axis=0) < 0.5 * limits).all()
-    trim_cmd = nominal.controls
-
-    def f(t, X):
-        return plant_derivatives(X[:, None], trim_cmd + inc(t), nominal.wind, nominal.aircraft)[:, 0]
-
-    X0 = res.states[0, :, 0]
-    ref = solve_ivp(f, (0.0, 60.0), X0, method="DOP853", rtol=1e-11, atol=1e-11, t_eval=res.t,
-                    max_step=0.05)
+    ref = _dop853(nominal, res.states[0, :, 0].tobytes(), res.t.tobytes())
     assert ref.success
     for j, name in enumerate(PLANT_STATES):
         scale = max(np.ptp(ref.y[j]), 1e-3 if j < 9 else 1.0)
