@@ -14,6 +14,8 @@ import io
 import json
 import sys
 
+from rcam_bench.evaluation.output import unit_suffix
+
 
 def worst_table(d):
     w = d["summary"]["worst_by_criterion"]
@@ -22,7 +24,7 @@ def worst_table(d):
     for cid, r in w.items():
         b = next(x["bound"] for x in d["records"] if x["criterion"] == cid)
         v = "-" if r["value"] is None else f"{r['value']:.3g}"
-        print(f"| {cid} | {r['scenario']} | {v} {r['unit']} | {'<=' if b == 'upper' else '>='} {r['limit']:g} "
+        print(f"| {cid} | {r['scenario']} | {v}{unit_suffix(r['unit'])} | {'<=' if b == 'upper' else '>='} {r['limit']:g} "
               f"| {'pass' if r['passed'] else 'FAIL'} |")
 
 
@@ -33,7 +35,7 @@ def scenario_table(d):
     for r in d["records"]:
         v = "-" if r["value"] is None else f"{r['value']:.3g}"
         cells[(r["criterion"], r["scenario"])] = v if r["passed"] else f"**{v} FAIL**"
-        limits[r["criterion"]] = f"{'<=' if r['bound'] == 'upper' else '>='} {r['limit']:g} {r['unit']}"
+        limits[r["criterion"]] = f"{'<=' if r['bound'] == 'upper' else '>='} {r['limit']:g}{unit_suffix(r['unit'])}"
     print("| criterion | limit | " + " | ".join(scenarios) + " |")
     print("| --- | --- | " + " | ".join("---" for _ in scenarios) + " |")
     for cid, limit in limits.items():

@@ -393,11 +393,11 @@ def verdict_lines(data: dict) -> list[str]:
     out = [controller_line(data)]
     for r in data.get("records", []):
         if not r["passed"]:
-            value = value_text(r["value"], r["limit"])
+            unit = unit_suffix(r["unit"])
+            value = "no value" if r["value"] is None else value_text(r["value"], r["limit"]) + unit
             op = "<=" if r["bound"] == "upper" else ">="
             note = f" ({r['note']})" if r.get("note") else ""
-            out.append(f"FAIL {r['criterion']} [{r['scenario']}]: {value} {r['unit']}, limit {op} {r['limit']:g}"
-                       f"{note}")
+            out.append(f"FAIL {r['criterion']} [{r['scenario']}]: {value}, limit {op} {r['limit']:g}{unit}{note}")
     out.append(_verdict(data))
     return out
 

@@ -60,6 +60,25 @@ def test_template_runs_the_whole_evaluation_and_fails(template_run):
     assert data["command_line"].startswith(f"rcam-bench evaluate {REPO / 'controllers/template.py'}")
 
 
+def test_the_quiet_lines_give_each_failure_its_value_limit_and_unit(template_run):
+    """What --quiet prints of a failing record: value and limit in its unit; a ratio with no unit (its
+    '-' read as a minus sign); a record with no value says so."""
+    from rcam_bench.evaluation.output import value_text, verdict_lines
+
+    _, _, data = template_run
+    lines = verdict_lines(data)
+    failing = [r for r in data["records"] if not r["passed"]]
+    assert len(lines) == len(failing) + 2 and lines[-1].startswith("FAILED: ")
+    for r, line in zip(failing, lines[1:-1]):
+        op = "<=" if r["bound"] == "upper" else ">="
+        unit = "" if r["unit"] == "-" else f" {r['unit']}"
+        value = "no value" if r["value"] is None else value_text(r["value"], r["limit"]) + unit
+        assert line.startswith(f"FAIL {r['criterion']} [{r['scenario']}]: {value}, limit {op} {r['limit']:g}{unit}")
+    units = {r["unit"] for r in failing}
+    assert {"m", "-"} <= units and any(r["value"] is None for r in failing)  # each kind met
+    assert not any(" -," in ln or ln.endswith(" -") for ln in lines)
+
+
 def test_records_one_per_criterion_and_scenario(template_run):
     _, out, data = template_run
     keys = {(r["criterion"], r["scenario"]) for r in data["records"]}
