@@ -24,7 +24,8 @@ def worst_table(d):
     for cid, r in w.items():
         b = next(x["bound"] for x in d["records"] if x["criterion"] == cid)
         v = "-" if r["value"] is None else f"{r['value']:.3g}"
-        print(f"| {cid} | {r['scenario']} | {v}{unit_suffix(r['unit'])} | {'<=' if b == 'upper' else '>='} {r['limit']:g} "
+        value = f"{v}{unit_suffix(r['unit'])}"
+        print(f"| {cid} | {r['scenario']} | {value} | {'<=' if b == 'upper' else '>='} {r['limit']:g} "
               f"| {'pass' if r['passed'] else 'FAIL'} |")
 
 
