@@ -23,6 +23,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from host import Stolen, machine_text  # noqa: E402
 
 
 def once(args) -> dict:
@@ -79,9 +81,10 @@ def main(argv=None):
     for _ in range(args.repeats):
         # A fresh interpreter per repeat would time the imports too; in one process the
         # first repeat pays them (the numba kernels load from the cache).
-        runs.append(once(args))
-        print("  " + "  ".join(f"{k} {v:.2f} s" if isinstance(v, float) else f"{k} {v}" for k, v in runs[-1].items()),
-              flush=True)
+        with Stolen() as stolen:
+            runs.append(once(args))
+        print("  " + "  ".join(f"{k} {v:.2f} s" if isinstance(v, float) else f"{k} {v}" for k, v in runs[-1].items())
+              + f"  [{machine_text(stolen)}]", flush=True)
     keys = [k for k, v in runs[0].items() if isinstance(v, float)]
     print("median: " + "  ".join(f"{k} {statistics.median(r[k] for r in runs):.2f} s" for k in keys))
     return 0

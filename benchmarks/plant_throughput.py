@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -26,6 +27,9 @@ from rcam_bench.evaluation.simulator import fly, simulate
 from rcam_bench.model.parameters import DEG
 from rcam_bench.model.trim import trim
 from rcam_bench.plugins.runner import make_runner
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from host import Stolen, machine_text  # noqa: E402
 
 LINEAR = str(Path(__file__).with_name("linear_controller.py"))
 
@@ -50,13 +54,14 @@ def main(argv=None):
 
     def measure(label, n, t_sim, once):
         rates = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            once()
-            rates.append(n * t_sim / (time.perf_counter() - t0))
+        with Stolen() as stolen:
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                once()
+                rates.append(n * t_sim / (time.perf_counter() - t0))
         rates = np.array(rates)
         print(f"{label:<34} {n:>6} {t_sim:>6.1f} {np.median(rates):>20.0f} "
-              f"{rates.min():>9.0f}..{rates.max():<9.0f}", flush=True)
+              f"{rates.min():>9.0f}..{rates.max():<9.0f}  [{machine_text(stolen)}]", flush=True)
         return np.median(rates)
 
     for n in args.sizes:

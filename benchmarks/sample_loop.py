@@ -14,7 +14,9 @@ from __future__ import annotations
 import argparse
 import platform
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -22,6 +24,9 @@ from rcam_bench.evaluation.path import ApproachPath, PathReferences
 from rcam_bench.evaluation.simulator import fly
 from rcam_bench.model.signals import Y
 from rcam_bench.model.trim import trim
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from host import Stolen, machine_text  # noqa: E402
 
 
 class Zero:
@@ -79,8 +84,10 @@ def main(argv=None) -> int:
           f"medians of {args.repeats}, microseconds per sample")
     print(f"{'n':>6} {'loop numba':>12} {'refs numba':>12} {'refs numpy':>12}")
     for n in args.sizes:
-        print(f"{n:>6} {loop_us(n, args.repeats, 'numba'):>12.1f} {references_us(n, args.repeats, 'numba'):>12.1f} "
-              f"{references_us(n, args.repeats, 'numpy'):>12.1f}", flush=True)
+        with Stolen() as stolen:
+            row = (loop_us(n, args.repeats, "numba"), references_us(n, args.repeats, "numba"),
+                   references_us(n, args.repeats, "numpy"))
+        print(f"{n:>6} {row[0]:>12.1f} {row[1]:>12.1f} {row[2]:>12.1f}  [{machine_text(stolen)}]", flush=True)
     return 0
 
 
