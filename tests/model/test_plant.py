@@ -105,9 +105,8 @@ _DOP853 = {}
 
 def _dop853(nominal, x0: bytes, t_eval: bytes):
     """The DOP853 solution of the doublet of test_rk4_matches_solve_ivp, solved once for both backends'
-    RK4 (same initial state and times) with the compiled derivatives when numba runs: at n = 1 numpy's
-    ~20 000 calls of the derivatives cost 7 s, and the two backends' derivatives agree to 1e-12 relative
-    (tests/test_backends.py)."""
+    RK4 (the same initial state and times), on the numpy reference backend: its 19 745 calls of the
+    derivatives took 5.3 s on either backend (solve_ivp's own cost per call at n = 1, not the physics)."""
     from rcam_bench.model import backend
 
     inc = doublet(1)
@@ -116,7 +115,7 @@ def _dop853(nominal, x0: bytes, t_eval: bytes):
         return plant_derivatives(X[:, None], nominal.controls + inc(t), nominal.wind, nominal.aircraft)[:, 0]
 
     if (x0, t_eval) not in _DOP853:
-        with backend.use("numba" if backend._numba_usable() else "numpy"):
+        with backend.use("numpy"):
             _DOP853[x0, t_eval] = solve_ivp(f, (0.0, 60.0), np.frombuffer(x0), method="DOP853", rtol=1e-11,
                                             atol=1e-11, t_eval=np.frombuffer(t_eval), max_step=0.05)
     return _DOP853[x0, t_eval]
