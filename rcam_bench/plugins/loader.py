@@ -24,6 +24,7 @@ import importlib.metadata
 import importlib.util
 import inspect
 import json
+import math
 import numbers
 import sys
 import traceback
@@ -102,7 +103,7 @@ def parse_params(pairs) -> dict[str, Any]:
 
 def _value_problem(sig, params: dict, name: str) -> str | None:
     """Why a --param value cannot be what its parameter's default is (a
-    number or true/false given a word, or NaN), with the fix, or None. Only
+    number or true/false given a word, NaN, or infinity for a finite default), with the fix, or None. Only
     what the default shows is checked: a parameter without one takes anything."""
     for key, value in params.items():
         param = sig.parameters.get(key)
@@ -118,6 +119,9 @@ def _value_problem(sig, params: dict, name: str) -> str | None:
                         f"give a number, e.g. --param {key}={default!r}")
             if value != value:
                 return f"--param {key}=NaN: {key} must be a number (its default is {default!r}); give a number"
+            if math.isinf(value) and not math.isinf(default):  # 1e999 reads as infinity
+                return (f"--param {key}={value!r}: {key} must be a finite number (its default is {default!r}); "
+                        f"give a finite number")
     return None
 
 

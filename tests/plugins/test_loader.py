@@ -157,6 +157,8 @@ def _flag_controller(tmp_path):
     ("gain=true", r"defaults gain to 0.5, a number"),
     ("damper=1", r"defaults damper to true, a true/false; give --param damper=true or --param damper=false$"),
     ("gain=NaN", r"^--param gain=NaN: gain must be a number \(its default is 0.5\); give a number$"),
+    ("gain=1e999", r"^--param gain=inf: gain must be a finite number \(its default is 0.5\); give a finite number$"),
+    ("steps=-Infinity", r"^--param steps=-inf: steps must be a finite number \(its default is 3\)"),
 ])
 def test_a_value_that_cannot_be_what_its_default_is_is_refused_before_the_controller_is_built(tmp_path, given,
                                                                                              says):
@@ -168,3 +170,5 @@ def test_values_of_the_kind_of_their_default_and_parameters_without_one_are_pass
     params = parse_params(["gain=2", "steps=4.5", "damper=false", "mode=fast"])
     controller, ident = load_controller(_flag_controller(tmp_path), params)
     assert controller.args == (2, 4.5, False, "fast") and ident.params == params
+    controller, _ = load_controller(_flag_controller(tmp_path), parse_params(["mode=1e999"]))  # no default: as given
+    assert controller.args[3] == float("inf")
