@@ -262,6 +262,48 @@ def test_the_compiled_cache_folder_does_not_depend_on_what_a_process_imported_fi
     assert len(folders) == 1 and str(tmp_path) in folders.pop()
 
 
+_DERIVATIVES = """
+import numpy as np
+from rcam_bench.model import backend
+from rcam_bench.model.equations import dynamics
+from rcam_bench.model.trim import trim
+with backend.use("numpy"):
+    point = trim(np.array([70.0, 80.0]), 0.0)
+with backend.use("numba"):
+    print(dynamics(point.state + 0.01, np.concatenate((point.controls, point.wind)), point.aircraft).tobytes().hex())
+"""
+
+
+@pytest.mark.parametrize("damage", ["machine code truncated", "index overwritten"])
+def test_an_unreadable_compiled_cache_is_compiled_again_with_one_note(tmp_path, damage):
+    """numba's cache checks no content: a cached kernel truncated or garbled
+    on disk made every later run end in numba's traceback. Now the run
+    compiles again (the same numbers, to the bit), says so in one line, and
+    leaves a cache the next run reads silently."""
+    pytest.importorskip("numba")
+    env = dict(os.environ, RCAM_BENCH_CACHE=str(tmp_path))
+
+    def run():
+        return subprocess.run([sys.executable, "-c", _DERIVATIVES], capture_output=True, text=True, env=env,
+                              timeout=180)
+
+    first = run()
+    assert first.returncode == 0 and first.stderr == "", first.stderr[-2000:]
+    suffix = ".nbc" if damage.startswith("machine") else ".nbi"
+    damaged = sorted(tmp_path.rglob(f"*{suffix}"))
+    assert damaged
+    for f in damaged:
+        f.write_bytes(f.read_bytes()[:100] if suffix == ".nbc" else b"not numba's index" * 10)
+    second = run()
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert second.stdout == first.stdout
+    lines = second.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("note: the compiled kernels' cache in ") \
+        and "could not be used" in lines[0] and "compiling the kernels again" in lines[0], second.stderr[-2000:]
+    third = run()
+    assert third.returncode == 0 and third.stderr == "" and third.stdout == first.stdout, third.stderr[-2000:]
+
+
 def test_cli_without_numba_exits_2_in_one_line_and_auto_falls_back(tmp_path):
     fake = tmp_path / "numba"
     fake.mkdir()

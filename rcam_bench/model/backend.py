@@ -35,7 +35,10 @@ numpy fallback). The
 machine code is cached on disk under the user cache directory, in a folder
 named by a hash of the kernels' source files and the numba and numpy
 versions, so a stale cache is never loaded; the folders of other sources
-unused for a month are removed.
+unused for a month are removed. numba checks no content of its cache: a
+file that cannot be read (truncated or garbled on disk) is removed with
+the rest of the folder's machine code, and the kernels compile again,
+once, with a note.
 
 The backend is chosen by name: ``"numba"`` (the default when numba is
 installed), ``"numpy"`` (the reference), or ``"auto"``; the environment
@@ -220,6 +223,45 @@ class _Checked:
             raise ParameterError(
                 f"numba cannot compile the kernel {self.name} ({type(exc).__name__}: {first}); use --backend numpy "
                 "(the reference backend, slower) or set RCAM_BENCH_BACKEND=numpy") from exc
+        except Exception as exc:
+            if not _raised_by_numba_s_cache(exc):
+                raise
+            _drop_unreadable_cache(self.name, exc)
+            return self.dispatcher(*args)  # compiled again, and cached again
+
+
+def _raised_by_numba_s_cache(exc: BaseException) -> bool:
+    """Whether ``exc`` came out of numba's on-disk cache (reading or writing
+    its files), not out of the kernel or its compilation."""
+    tb = exc.__traceback__
+    while tb is not None:
+        if Path(tb.tb_frame.f_code.co_filename).parts[-3:] == ("numba", "core", "caching.py"):
+            return True
+        tb = tb.tb_next
+    return False
+
+
+def _drop_unreadable_cache(name: str, exc: BaseException) -> None:
+    """The cached machine code could not be read (a file truncated or
+    garbled on disk; numba's cache checks no content) or written (a full
+    disk; the kernel compiled is already in memory): remove the cache's
+    files, so that every kernel compiles and caches again, and say so once.
+    numba's own error, which would end every later run the same way until
+    someone found the folder, is not shown. A second failure, the cache
+    still unreadable, is a :class:`ParameterError` naming the folder."""
+    base = _STATE["cache_dir"]
+    what = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
+    if base is None or _STATE.get("cache_dropped"):
+        raise ParameterError(
+            f"the compiled kernels' cache cannot be read or written ({what}, kernel {name}); remove the folder "
+            f"{base or user_cache_dir() / 'numba'}, or use --backend numpy") from exc
+    for entry in base.rglob("*"):
+        if entry.suffix in (".nbi", ".nbc") and entry.is_file() and not entry.is_symlink():
+            with contextlib.suppress(OSError):
+                entry.unlink()
+    _STATE["cache_dropped"] = True
+    print(f"note: the compiled kernels' cache in {base} could not be used ({what}, kernel {name}); its files "
+          "removed, compiling the kernels again (once, about 30 s)", file=sys.stderr, flush=True)
 
 
 def _numba_errors():
