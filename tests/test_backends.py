@@ -304,6 +304,42 @@ def test_an_unreadable_compiled_cache_is_compiled_again_with_one_note(tmp_path, 
     assert third.returncode == 0 and third.stderr == "" and third.stdout == first.stdout, third.stderr[-2000:]
 
 
+def test_a_cache_that_stays_unreadable_is_one_line_naming_the_folder_and_other_errors_pass_through(
+        tmp_path, monkeypatch, capsys):
+    """The recovery runs once a process: a cache still failing after its
+    files went is a ParameterError naming the folder and the numpy
+    fallback; an exception that did not come out of numba's cache (the
+    kernel's own) is not caught."""
+    from rcam_bench.errors import ParameterError
+
+    ns = {}
+    exec(compile("def load(): raise EOFError('Ran out of input')", str(Path("site", "numba", "core", "caching.py")),
+                 "exec"), ns)
+    calls = []
+
+    def unreadable(*args):
+        calls.append(args)
+        ns["load"]()
+
+    (tmp_path / "model_1").mkdir()
+    (tmp_path / "model_1" / "equations.rates_columns-1.py311.nbi").write_bytes(b"garbled")
+    monkeypatch.setitem(backend._STATE, "cache_dir", tmp_path)
+    monkeypatch.setitem(backend._STATE, "cache_dropped", False)
+    with pytest.raises(ParameterError, match=r"^the compiled kernels' cache cannot be read or written \(EOFError: "
+                       r"Ran out of input, kernel k\); remove the folder .*, or use --backend numpy$"):
+        backend._Checked(unreadable, "k")(1.0)
+    assert len(calls) == 2 and not list(tmp_path.rglob("*.nbi"))
+    assert capsys.readouterr().err.count("note: the compiled kernels' cache in") == 1
+
+    def own_error(*args):
+        raise ValueError("the kernel's own")
+
+    monkeypatch.setitem(backend._STATE, "cache_dropped", False)
+    with pytest.raises(ValueError, match="the kernel's own"):
+        backend._Checked(own_error, "k")(1.0)
+    assert backend._STATE["cache_dropped"] is False
+
+
 def test_cli_without_numba_exits_2_in_one_line_and_auto_falls_back(tmp_path):
     fake = tmp_path / "numba"
     fake.mkdir()

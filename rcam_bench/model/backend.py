@@ -226,8 +226,8 @@ class _Checked:
         except Exception as exc:
             if not _raised_by_numba_s_cache(exc):
                 raise
-            _drop_unreadable_cache(self.name, exc)
-            return self.dispatcher(*args)  # compiled again, and cached again
+            _drop_unreadable_cache(self.name, exc)  # once a process; a second time it raises
+            return self(*args)  # compiled again (its failures named as any compilation's), and cached again
 
 
 def _raised_by_numba_s_cache(exc: BaseException) -> bool:
