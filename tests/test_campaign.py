@@ -143,6 +143,36 @@ def test_a_killed_worker_loses_no_aircraft(reference, tmp_path):
     assert got == ref
 
 
+def test_a_worker_its_nanny_restarts_while_leftovers_are_killed_is_spared():
+    """What failed the test above once (a fresh clone's run): the worker the
+    test killed was restarted by its nanny while the scorer killed the
+    controller's leftovers, with the cluster's processes taken once, so the
+    new worker was killed as a leftover, and the next, three times over,
+    and the run was marked incomplete. Asked each round, the cluster's
+    processes are spared from the moment the nanny knows them; a leftover
+    is still killed."""
+    from rcam_bench.plugins.sandbox import kill_descendants, now_ticks
+
+    tick = now_ticks()
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    leftover = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    asked = []
+
+    def cluster():  # the nanny records its new worker's pid after the first look
+        asked.append(1)
+        return {worker.pid} if len(asked) > 1 else set()
+
+    try:
+        killed = kill_descendants(tick, exclude=cluster)
+        assert killed == [leftover.pid]  # and reaped by it
+        assert not Path(f"/proc/{leftover.pid}").exists()
+        assert worker.poll() is None and len(asked) >= 2
+    finally:
+        for p in (worker, leftover):
+            p.kill()
+            p.wait()
+
+
 RAISES = '''
 from rcam_bench.controller import BaseController
 import numpy as np

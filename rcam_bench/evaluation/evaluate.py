@@ -403,7 +403,7 @@ def fly_batch(flights, new_runner, path, progress, backend, isolate: bool, run_t
         out["fly_s"], out["load_s"] = time.perf_counter() - t_fly, t_fly - t0
     finally:
         runner.close()
-        left = [] if isolate else kill_descendants(run_tick, exclude=_cluster_processes())
+        left = [] if isolate else kill_descendants(run_tick, exclude=_cluster_processes)
     error = None
     if record.error is not None:
         err = record.error

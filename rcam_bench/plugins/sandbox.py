@@ -176,24 +176,38 @@ def thread_count(pid: int) -> int:
 def kill_descendants(since: int | None, exclude=(), rounds: int = 50) -> list[int]:
     """Kill every descendant of this process started at or after ``since``
     (clock ticks; None: all), other than ``exclude``, until none is left;
-    reap those that were ours. Returns the pids killed."""
+    reap those that were ours. Returns the pids killed.
+
+    ``exclude`` is a set of pids, or a callable that returns them, asked
+    again each round after the process table is read: a dask nanny restarts
+    a killed worker meanwhile, and the new worker is the scorer's, not a
+    controller's leftover (it was killed, and its nanny's next one, three
+    times over, when the set was taken once). With a callable, a process is
+    killed the second time it is found outside the set, 10 ms apart, so a
+    worker whose nanny has not yet recorded its pid is not mistaken for one.
+    """
     if sys.platform != "linux":
         return []
-    me, killed = os.getpid(), []
+    me, killed, seen = os.getpid(), [], set()
+    asked = callable(exclude)
     for _ in range(rounds):
         table = process_table()
-        targets = [p for p in descendants(me, table) if p not in exclude and p != me
+        spared = set(exclude()) if asked else exclude
+        targets = [p for p in descendants(me, table) if p not in spared and p != me
                    and (since is None or table[p][1] >= since)]
         if not targets:
             break
         for pid in targets:
+            if asked and pid not in seen:
+                continue
             try:
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
             except OSError:
                 pass
+        seen = set(targets)
         time.sleep(0.01)
-        _reap(exclude)
+        _reap(spared)
     return sorted(set(killed))
 
 
