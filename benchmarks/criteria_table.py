@@ -14,7 +14,7 @@ import io
 import json
 import sys
 
-from rcam_bench.evaluation.output import unit_suffix
+from rcam_bench.evaluation.output import limit_text, unit_suffix
 
 
 def worst_table(d):
@@ -36,7 +36,7 @@ def scenario_table(d):
     for r in d["records"]:
         v = "-" if r["value"] is None else f"{r['value']:.3g}"
         cells[(r["criterion"], r["scenario"])] = v if r["passed"] else f"**{v} FAIL**"
-        limits[r["criterion"]] = f"{'<=' if r['bound'] == 'upper' else '>='} {r['limit']:g}{unit_suffix(r['unit'])}"
+        limits[r["criterion"]] = limit_text(r)
     print("| criterion | limit | " + " | ".join(scenarios) + " |")
     print("| --- | --- | " + " | ".join("---" for _ in scenarios) + " |")
     for cid, limit in limits.items():

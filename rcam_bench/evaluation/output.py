@@ -376,6 +376,11 @@ def unit_suffix(unit) -> str:
     return "" if unit in (None, "", "-") else f" {unit}"
 
 
+def limit_text(record: dict) -> str:
+    """A record's limit as people read it: ``<= 20 m``, ``>= 0.99``."""
+    return f"{'>=' if record.get('bound') == 'lower' else '<='} {record['limit']:g}{unit_suffix(record.get('unit'))}"
+
+
 def value_text(value, limit, digits: int = 4) -> str:
     """A criterion's value as people read it: ``digits`` significant digits,
     and 0 where it is rounding noise against its limit (under 1e-9 of it:
@@ -393,11 +398,9 @@ def verdict_lines(data: dict) -> list[str]:
     out = [controller_line(data)]
     for r in data.get("records", []):
         if not r["passed"]:
-            unit = unit_suffix(r["unit"])
-            value = "no value" if r["value"] is None else value_text(r["value"], r["limit"]) + unit
-            op = "<=" if r["bound"] == "upper" else ">="
+            value = "no value" if r["value"] is None else value_text(r["value"], r["limit"]) + unit_suffix(r["unit"])
             note = f" ({r['note']})" if r.get("note") else ""
-            out.append(f"FAIL {r['criterion']} [{r['scenario']}]: {value}, limit {op} {r['limit']:g}{unit}{note}")
+            out.append(f"FAIL {r['criterion']} [{r['scenario']}]: {value}, limit {limit_text(r)}{note}")
     out.append(_verdict(data))
     return out
 

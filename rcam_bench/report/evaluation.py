@@ -18,7 +18,7 @@ from rcam_bench.analysis import plots as analysis_plots
 from rcam_bench.analysis.cache import cached
 from rcam_bench.evaluation.evaluate import MC_FILE, margins
 from rcam_bench.evaluation.kinds import FlightKind, Scenario
-from rcam_bench.evaluation.output import monte_carlo_columns, read_monte_carlo, refly_command, unit_suffix
+from rcam_bench.evaluation.output import limit_text, monte_carlo_columns, read_monte_carlo, refly_command, unit_suffix
 from rcam_bench.evaluation.path import SEGMENTS
 from rcam_bench.evaluation.signals import SIGNALS
 from rcam_bench.report import figures as F
@@ -91,10 +91,6 @@ def where_text(record: dict, signal=None) -> str:
         name, unit = (signal.signal, signal.unit) if signal is not None else ("the signal", record["unit"])
         text += f" ({name} = {sv:.3g}{unit_suffix(unit)})"
     return text
-
-
-def limit_text(record: dict) -> str:
-    return f"{'>=' if record['bound'] == 'lower' else '<='} {record['limit']:g}{unit_suffix(record['unit'])}"
 
 
 def failures(data: dict, criteria) -> list[dict]:
