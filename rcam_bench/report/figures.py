@@ -180,22 +180,21 @@ def band_or_lines(ax, xs, ys, worst, grid=None, label=None):
     samples, or the bands' samples and the worst aircraft's."""
     n = len(ys)
     if n > BAND:
-        if grid is None:
-            k = max(y.size for y in ys)
-            grid = next(x for x in xs if x.size == k)
-            stack = np.full((n, k), np.nan)
-            for r, y in enumerate(ys):
-                stack[r, : y.size] = y
-        else:
-            stack = np.full((n, grid.size), np.nan)
-            for r, (x, y) in enumerate(zip(xs, ys)):
-                if x.size > 1:
-                    xm = np.maximum.accumulate(x)
-                    inside = (grid >= xm[0]) & (grid <= xm[-1])
-                    stack[r, inside] = np.interp(grid[inside], xm, y)
-        k = max(1, -(-grid.size // BAND_POINTS))
-        keep = np.r_[np.arange(0, grid.size - 1, k), grid.size - 1]
-        g, stack = grid[keep], stack[:, keep]
+        # Only the band's columns are filled: a Monte-Carlo panel is 300 aircraft of 15 000 samples.
+        longest = max(y.size for y in ys)
+        full_grid = grid if grid is not None else next(x for x in xs if x.size == longest)
+        k = max(1, -(-full_grid.size // BAND_POINTS))
+        keep = np.r_[np.arange(0, full_grid.size - 1, k), full_grid.size - 1]
+        g = full_grid[keep]
+        stack = np.full((n, keep.size), np.nan)
+        for r, (x, y) in enumerate(zip(xs, ys)):
+            if grid is None:  # on the samples' own times: each aircraft's up to its end
+                have = keep[keep < y.size]
+                stack[r, : have.size] = y[have]
+            elif x.size > 1:
+                xm = np.maximum.accumulate(x)
+                inside = (g >= xm[0]) & (g <= xm[-1])
+                stack[r, inside] = np.interp(g[inside], xm, y)
         full = np.isfinite(stack).all(axis=0)  # every aircraft still flying: the fast, vectorised percentile
         p5, p95 = np.full(g.size, np.nan), np.full(g.size, np.nan)
         with warnings.catch_warnings():

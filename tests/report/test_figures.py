@@ -31,6 +31,42 @@ def test_a_divergence_at_the_end_of_one_flight_clips_the_axis_to_the_bulk_and_sa
         assert np.array_equal(stack[:, -1], [y[-1] for y in ys])
 
 
+@pytest.mark.parametrize("on_grid", [False, True])
+def test_bands_of_aircraft_that_end_apart_are_the_percentiles_of_every_aircraft_at_the_drawn_samples(on_grid):
+    """Bands over 30 aircraft of unequal lengths (on their own times, and
+    interpolated on a progress grid): at every x drawn, the band holds what
+    numpy's nanpercentile and nanmin/nanmax give over every aircraft's full
+    samples there (NaN beyond each one's end)."""
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 300.0, 15001)
+    ends = rng.integers(2000, t.size + 1, 30)
+    ends[4] = t.size
+    ys = [np.cumsum(rng.normal(size=e)) for e in ends]
+    xs = [t[:e] for e in ends]
+    grid = np.linspace(0.0, 300.0, 2500) if on_grid else None
+    fig, ax = subplots(figsize=(6, 3))
+    stack, worst = F.band_or_lines(ax, xs, ys, worst=3, grid=grid)
+    full = np.full((30, (t if grid is None else grid).size), np.nan)
+    for r, (x, y) in enumerate(zip(xs, ys)):
+        if grid is None:
+            full[r, : y.size] = y
+        else:
+            inside = grid <= x[-1]
+            full[r, inside] = np.interp(grid[inside], x, y)
+    minmax, pct = ax.collections[:2]
+    drawn_x = np.unique(minmax.get_paths()[0].vertices[:, 0])
+    cols = np.searchsorted(t if grid is None else grid, drawn_x)
+    assert cols.size == stack.shape[1] <= F.BAND_POINTS + 1 and cols[-1] == full.shape[1] - 1
+    np.testing.assert_array_equal(stack, full[:, cols])
+    p5, p95 = np.nanpercentile(full[:, cols], [5, 95], axis=0)
+    vertices = {tuple(v) for path in pct.get_paths() for v in path.vertices}
+    assert all((x, a) in vertices and (x, b) in vertices for x, a, b in zip(drawn_x, p5, p95))
+    lo, hi = np.nanmin(full[:, cols], axis=0), np.nanmax(full[:, cols], axis=0)
+    vertices = {tuple(v) for path in minmax.get_paths() for v in path.vertices}
+    assert all((x, a) in vertices and (x, b) in vertices for x, a, b in zip(drawn_x, lo, hi))
+    assert worst is ys[3]
+
+
 def test_without_an_outlier_the_axis_is_left_to_matplotlib():
     t = np.linspace(0.0, 10.0, 1001)
     ys = [np.sin(t + k) * (1 + 0.1 * k) for k in range(20)]
