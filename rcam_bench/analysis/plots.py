@@ -331,7 +331,13 @@ def images(d, drawn: dict | None = None) -> dict[str, str]:
 def png_base64(fig, dpi: float = 90) -> str:
     """The figure as a base64 PNG of at most 256 colours (Pillow's fast
     octree quantisation): a third of the bytes of a full-colour PNG, so a
-    whole report with its 40 figures stays a few MB."""
+    whole report with its 40 figures stays a few MB.
+
+    Text is drawn without FreeType's hinting. matplotlib 3.11 hints with the
+    font's own instructions by default, which makes a tick label's layout and
+    rendering about 1.5 times as slow (400 labels: 1.0 s against 0.65 s);
+    at these sizes unhinted text reads the same. The pixels go to Pillow
+    without numpy's copy of the RGB view."""
     import base64
     import io
 
@@ -339,8 +345,9 @@ def png_base64(fig, dpi: float = 90) -> str:
 
     fig.set_dpi(dpi)
     canvas = FigureCanvasAgg(fig)
-    canvas.draw()
-    rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+    with matplotlib.rc_context({"text.hinting": "no_hinting"}):
+        canvas.draw()
+    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
     buf = io.BytesIO()
-    Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(buf, format="PNG")
+    image.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE).save(buf, format="PNG")
     return base64.b64encode(buf.getvalue()).decode("ascii")
