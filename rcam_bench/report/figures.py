@@ -42,6 +42,10 @@ PATH_SERIES = SERIES + (("airspeed_over_stall", "-"),)
 _LIMIT_METRICS = ("max_abs", "max", "min")
 _LIMIT_STYLES = ("--", ":", "-.", (0, (5, 1, 1, 1)))
 _WORST = "#c62828"
+TITLE_Y = 1.0
+"""Where a panel's title sits (axes fraction), given: matplotlib places a title left to itself above any
+tick labels on top by measuring every x tick label, a quarter of the Monte-Carlo distributions' drawing.
+These panels have none on top, so it would put it here."""
 
 
 def thin(*arrays, points=POINTS):
@@ -483,7 +487,8 @@ def step_response(g: Group):
     ax.set_ylabel(label)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    ax.set_title(f"{g.scenario}: the step response (dashed verticals: the rise and settling limits)", fontsize=10)
+    ax.set_title(f"{g.scenario}: the step response (dashed verticals: the rise and settling limits)", fontsize=10,
+                 y=TITLE_Y)
     adjust(fig, top=0.45, right=2.9)
     return fig
 
@@ -520,7 +525,7 @@ def monte_carlo_distributions(mc: dict, columns: dict, criteria):
         frac = e["fraction"]
         miss = f", {e['no_value']} no value" if e.get("no_value") else ""
         ax.set_title(f"{cid}\npassed {e['passed']}/{e['N']} ({0 if frac is None else frac:.1%}){miss}",
-                     fontsize=8, color=_WORST if e["passed"] < e["N"] else "k")
+                     fontsize=8, color=_WORST if e["passed"] < e["N"] else "k", y=TITLE_Y)
         ax.set_xlabel(f"{c.signal} [{c.unit}]", fontsize=8)
         ax.set_ylabel("fraction of aircraft", fontsize=8)
         if vals.size and vals.max() > 20 * max(abs(c.limit), 1e-9) and vals.min() >= 0:
