@@ -328,6 +328,11 @@ def images(d, drawn: dict | None = None) -> dict[str, str]:
     return out
 
 
+_UNHINTED = threading.Lock()
+"""Held while a figure draws unhinted: the setting is one of matplotlib's process-wide rcParams, set and
+put back around the draw, so two threads drawing at once would put back each other's."""
+
+
 def png_base64(fig, dpi: float = 90) -> str:
     """The figure as a base64 PNG of at most 256 colours (Pillow's fast
     octree quantisation): a third of the bytes of a full-colour PNG, so a
@@ -345,7 +350,7 @@ def png_base64(fig, dpi: float = 90) -> str:
 
     fig.set_dpi(dpi)
     canvas = FigureCanvasAgg(fig)
-    with matplotlib.rc_context({"text.hinting": "no_hinting"}):
+    with _UNHINTED, matplotlib.rc_context({"text.hinting": "no_hinting"}):
         canvas.draw()
     image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
     buf = io.BytesIO()

@@ -43,9 +43,9 @@ _LIMIT_METRICS = ("max_abs", "max", "min")
 _LIMIT_STYLES = ("--", ":", "-.", (0, (5, 1, 1, 1)))
 _WORST = "#c62828"
 TITLE_Y = 1.0
-"""Where a panel's title sits (axes fraction), given: matplotlib places a title left to itself above any
-tick labels on top by measuring every x tick label, a quarter of the Monte-Carlo distributions' drawing.
-These panels have none on top, so it would put it here."""
+"""Where a panel's title sits (axes fraction). Given no y, matplotlib measures every x tick label of the
+panel to lift the title over any on top: a quarter of the Monte-Carlo distributions' drawing. These
+panels have none on top, so the title sits here either way."""
 
 
 def thin(*arrays, points=POINTS):

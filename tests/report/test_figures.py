@@ -105,3 +105,43 @@ def test_the_recording_is_written_meanwhile_once_in_this_process_while_the_pool_
     with pytest.raises(OSError, match="disk full"):
         render.render([_slow_pid] * 40, processes=2, meanwhile=fails)
     assert time.monotonic() - t0 < 0.3 * 40 / 2, "the figures not yet started were cancelled"
+
+
+def test_a_figure_is_the_same_png_whatever_the_user_s_text_hinting_and_leaves_it_as_it_was():
+    """png_base64 draws its text unhinted inside an rc_context: the bytes do
+    not depend on the caller's matplotlib settings (though hinting does change
+    the pixels), the caller's setting is put back, and threads drawing at once
+    neither change the bytes nor leave the setting changed."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from rcam_bench.analysis.plots import png_base64
+
+    def figure():
+        fig, ax = subplots(figsize=(4, 2))
+        ax.plot(np.linspace(0, 300, 50), np.sin(np.linspace(0, 9, 50)))
+        ax.set_ylabel("e_lat [m]")
+        ax.set_title("track.e_lat.turn |x| <= 20", fontsize=8)
+        fig.set_dpi(90)
+        return fig
+
+    def pixels(hinting):
+        canvas = FigureCanvasAgg(figure())
+        with matplotlib.rc_context({"text.hinting": hinting}):
+            canvas.draw()
+        return bytes(canvas.buffer_rgba())
+
+    assert pixels("force_autohint") != pixels("no_hinting")
+    pngs = set()
+    for hinting in ("force_autohint", "no_autohint", "default"):
+        with matplotlib.rc_context({"text.hinting": hinting}):
+            pngs.add(png_base64(figure()))
+            assert matplotlib.rcParams["text.hinting"] == hinting
+    assert len(pngs) == 1
+    with matplotlib.rc_context({"text.hinting": "force_autohint"}):
+        with ThreadPoolExecutor(4) as pool:
+            drawn = set(pool.map(lambda _: png_base64(figure()), range(16)))
+        assert matplotlib.rcParams["text.hinting"] == "force_autohint"
+    assert drawn == pngs
