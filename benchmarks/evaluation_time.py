@@ -5,7 +5,9 @@ job, controllers/classical.py with everything version 2 puts in the default
 run) and prints each part's wall time, the median over the repeats. The
 recording is written while the report's figures are drawn, as the CLI
 does, so with both they are timed together ("report+recording"); --apart
-times them one after the other.
+times them one after the other. As in the CLI, the recording's writer is a
+process started before the flight (it imports rerun meanwhile), and what
+is timed is handing it the recording and waiting for the file.
 
 Run: python benchmarks/evaluation_time.py [--controller controllers/lqi.py] [--repeats 3]
      python benchmarks/evaluation_time.py --scenario nominal --no-report
@@ -33,6 +35,19 @@ def once(args) -> dict:
     from rcam_bench.evaluation.output import write_results
 
     t_import = time.perf_counter() - t0
+    recorder = None
+    if not args.no_rerun:
+        from rcam_bench.report.recording import Recorder
+
+        recorder = Recorder()
+    try:
+        return _timed(args, t0, t_import, evaluate, write_results, recorder)
+    finally:
+        if recorder is not None:
+            recorder.close()
+
+
+def _timed(args, t0, t_import, evaluate, write_results, recorder) -> dict:
     res = evaluate(args.controller, scenarios=args.scenario or None, backend=args.backend)
     out = Path(tempfile.mkdtemp(prefix="rcam-bench-time-"))
     t1 = time.perf_counter()
@@ -52,7 +67,8 @@ def once(args) -> dict:
             passes = [(key, report, recording)]
         for key, rep, rec in passes:
             t2 = time.perf_counter()
-            write_artifacts(res, data, out, report=rep, analysis=not args.no_analysis, recording=rec)
+            write_artifacts(res, data, out, report=rep, analysis=not args.no_analysis, recording=rec,
+                            recorder=recorder if rec else None)
             parts[key] = time.perf_counter() - t2
         if not args.no_report:
             parts["report.html"] = f"{(out / 'report.html').stat().st_size / 1e6:.2f} MB"

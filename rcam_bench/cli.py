@@ -389,6 +389,7 @@ def evaluate(
 
     Exit 0 pass, 1 fail, 2 incomplete or bad input."""
     import shlex
+    from contextlib import nullcontext
     from pathlib import Path
 
     from rcam_bench import interrupts
@@ -409,6 +410,7 @@ def evaluate(
     from rcam_bench.plugins import landlock
     from rcam_bench.plugins.loader import parse_params
     from rcam_bench.plugins.sandbox import GIB, Limits
+    from rcam_bench.report.recording import RecordingError
 
     # The command line as parsed (the same whether run from a shell or a test).
     words = ["rcam-bench", "evaluate", controller]
@@ -463,7 +465,14 @@ def evaluate(
                        "with resource limits, but cannot stop it from writing files or using the network "
                        "(recorded in results.json; --isolate-strict refuses to run)", err=True)
     replaced = (out_dir / "results.json").is_file()
-    with interrupts.installed():
+    # In process, the recording's writer starts now and imports rerun while the run flies; under --isolate
+    # the scorer writes it (and has imported everything it uses before the controller starts).
+    recorder = None
+    if not (no_rerun or isolated):
+        from rcam_bench.report.recording import Recorder
+
+        recorder = Recorder()
+    with interrupts.installed(), recorder or nullcontext():
         try:
             folder.begin(failed_start_data("run in progress (a run that stops here was interrupted or killed)",
                                            command_line, controller, phase="in progress"))
@@ -490,7 +499,7 @@ def evaluate(
                     write_artifacts(results, data, folder.staging, report=not no_report, analysis=not no_analysis,
                                     recording=not no_rerun,
                                     progress=None if quiet else (lambda line: typer.echo(line, err=True)),
-                                    written=written)
+                                    written=written, recorder=recorder)
             except KeyboardInterrupt:
                 stopped = True  # a signal while writing: keep results.json, drop what was half written
                 for name in ("report.html", "analysis.html", "recording.rrd"):
@@ -498,7 +507,7 @@ def evaluate(
                         (folder.staging / name).unlink(missing_ok=True)
             finally:
                 folder.commit()
-        except OutputError as exc:
+        except (OutputError, RecordingError) as exc:
             folder.discard()
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None

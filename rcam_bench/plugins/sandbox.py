@@ -173,12 +173,25 @@ def thread_count(pid: int) -> int:
         return 0
 
 
+_OWN: set[int] = set()
+"""Processes rcam-bench started for the run itself (the recording's writer): never a controller's leftover."""
+
+
+def own_process(pid: int, mine: bool = True) -> None:
+    """Spare process ``pid`` from :func:`kill_descendants` (``mine`` False: no longer)."""
+    if mine:
+        _OWN.add(pid)
+    else:
+        _OWN.discard(pid)
+
+
 def kill_descendants(since: int | None, exclude=(), rounds: int = 50) -> list[int]:
     """Kill every descendant of this process started at or after ``since``
     (clock ticks; None: all), other than ``exclude``, until none is left;
     reap those that were ours. Returns the pids killed.
 
-    ``exclude`` is a set of pids, or a callable that returns them, asked
+    The processes of :func:`own_process` are spared too. ``exclude`` is a
+    set of pids, or a callable that returns them, asked
     again each round after the process table is read: a dask nanny restarts
     a killed worker meanwhile, and the new worker is the scorer's, not a
     controller's leftover (it was killed, and its nanny's next one, three
@@ -192,7 +205,7 @@ def kill_descendants(since: int | None, exclude=(), rounds: int = 50) -> list[in
     asked = callable(exclude)
     for _ in range(rounds):
         table = process_table()
-        spared = set(exclude()) if asked else exclude
+        spared = (set(exclude()) if asked else set(exclude)) | _OWN
         targets = [p for p in descendants(me, table) if p not in spared and p != me
                    and (since is None or table[p][1] >= since)]
         if not targets:

@@ -14,33 +14,51 @@ _ORDER = ("report", "analysis", "recording")
 
 
 def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool = True, analysis: bool = True,
-                    recording: bool = True, progress=None, written: list | None = None) -> list:
+                    recording: bool = True, progress=None, written: list | None = None, recorder=None) -> list:
     """report.html (with analysis.html beside it) and recording.rrd in
     ``out_dir``; returns ``written``, the (label, file name) pairs, each
     appended as soon as its file is complete (a caller that is interrupted
     knows what is whole; the recording, written while the report's figures
     are drawn, comes first until the end, where they are put in the order
-    report, analysis, recording)."""
+    report, analysis, recording). With a
+    :class:`~rcam_bench.report.recording.Recorder`, the recording is written
+    by its process (handed over while the figures are drawn); without, here.
+    A recording that fails is not left half written."""
     written = [] if written is None else written
+    rrd = out_dir / "recording.rrd"
 
     def record():
-        from rcam_bench.report.recording import write_recording  # rerun only when a recording is written
+        if recorder is not None:
+            from rcam_bench.report.recording import payload
 
-        written.append(("recording", write_recording(results, data, out_dir / "recording.rrd").name))
+            recorder.send(payload(results, data), rrd)
+        else:
+            from rcam_bench.report.recording import write_recording  # rerun only when a recording is written
 
-    if report:
-        from rcam_bench.report.evaluation import write_report  # matplotlib only when a report is drawn
+            written.append(("recording", write_recording(results, data, rrd).name))
 
-        if progress:
-            progress("drawing the report" + (" (the recording is written meanwhile)" if recording else "") + " ...")
-        # The recording is written here while the pool of processes draws the figures.
-        name = write_report(results, data, out_dir, with_analysis=analysis, progress=progress,
-                            meanwhile=record if recording else None).name
-        written.append(("report", name))
-        if analysis:
-            written.append(("analysis", "analysis.html"))
-    elif recording:
-        record()
+    try:
+        if report:
+            from rcam_bench.report.evaluation import write_report  # matplotlib only when a report is drawn
+
+            if progress:
+                progress("drawing the report" + (" (the recording is written meanwhile)" if recording else "") + " ...")
+            # The recording is handed over or written here while the pool of processes draws the figures.
+            name = write_report(results, data, out_dir, with_analysis=analysis, progress=progress,
+                                meanwhile=record if recording else None).name
+            written.append(("report", name))
+            if analysis:
+                written.append(("analysis", "analysis.html"))
+        elif recording:
+            record()
+        if recording and recorder is not None:
+            written.append(("recording", recorder.wait().name))
+    except BaseException:
+        if recording and all(label != "recording" for label, _ in written):
+            if recorder is not None:
+                recorder.close()
+            rrd.unlink(missing_ok=True)
+        raise
     written.sort(key=lambda w: _ORDER.index(w[0]))
     return written
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.kinds import Scenario
 
 _SERIES = ("VA", "VA_ref", "e_lat", "e_vert", "phi", "beta", "alpha", "nz", "ny", "dA_pos", "dT_pos", "dR_pos",
@@ -71,18 +72,15 @@ def open_viewer(path: Path, wait: float = VIEWER_START) -> str | None:
     return f"note: no rerun viewer could start (it exited with {code}: {last or 'no message'}); {where}"
 
 
-def write_recording(results, data: dict, path: Path) -> Path:
-    import rerun as rr
-    import rerun.blueprint as rrb
-
-    rec = rr.RecordingStream("rcam-bench", recording_id=data.get("created_utc"))
-    rec.save(str(path))
+def payload(results, data: dict) -> dict:
+    """Everything the recording holds, as arrays and text: the reference
+    path, each aircraft's decimated samples (angles in degrees), its events,
+    the views and the criteria. Built where the run is; written by
+    :func:`write_payload`, in this process or in a :class:`Recorder`."""
     ref = results.path
     s = np.linspace(0, ref.gate, 1500)
     px, py, _ = ref.ground(s)
     h, _ = ref.altitude(s)
-    rec.log("reference", rr.LineStrips3D([np.stack((py, px, h), axis=1)], colors=[[120, 120, 120]]), static=True)
-    views = []
     mc = results.monte_carlo or {}
     detailed = set()
     for pop in mc.get("populations", {}).values():
@@ -90,6 +88,7 @@ def write_recording(results, data: dict, path: Path) -> Path:
     for entry in mc.get("criteria", {}).values():
         if entry.get("worst_aircraft"):
             detailed.add(entry["worst_aircraft"]["index"])
+    aircraft, views = [], []
     for flight in results.flights:
         fr = flight.record
         if fr is None:
@@ -98,36 +97,203 @@ def write_recording(results, data: dict, path: Path) -> Path:
         counts: dict[str, int] = {}
         for i, spec in enumerate(flight.specs):
             j = counts[spec.scenario] = counts.get(spec.scenario, -1) + 1  # index within its scenario
-            base = f"{spec.scenario}/{j}"
             k = slice(None, None, every)  # decimated to about 10 Hz: the report has the full rate
-            t = fr.time(i)[k]
             x, y, z = fr.channel("x", i)[k], fr.channel("y", i)[k], fr.channel("z", i)[k]
-            enu = np.stack((y, x, -z), axis=1)
-            time = [rr.TimeColumn("time", duration=t)]
-            rec.log(f"{base}/path", rr.LineStrips3D([enu]), static=True)
+            one = {"base": f"{spec.scenario}/{j}", "t": fr.time(i)[k], "enu": np.stack((y, x, -z), axis=1)}
+            aircraft.append(one)
             if spec.scenario == Scenario.MONTE_CARLO and spec.extra.get("mc_index") not in detailed:
-                continue
-            quat = _quaternions(fr.channel("phi", i)[k], fr.channel("theta", i)[k], fr.channel("psi", i)[k])
-            rec.send_columns(f"{base}/aircraft", indexes=time,
-                             columns=rr.Transform3D.columns(translation=enu, quaternion=quat))
-            for name in _SERIES:
-                v = fr.channel(name, i)[k]
-                rec.send_columns(f"{base}/series/{name}", indexes=time,
-                                 columns=rr.Scalars.columns(scalars=np.degrees(v) if name in _ANGLES else v))
-            events = [e for e in fr.events if e.aircraft == i]
-            if events:
-                rec.send_columns(f"{base}/events", indexes=[rr.TimeColumn("time", duration=[e.t for e in events])],
-                                 columns=rr.TextLog.columns(text=[f"{e.kind}: {e.detail}" for e in events]))
-            if spec.shear > 0:
-                rec.log(f"{base}/events/windshear", rr.TextLog(f"windshear circulation {spec.shear:g} m^2/s on G1"),
-                        static=True)
-        views.append(rrb.TimeSeriesView(origin=f"/{flight.specs[0].scenario}/0/series", name=flight.name))
+                continue  # its 3D path only
+            one["euler"] = tuple(fr.channel(name, i)[k] for name in ("phi", "theta", "psi"))
+            one["series"] = {name: np.degrees(fr.channel(name, i)[k]) if name in _ANGLES else fr.channel(name, i)[k]
+                             for name in _SERIES}
+            one["events"] = [(e.t, f"{e.kind}: {e.detail}") for e in fr.events if e.aircraft == i]
+            one["shear"] = f"windshear circulation {spec.shear:g} m^2/s on G1" if spec.shear > 0 else None
+        views.append((f"/{flight.specs[0].scenario}/0/series", str(flight.name)))
     lines = [f"{r['criterion']} [{r['scenario']}]: {r['value']} {r['unit']} (limit {r['limit']}) "
              f"{'pass' if r['passed'] else 'FAIL'}" for r in data["records"]]
-    rec.log("criteria", rr.TextDocument("\n".join(lines)), static=True)
+    return {"recording_id": data.get("created_utc"), "reference": np.stack((py, px, h), axis=1),
+            "aircraft": aircraft, "views": views, "criteria": "\n".join(lines)}
+
+
+def write_payload(p: dict, path: Path) -> Path:
+    """recording.rrd from a :func:`payload`."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    rec = rr.RecordingStream("rcam-bench", recording_id=p["recording_id"])
+    rec.save(str(path))
+    rec.log("reference", rr.LineStrips3D([p["reference"]], colors=[[120, 120, 120]]), static=True)
+    for one in p["aircraft"]:
+        base = one["base"]
+        time = [rr.TimeColumn("time", duration=one["t"])]
+        rec.log(f"{base}/path", rr.LineStrips3D([one["enu"]]), static=True)
+        if "euler" not in one:
+            continue
+        rec.send_columns(f"{base}/aircraft", indexes=time,
+                         columns=rr.Transform3D.columns(translation=one["enu"], quaternion=_quaternions(*one["euler"])))
+        for name, values in one["series"].items():
+            rec.send_columns(f"{base}/series/{name}", indexes=time, columns=rr.Scalars.columns(scalars=values))
+        if one["events"]:
+            rec.send_columns(f"{base}/events", indexes=[rr.TimeColumn("time", duration=[t for t, _ in one["events"]])],
+                             columns=rr.TextLog.columns(text=[text for _, text in one["events"]]))
+        if one["shear"]:
+            rec.log(f"{base}/events/windshear", rr.TextLog(one["shear"]), static=True)
+    rec.log("criteria", rr.TextDocument(p["criteria"]), static=True)
     rec.send_blueprint(rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial3DView(origin="/", name="flights"),
-        rrb.Vertical(*views, rrb.TextDocumentView(origin="/criteria", name="criteria")),
+        rrb.Vertical(*(rrb.TimeSeriesView(origin=origin, name=name) for origin, name in p["views"]),
+                     rrb.TextDocumentView(origin="/criteria", name="criteria")),
     )))
     rec.flush()
+    rec.disconnect()  # the file closed, its footer written, before this returns
     return path
+
+
+def write_recording(results, data: dict, path: Path) -> Path:
+    """recording.rrd of an evaluation, written in this process (rerun's own errors as a RecordingError)."""
+    p = payload(results, data)
+    try:
+        return write_payload(p, path)
+    except OSError:
+        raise
+    except Exception as exc:  # rerun's RuntimeError ("Failed to create file: ...")
+        raise _failed(f"{type(exc).__name__}: {exc}") from None
+
+
+def _failed(what: str) -> RecordingError:
+    return RecordingError(f"the recording could not be written ({what}); --no-rerun leaves it out")
+
+
+class Recorder:
+    """The recording's writer, a process of its own (``python -m rcam_bench.report.recording``).
+
+    Started before the flight, it imports rerun (most of a short run's
+    recording time) on the other core while the run flies; :meth:`send`
+    hands it the :func:`payload` once the run is scored, and :meth:`wait`
+    waits for recording.rrd. It ignores the terminal's Ctrl-C (the run
+    decides, and :meth:`close` kills it), dies with the thread that started
+    it (PR_SET_PDEATHSIG), and is never taken for a controller's leftover
+    (:func:`rcam_bench.plugins.sandbox.own_process`)."""
+
+    def __init__(self):
+        import os
+        import signal
+        import subprocess
+        import sys
+        import tempfile
+        import threading
+
+        from rcam_bench.plugins.sandbox import own_process
+
+        self._err = tempfile.TemporaryFile()
+        # Started with SIGINT ignored, which it keeps (Python leaves an ignored SIGINT ignored): a Ctrl-C
+        # from the first instant is the run's to act on.
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(os.getpid())], stdin=subprocess.PIPE,
+                                          stdout=subprocess.DEVNULL, stderr=self._err)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, old)
+        own_process(self._proc.pid)
+        self._path: Path | None = None
+
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
+    def send(self, p: dict, path: Path) -> None:
+        """Hand over what to write, and where (returns once the process has read it)."""
+        import pickle
+
+        self._path = Path(path)
+        try:
+            pickle.dump((str(path), p), self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
+            self._proc.stdin.close()
+        except BrokenPipeError:
+            pass  # it has ended: wait() says why
+
+    def wait(self) -> Path:
+        """The recording once it is written; an OSError, or a RecordingError, saying why it is not."""
+        import json
+
+        code = self._proc.wait()
+        if code == 0 and self._path is not None:
+            return self._path
+        self._err.seek(0)
+        said = self._err.read().decode(errors="replace").strip().splitlines()
+        try:
+            why = json.loads(said[-1]) if said else {}
+        except ValueError:
+            why = {"error": said[-1][:200]}
+        if "oserror" in why:
+            raise OSError(*why["oserror"])
+        raise _failed(why.get("error") or (f"its process ended by signal {-code}" if code < 0
+                                           else f"its process ended with exit code {code}"))
+
+    def close(self) -> None:
+        """End the process if it still runs (a run that failed or was interrupted), and reap it."""
+        from rcam_bench.plugins.sandbox import own_process
+
+        if self._proc.poll() is None:
+            self._proc.kill()
+        self._proc.wait()
+        for f in (self._proc.stdin, self._err):
+            try:
+                f.close()
+            except OSError:
+                pass
+        own_process(self._proc.pid, mine=False)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class RecordingError(RcamBenchError):
+    """The recording's process could not write it."""
+
+
+def _main(argv: list[str]) -> int:
+    """The :class:`Recorder`'s process: rerun imported at once, then one payload from stdin written."""
+    import json
+    import pickle
+    import signal
+    import sys
+
+    from rcam_bench.plugins.sandbox import die_with_scorer
+
+    die_with_scorer(int(argv[0]))
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the terminal's Ctrl-C is the run's to act on (as started)
+    # Now, while the run flies: rerun (0.6 s) and scipy's rotations for the attitudes (0.2-0.3 s) are
+    # nearly all of a short run's recording.
+    import rerun  # noqa: F401
+    import rerun.blueprint  # noqa: F401
+    import scipy.spatial.transform  # noqa: F401
+
+    try:
+        path, p = pickle.load(sys.stdin.buffer)
+    except EOFError:  # the run ended without a recording
+        return 0
+    try:
+        write_payload(p, Path(path))
+    except OSError as exc:
+        sys.stderr.write(json.dumps({"oserror": [exc.errno, exc.strerror, exc.filename]}) + "\n")
+        return 1
+    except Exception as exc:  # noqa: BLE001 - said in one line to the run, which fails with it
+        sys.stderr.write(json.dumps({"error": f"{type(exc).__name__}: {exc}"}) + "\n")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    import os
+    import sys
+
+    code = _main(sys.argv[1:])
+    sys.stderr.flush()
+    os._exit(code)  # the file is closed: the interpreter's and rerun's teardown took 0.15-0.2 s

@@ -1,0 +1,74 @@
+"""The recording's writer in a process of its own (report.recording.Recorder)
+against the same recording written in this process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from rcam_bench.evaluation.evaluate import evaluate
+from rcam_bench.evaluation.output import write_results
+from rcam_bench.plugins import sandbox
+from rcam_bench.report.recording import Recorder, RecordingError, payload, write_recording
+
+CONTROLLER = "controllers/classical.py"
+
+
+@pytest.fixture(scope="module")
+def scored(tmp_path_factory):
+    out = tmp_path_factory.mktemp("recording")
+    res = evaluate(CONTROLLER, scenarios=["nominal", "engine-failure"])
+    return res, write_results(res, out), out
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_the_recorder_writes_what_this_process_writes_ignores_ctrl_c_and_leaves_nothing(scored):
+    from rerun.chunk import RrdReader
+
+    res, data, out = scored
+    write_recording(res, data, out / "here.rrd")
+    with Recorder() as rec:
+        assert rec.pid in sandbox._OWN  # never killed as a controller's leftover
+        time.sleep(0.2)
+        os.kill(rec.pid, signal.SIGINT)  # the terminal's Ctrl-C reaches the whole group: the run decides
+        time.sleep(0.2)
+        assert rec._proc.poll() is None, "a Ctrl-C ended the recorder"
+        rec.send(payload(res, data), out / "apart.rrd")
+        assert rec.wait() == out / "apart.rrd"
+    assert _gone(rec.pid) and rec.pid not in sandbox._OWN
+    here, apart = (RrdReader(str(out / name)).store() for name in ("here.rrd", "apart.rrd"))
+    assert str(apart.schema()) == str(here.schema())
+    assert str(apart.summary()) == str(here.summary())  # every entity, its rows and columns
+    assert "/engine-failure/0/series/e_lat rows=" in str(apart.summary())
+
+
+def test_a_recording_that_cannot_be_written_is_one_line_here_and_apart(scored, tmp_path):
+    res, data, _ = scored
+    target = tmp_path / "missing" / "recording.rrd"
+    with pytest.raises(RecordingError) as here:
+        write_recording(res, data, target)
+    with Recorder() as rec:
+        rec.send(payload(res, data), target)
+        with pytest.raises(RecordingError) as apart:
+            rec.wait()
+    for exc in (here, apart):
+        text = str(exc.value)
+        assert "\n" not in text and str(target) in text and "--no-rerun" in text, text
+    assert not target.exists()
+
+
+def test_a_recorder_closed_before_it_was_given_anything_ends_at_once():
+    t0 = time.monotonic()
+    with Recorder() as rec:
+        pass
+    assert _gone(rec.pid) and time.monotonic() - t0 < 5.0
