@@ -191,8 +191,9 @@ class Recorder:
         main = threading.current_thread() is threading.main_thread()
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
-            self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(os.getpid())], stdin=subprocess.PIPE,
-                                          stdout=subprocess.DEVNULL, stderr=self._err)
+            # -P: the working folder is not put on its path (a rerun.py or numpy.py there is not imported).
+            self._proc = subprocess.Popen([sys.executable, "-P", "-m", __name__, str(os.getpid())],
+                                          stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._err)
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)

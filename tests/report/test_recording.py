@@ -72,3 +72,16 @@ def test_a_recorder_closed_before_it_was_given_anything_ends_at_once():
     with Recorder() as rec:
         pass
     assert _gone(rec.pid) and time.monotonic() - t0 < 5.0
+
+
+def test_a_module_in_the_working_folder_named_like_a_dependency_is_not_imported_by_the_recorder(
+        scored, tmp_path, monkeypatch):
+    """The writer runs ``python -P -m ...``: a rerun.py or scipy.py where the
+    user runs rcam-bench is not what it imports."""
+    res, data, out = scored
+    for name in ("rerun", "scipy", "numpy"):
+        (tmp_path / f"{name}.py").write_text("raise ImportError('the working folder was imported')\n")
+    monkeypatch.chdir(tmp_path)
+    with Recorder() as rec:
+        rec.send(payload(res, data), out / "from-elsewhere.rrd")
+        assert rec.wait().stat().st_size > 10_000
