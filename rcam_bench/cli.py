@@ -471,7 +471,10 @@ def evaluate(
     if not (no_rerun or isolated):
         from rcam_bench.report.recording import Recorder
 
-        recorder = Recorder()
+        try:
+            recorder = Recorder()
+        except OSError:  # no process to be had (a limit on processes): the recording is written here
+            recorder = None
     with interrupts.installed(), recorder or nullcontext():
         try:
             folder.begin(failed_start_data("run in progress (a run that stops here was interrupted or killed)",

@@ -170,33 +170,26 @@ class Recorder:
     Started before the flight, it imports rerun (most of a short run's
     recording time) on the other core while the run flies; :meth:`send`
     hands it the :func:`payload` once the run is scored, and :meth:`wait`
-    waits for recording.rrd. It ignores the terminal's Ctrl-C (the run
-    decides, and :meth:`close` kills it), dies with the thread that started
-    it (PR_SET_PDEATHSIG), and is never taken for a controller's leftover
-    (:func:`rcam_bench.plugins.sandbox.own_process`)."""
+    waits for recording.rrd. The terminal's Ctrl-C does not reach it (the
+    run decides, and :meth:`close` kills it); it dies with the thread that
+    started it (PR_SET_PDEATHSIG), and is never taken for a controller's
+    leftover (:func:`rcam_bench.plugins.sandbox.own_process`)."""
 
     def __init__(self):
         import os
-        import signal
         import subprocess
         import sys
         import tempfile
-        import threading
 
         from rcam_bench.plugins.sandbox import own_process
 
         self._err = tempfile.TemporaryFile()
-        # Started with SIGINT ignored, which it keeps (Python leaves an ignored SIGINT ignored): a Ctrl-C
-        # from the first instant is the run's to act on.
-        main = threading.current_thread() is threading.main_thread()
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-        try:
-            # -P: the working folder is not put on its path (a rerun.py or numpy.py there is not imported).
-            self._proc = subprocess.Popen([sys.executable, "-P", "-m", __name__, str(os.getpid())],
-                                          stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._err)
-        finally:
-            if main:
-                signal.signal(signal.SIGINT, old)
+        # In a process group of its own, so that the terminal's Ctrl-C (sent to the foreground group) is
+        # the run's alone to act on; -P: the working folder is not put on its path (a rerun.py or
+        # numpy.py there is not what it imports).
+        self._proc = subprocess.Popen([sys.executable, "-P", "-m", __name__, str(os.getpid())],
+                                      stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._err,
+                                      process_group=0)
         own_process(self._proc.pid)
         self._path: Path | None = None
 
@@ -227,6 +220,8 @@ class Recorder:
         try:
             why = json.loads(said[-1]) if said else {}
         except ValueError:
+            why = None
+        if not isinstance(why, dict):  # not its own one line (a crash before it could say one)
             why = {"error": said[-1][:200]}
         if "oserror" in why:
             raise OSError(*why["oserror"])
@@ -269,7 +264,7 @@ def _main(argv: list[str]) -> int:
     from rcam_bench.plugins.sandbox import die_with_scorer
 
     die_with_scorer(int(argv[0]))
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the terminal's Ctrl-C is the run's to act on (as started)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C is the run's to act on
     # Now, while the run flies: rerun (0.6 s) and scipy's rotations for the attitudes (0.2-0.3 s) are
     # nearly all of a short run's recording.
     import rerun  # noqa: F401

@@ -4,7 +4,6 @@ against the same recording written in this process."""
 from __future__ import annotations
 
 import os
-import signal
 import time
 
 import pytest
@@ -32,17 +31,15 @@ def _gone(pid: int) -> bool:
     return False
 
 
-def test_the_recorder_writes_what_this_process_writes_ignores_ctrl_c_and_leaves_nothing(scored):
+def test_the_recorder_writes_what_this_process_writes_out_of_reach_of_ctrl_c_and_leaves_nothing(scored):
     from rerun.chunk import RrdReader
 
     res, data, out = scored
     write_recording(res, data, out / "here.rrd")
     with Recorder() as rec:
         assert rec.pid in sandbox._OWN  # never killed as a controller's leftover
-        time.sleep(0.2)
-        os.kill(rec.pid, signal.SIGINT)  # the terminal's Ctrl-C reaches the whole group: the run decides
-        time.sleep(0.2)
-        assert rec._proc.poll() is None, "a Ctrl-C ended the recorder"
+        # The terminal's Ctrl-C goes to the foreground process group: the run's, not the recorder's.
+        assert os.getpgid(rec.pid) == rec.pid != os.getpgrp()
         rec.send(payload(res, data), out / "apart.rrd")
         assert rec.wait() == out / "apart.rrd"
     assert _gone(rec.pid) and rec.pid not in sandbox._OWN
