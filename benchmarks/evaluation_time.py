@@ -16,6 +16,7 @@ Run: python benchmarks/evaluation_time.py [--controller controllers/lqi.py] [--r
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import platform
 import statistics
@@ -35,47 +36,38 @@ def once(args) -> dict:
     from rcam_bench.evaluation.output import write_results
 
     t_import = time.perf_counter() - t0
-    recorder = None
-    if not args.no_rerun:
-        from rcam_bench.report.recording import Recorder
+    from rcam_bench.report.recording import Recorder
 
-        recorder = Recorder()
-    try:
-        return _timed(args, t0, t_import, evaluate, write_results, recorder)
-    finally:
-        if recorder is not None:
-            recorder.close()
+    # As in the CLI, the recording's writer starts before the flight.
+    with Recorder() if not args.no_rerun else contextlib.nullcontext() as recorder:
+        res = evaluate(args.controller, scenarios=args.scenario or None, backend=args.backend)
+        out = Path(tempfile.mkdtemp(prefix="rcam-bench-time-"))
+        t1 = time.perf_counter()
+        data = write_results(res, out)
+        parts = {"import": t_import, "loading": res.timing["load_s"], "flying": res.timing["fly_s"],
+                 "scoring": res.timing["score_s"], "writing": time.perf_counter() - t1}
+        if not (args.no_report and args.no_rerun):
+            # As the CLI writes them: the recording is written while the report's figures are drawn,
+            # so with both the two are one figure.
+            from rcam_bench.report.files import write_artifacts
 
-
-def _timed(args, t0, t_import, evaluate, write_results, recorder) -> dict:
-    res = evaluate(args.controller, scenarios=args.scenario or None, backend=args.backend)
-    out = Path(tempfile.mkdtemp(prefix="rcam-bench-time-"))
-    t1 = time.perf_counter()
-    data = write_results(res, out)
-    parts = {"import": t_import, "loading": res.timing["load_s"], "flying": res.timing["fly_s"],
-             "scoring": res.timing["score_s"], "writing": time.perf_counter() - t1}
-    if not (args.no_report and args.no_rerun):
-        # As the CLI writes them: the recording is written while the report's figures are drawn,
-        # so with both the two are one figure.
-        from rcam_bench.report.files import write_artifacts
-
-        report, recording = not args.no_report, not args.no_rerun
-        if args.apart and report and recording:
-            passes = [("report", True, False), ("recording", False, True)]
-        else:
-            key = "+".join(name for name, on in (("report", report), ("recording", recording)) if on)
-            passes = [(key, report, recording)]
-        for key, rep, rec in passes:
-            t2 = time.perf_counter()
-            write_artifacts(res, data, out, report=rep, analysis=not args.no_analysis, recording=rec,
-                            recorder=recorder if rec else None)
-            parts[key] = time.perf_counter() - t2
-        if not args.no_report:
-            parts["report.html"] = f"{(out / 'report.html').stat().st_size / 1e6:.2f} MB"
-    parts["total"] = time.perf_counter() - t0
-    parts["verdict"] = "PASSED" if res.passed else "FAILED"
-    parts["backend"] = res.backend
-    return parts
+            report, recording = not args.no_report, not args.no_rerun
+            if args.apart and report and recording:
+                passes = [("report", True, False), ("recording", False, True)]
+            else:
+                key = "+".join(name for name, on in (("report", report), ("recording", recording)) if on)
+                passes = [(key, report, recording)]
+            for key, rep, rec in passes:
+                t2 = time.perf_counter()
+                write_artifacts(res, data, out, report=rep, analysis=not args.no_analysis, recording=rec,
+                                recorder=recorder if rec else None)
+                parts[key] = time.perf_counter() - t2
+            if not args.no_report:
+                parts["report.html"] = f"{(out / 'report.html').stat().st_size / 1e6:.2f} MB"
+        parts["total"] = time.perf_counter() - t0
+        parts["verdict"] = "PASSED" if res.passed else "FAILED"
+        parts["backend"] = res.backend
+        return parts
 
 
 def main(argv=None):

@@ -149,6 +149,10 @@ def write_payload(p: dict, path: Path) -> Path:
     return path
 
 
+class RecordingError(RcamBenchError):
+    """The recording could not be written (by rerun, here or in its own process)."""
+
+
 def write_recording(results, data: dict, path: Path) -> Path:
     """recording.rrd of an evaluation, written in this process (rerun's own errors as a RecordingError)."""
     p = payload(results, data)
@@ -248,10 +252,6 @@ class Recorder:
     def __exit__(self, *exc):
         self.close()
         return False
-
-
-class RecordingError(RcamBenchError):
-    """The recording's process could not write it."""
 
 
 def _main(argv: list[str]) -> int:
