@@ -9,6 +9,14 @@ reference backend. Closed loop: a trivial linear controller
 own process, recording at 50 Hz. Prints the median of several repeats for
 each n; the figures to reach are 30 000 aircraft-s per wall-second open
 loop compiled at n = 72 and 1 024, 12 000 numpy at n = 1 024.
+
+Beside them, in the same run, the reference each backend is measured
+against: the plant's own RK4 step (`rcam_bench.model.plant.rk4`, the kernel
+`simulate` calls) and nothing else, in the tightest loop that backend
+allows: compiled, a loop over the steps per aircraft, in parallel over the
+aircraft; numpy, a loop over the steps over rows of the batch. No records,
+no environment, no delay line, no controller: what these equations cost on
+this machine this minute, and so how much `simulate` adds to them.
 Run: python benchmarks/plant_throughput.py
 """
 
@@ -34,6 +42,55 @@ from host import Stolen, machine_text  # noqa: E402
 LINEAR = str(Path(__file__).with_name("linear_controller.py"))
 
 
+def bare_loop():
+    """The compiled reference: ``steps`` RK4 steps of every aircraft (columns of X), nothing else."""
+    import numba
+
+    from rcam_bench.model import backend
+
+    step = backend.compiled("rk4").dispatcher
+
+    @numba.njit(parallel=True, cache=False)
+    def bare(X, cmd, prm, steps, dt):
+        for a in numba.prange(X.shape[1]):
+            # Each aircraft's own arrays: views of an array the threads share would update its reference count.
+            xa, xn, ca, wa, pa = np.empty(17), np.empty(17), np.empty(5), np.zeros(6), np.empty(prm.shape[0])
+            work = np.empty((5, 17))
+            for k in range(17):
+                xa[k] = X[k, a]
+            for k in range(5):
+                ca[k] = cmd[k, a]
+            for k in range(prm.shape[0]):
+                pa[k] = prm[k, a]
+            for _ in range(steps):
+                step(xa, ca, wa, pa, False, False, dt, work, xn)
+                xa[:] = xn
+            for k in range(17):
+                X[k, a] = xa[k]
+
+    return bare
+
+
+def bare_rows(X, cmd, prm, steps, dt):
+    """The numpy reference: ``steps`` RK4 steps over rows of the whole batch, nothing else."""
+    from rcam_bench.model.plant import rk4
+
+    n = X.shape[1]
+    w, no = np.zeros((6, n)), np.zeros(n, dtype=bool)
+    work, out = np.empty((5, 17, n)), np.empty_like(X)
+    for _ in range(steps):
+        rk4(X, cmd, w, prm, no, no, dt, work, out)
+        X, out = out, X
+
+
+def plant_state(tr, n):
+    from rcam_bench.model.plant import initial_plant_state
+
+    X = np.ascontiguousarray(initial_plant_state(tr.state, tr.controls))
+    cmd = np.ascontiguousarray(tr.controls + held(n))
+    return X, cmd, np.ascontiguousarray(tr.aircraft.packed_for(n))
+
+
 def held(n):
     inc = np.zeros((5, n))
     inc[0] = 0.2 * DEG
@@ -46,7 +103,7 @@ def main(argv=None):
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 72, 1024, 16384])
     parser.add_argument("--backends", nargs="+", default=["numba", "numpy"])
     parser.add_argument("--sim-seconds", type=float, default=None, help="simulated time per run (default: scaled to n)")
-    parser.add_argument("--closed-sizes", type=int, nargs="+", default=[1, 1024])
+    parser.add_argument("--closed-sizes", type=int, nargs="*", default=[1, 1024])
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args(argv)
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
@@ -70,10 +127,23 @@ def main(argv=None):
             t_sim = args.sim_seconds or ((20.0 if n <= 72 else 5.0 if n <= 1024 else 1.0) *
                                          (1.0 if name == "numba" else 0.2))
             simulate(tr.state, tr.controls, tr.aircraft, 0.1, increments=held(n), backend=name)  # compiled once
+            X, cmd, prm = plant_state(tr, n)
+            steps = round(t_sim / 0.01)
+            if name == "numba":
+                from rcam_bench.model import backend
+
+                bare = bare_loop()
+                bare(X.copy(), cmd, prm, 1, 0.01)  # compiled once
+                backend.threads_for(n * steps)
+            else:
+                bare = bare_rows
+            reference = measure(f"reference: {name} RK4 alone", n, t_sim,
+                                lambda: bare(X.copy(), cmd, prm, steps, 0.01))
             for label, every in (("record 100 Hz", 1), ("plant only", 100)):
-                measure(f"open loop {name}, {label}", n, t_sim, lambda: simulate(
+                got = measure(f"open loop {name}, {label}", n, t_sim, lambda: simulate(
                     tr.state, tr.controls, tr.aircraft, t_sim, dt=0.01, increments=held(n), record_every=every,
                     backend=name))
+                print(f"{'':<26} {n:>6} {got / reference:.2f} of the reference")
     for n in args.closed_sizes:
         t_sim = args.sim_seconds or (20.0 if n <= 64 else 5.0)
         tr = trim(np.linspace(70.0, 90.0, n), 0.0, mass=np.linspace(100000.0, 150000.0, n))

@@ -36,8 +36,6 @@ RUNNING, NONFINITE, BANK, GROUND, STOPPED = 0, 1, 2, 3, 4
 END_TEXT = {NONFINITE: "diverged: non-finite state", BANK: "diverged: |phi| > 90 deg",
             GROUND: "diverged: below the ground (h < 0)"}
 _PHI_LIMIT = np.pi / 2
-SCRATCH = 135
-"""Working memory of one aircraft in :func:`advance_columns` before its delay line (floats)."""
 
 
 @kernel
@@ -51,122 +49,143 @@ def diverged(X):
 
 
 @kernel
-def wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w):
-    """Aircraft a's wind inputs into ``w`` (6): steady wind, windshear and the
-    gusts of its Dryden filters ``s``; returns the airspeed in the mean wind
-    that the filters' time constants use (0 without turbulence)."""
-    w[0], w[1], w[2] = steady[0, a], steady[1, a], steady[2, a]
-    if shear_on[a]:
-        sx, sy, sz = shear_wind(xa[9], xa[10], xa[11], sh[:, a])
+def wind_column(xa, s, steady0, steady1, steady2, sha, shear_on, W20, turb_on, w):
+    """One aircraft's wind inputs into ``w`` (6): its steady wind, the
+    windshear of its field ``sha`` and the gusts of its Dryden filters ``s``;
+    returns the airspeed in the mean wind that the filters' time constants use
+    (0 without turbulence)."""
+    w[0], w[1], w[2] = steady0, steady1, steady2
+    if shear_on:
+        sx, sy, sz = shear_wind(xa[9], xa[10], xa[11], sha)
         w[0] += sx
         w[1] += sy
         w[2] += sz
     w[3], w[4], w[5] = 0.0, 0.0, 0.0
     VA = 0.0
-    if turb_on[a]:
+    if turb_on:
         VA = airspeed_kernel(xa, w)
-        w[3], w[4], w[5] = dryden_gusts(s, VA, -xa[11], W20[a])
+        w[3], w[4], w[5] = dryden_gusts(s, VA, -xa[11], W20)
     return VA
 
 
 @kernel
 def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                     turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                    rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, scratch):
+                    rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, chunks):
     """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module).
-    ``scratch`` (n, SCRATCH + parameters) is each aircraft's working memory, so that the loop
-    allocates nothing (an allocation per aircraft and call cost more than its
-    steps); the delay line ``buf`` (n, L, 5) and the records, ``rec_X`` (n, k, 17) and so on
-    (the (k, 17, n) records transposed: :func:`record_array`), are laid out aircraft by aircraft,
-    so an aircraft's memory is contiguous."""
+
+    The aircraft are split into ``chunks`` runs of consecutive aircraft, one
+    per thread (numba's threads: :func:`rcam_bench.model.backend.threads_for`).
+    Each run's working memory is its own, allocated once per call: a view of
+    an array shared by the threads (a row of one scratch array, an aircraft's
+    column) costs an atomic update of that array's reference count where it
+    is made and where it goes, and the two threads updating one count in
+    turn cost a quarter of the plant's time at n = 1 024. So the loop reads
+    and writes the shared arrays element by element, and makes views only of
+    its own. The delay line ``buf`` (n, L, 5) and the records, ``rec_X`` (n,
+    k, 17) and so on (the (k, 17, n) records transposed: :func:`record_array`),
+    are laid out aircraft by aircraft, so an aircraft's memory is contiguous."""
     n = X.shape[1]
     L = buf.shape[1]
     per_step = inc.shape[0] > 1
-    for a in prange(n):
-        row = scratch[a]
-        xa, xn, cmd, w, s = row[0:17], row[17:34], row[34:39], row[39:45], row[45:50]
-        work = row[50:135].reshape((5, 17))
-        pa = row[135:135 + prm.shape[0]]  # the aircraft's parameters, contiguous for its many reads
-        bufa = buf[a]  # its delay line (L, 5)
-        for k in range(17):
-            xa[k] = X[k, a]
-        for k in range(5):
-            s[k] = ts[k, a]
-        for k in range(prm.shape[0]):
-            pa[k] = prm[k, a]
-        act = active[a]
-        for st in range(m):
-            i = i0 + st
-            t = i * dt
-            rec = i % record_every == 0
-            j = i // record_every
-            if act and st > 0:  # step i0 was checked at the end of the last call
+    for c in prange(chunks):
+        xa, xn, cmd, w, s, e = np.empty(17), np.empty(17), np.empty(5), np.empty(6), np.empty(5), np.empty(5)
+        work = np.empty((5, 17))
+        pa = np.empty(prm.shape[0])  # the aircraft's parameters, contiguous for its many reads
+        sha = np.empty(sh.shape[0])
+        ya = np.empty(y.shape[0])
+        for a in range(c * n // chunks, (c + 1) * n // chunks):
+            for k in range(17):
+                xa[k] = X[k, a]
+            for k in range(5):
+                s[k] = ts[k, a]
+            for k in range(prm.shape[0]):
+                pa[k] = prm[k, a]
+            for k in range(sh.shape[0]):
+                sha[k] = sh[k, a]
+            st0, st1, st2 = steady[0, a], steady[1, a], steady[2, a]
+            shear, turb, W20a = shear_on[a], turb_on[a], W20[a]
+            act = active[a]
+            for st in range(m):
+                i = i0 + st
+                t = i * dt
+                rec = i % record_every == 0
+                j = i // record_every
+                if act and st > 0:  # step i0 was checked at the end of the last call
+                    code = diverged(xa)
+                    if code != RUNNING:
+                        act = False
+                        end_code[a] = code
+                        end_step[a] = i
+                if act:
+                    kk = st if per_step else 0
+                    for k in range(5):
+                        buf[a, i % L, k] = inc[kk, k, a]
+                    d = d_steps[a]
+                    for k in range(5):
+                        cmd[k] = trim[k, a] + (buf[a, (i - d) % L, k] if i >= d else 0.0)
+                    f1 = t >= fail_t[0, a]
+                    f2 = t >= fail_t[1, a]
+                    if f1 and fail_step[0, a] < 0:
+                        fail_step[0, a] = i
+                    if f2 and fail_step[1, a] < 0:
+                        fail_step[1, a] = i
+                    VA = wind_column(xa, s, st0, st1, st2, sha, shear, W20a, turb, w)
+                    if rec:
+                        for k in range(17):
+                            rec_X[a, j, k] = xa[k]
+                        for k in range(5):
+                            rec_inc[a, j, k] = inc[kk, k, a]
+                            rec_cmd[a, j, k] = cmd[k]
+                        if record_wind:
+                            for k in range(6):
+                                rec_w[a, j, k] = w[k]
+                        if record_fail:
+                            rec_fail[a, j, 0] = f1
+                            rec_fail[a, j, 1] = f2
+                        end_index[a] = j
+                    if i >= stop_step[a]:
+                        act = False
+                        end_code[a] = STOPPED
+                        end_step[a] = i
+                    else:
+                        rk4(xa, cmd, w, pa, f1, f2, dt, work, xn)
+                        if turb:
+                            for k in range(5):
+                                e[k] = noise[st, k, a]
+                            s0, s1, s2, s3, s4 = dryden_step(s, e, VA, -xa[11], dt)
+                            s[0], s[1], s[2], s[3], s[4] = s0, s1, s2, s3, s4
+                        xa[:] = xn
+                elif rec:
+                    for k in range(17):
+                        rec_X[a, j, k] = xa[k]
+                    for k in range(5):
+                        rec_inc[a, j, k] = 0.0
+                        rec_cmd[a, j, k] = trim[k, a]
+                    if record_wind:
+                        for k in range(6):
+                            rec_w[a, j, k] = 0.0
+                    if record_fail:
+                        rec_fail[a, j, 0] = t >= fail_t[0, a]
+                        rec_fail[a, j, 1] = t >= fail_t[1, a]
+            if act:  # the check of step i0 + m, before the controller reads that state
                 code = diverged(xa)
                 if code != RUNNING:
                     act = False
                     end_code[a] = code
-                    end_step[a] = i
-            if act:
-                kk = st if per_step else 0
-                for k in range(5):
-                    bufa[i % L, k] = inc[kk, k, a]
-                d = d_steps[a]
-                for k in range(5):
-                    cmd[k] = trim[k, a] + (bufa[(i - d) % L, k] if i >= d else 0.0)
-                f1 = t >= fail_t[0, a]
-                f2 = t >= fail_t[1, a]
-                if f1 and fail_step[0, a] < 0:
-                    fail_step[0, a] = i
-                if f2 and fail_step[1, a] < 0:
-                    fail_step[1, a] = i
-                VA = wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w)
-                if rec:
-                    rec_X[a, j, :] = xa
-                    for k in range(5):
-                        rec_inc[a, j, k] = inc[kk, k, a]
-                        rec_cmd[a, j, k] = cmd[k]
-                    if record_wind:
-                        rec_w[a, j, :] = w
-                    if record_fail:
-                        rec_fail[a, j, 0] = f1
-                        rec_fail[a, j, 1] = f2
-                    end_index[a] = j
-                if i >= stop_step[a]:
-                    act = False
-                    end_code[a] = STOPPED
-                    end_step[a] = i
-                else:
-                    rk4(xa, cmd, w, pa, f1, f2, dt, work, xn)
-                    if turb_on[a]:
-                        s0, s1, s2, s3, s4 = dryden_step(s, noise[st, :, a], VA, -xa[11], dt)
-                        s[0], s[1], s[2], s[3], s[4] = s0, s1, s2, s3, s4
-                    xa[:] = xn
-            elif rec:
-                rec_X[a, j, :] = xa
-                for k in range(5):
-                    rec_inc[a, j, k] = 0.0
-                    rec_cmd[a, j, k] = trim[k, a]
-                if record_wind:
-                    rec_w[a, j, :] = 0.0
-                if record_fail:
-                    rec_fail[a, j, 0] = t >= fail_t[0, a]
-                    rec_fail[a, j, 1] = t >= fail_t[1, a]
-        if act:  # the check of step i0 + m, before the controller reads that state
-            code = diverged(xa)
-            if code != RUNNING:
-                act = False
-                end_code[a] = code
-                end_step[a] = i0 + m
-        active[a] = act
-        for k in range(17):
-            X[k, a] = xa[k]
-        for k in range(5):
-            ts[k, a] = s[k]
-        # What the controller measures next: the outputs at the new state, in its wind.
-        wind_column(xa, s, steady, sh, shear_on, W20, turb_on, a, w)
-        wnow[:, a] = w
-        c = clipped_positions(xa)
-        rates(xa, c, w, pa, work[0], y[:, a], True)
+                    end_step[a] = i0 + m
+            active[a] = act
+            for k in range(17):
+                X[k, a] = xa[k]
+            for k in range(5):
+                ts[k, a] = s[k]
+            # What the controller measures next: the outputs at the new state, in its wind.
+            wind_column(xa, s, st0, st1, st2, sha, shear, W20a, turb, w)
+            for k in range(6):
+                wnow[k, a] = w[k]
+            rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
+            for k in range(ya.shape[0]):
+                y[k, a] = ya[k]
 
 
 advance_columns.parallel = True
@@ -174,9 +193,9 @@ advance_columns.parallel = True
 
 def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                  turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                 rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, scratch):
+                 rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, chunks):
     """:func:`advance_columns` step by step over the whole batch (the numpy backend;
-    ``scratch`` is not used)."""
+    ``chunks`` is not used)."""
     rec_X, rec_inc, rec_cmd, rec_w, rec_fail = (r.transpose(1, 2, 0) for r in (rec_X, rec_inc, rec_cmd, rec_w,
                                                                                 rec_fail))
     n = X.shape[1]
@@ -329,7 +348,6 @@ class PlantBatch:
         self.backend = backend_name
         self._calm = None
         self._loop = backend.compiled("advance_columns") if backend_name == "numba" else advance_rows
-        self._scratch = np.zeros((n, SCRATCH + self.prm.shape[0]) if backend_name == "numba" else (1, 1))
         self._started = False
         self.i = 0
 
@@ -358,12 +376,11 @@ class PlantBatch:
             if self._calm is None or self._calm.shape[0] < max(m, 1):
                 self._calm = np.zeros((max(m, 1), 5, self.n))
             noise = self._calm
-        if self.backend == "numba":
-            backend.threads_for(self.n * m)
+        chunks = backend.threads_for(self.n * m) if self.backend == "numba" else 1
         self._loop(self.X, self.i, m, inc, self.d_steps, self.buf, self.trim, self.fail_t, self.fail_step,
                    self.steady, self.sh, self.shear_on, self.ts, noise, self.W20, self.turb_on, self.prm, self.dt,
                    self.stop_step, self.active, self.end_step, self.end_code, self.end_index, self.record_every,
-                   *self._by_aircraft, self.record_wind, self.record_fail, self.y, self.wind, self._scratch)
+                   *self._by_aircraft, self.record_wind, self.record_fail, self.y, self.wind, min(chunks, self.n))
         self.i += m
         return self.y, self.wind
 

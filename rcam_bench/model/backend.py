@@ -339,8 +339,9 @@ many small parallel calls pay (measured: the default evaluation flies in
 several runs share a machine, give each NUMBA_NUM_THREADS=1."""
 
 
-def threads_for(work: int) -> None:
-    """Run the next compiled parallel loop on all of numba's threads, or one for small work."""
+def threads_for(work: int) -> int:
+    """Run the next compiled parallel loop on all of numba's threads, or one
+    for small work; returns how many."""
     import numba
 
     want = 1 if work < PARALLEL_WORK else numba.config.NUMBA_NUM_THREADS
@@ -348,6 +349,7 @@ def threads_for(work: int) -> None:
     if _STATE.get("threads") != key:  # asking numba costs more than a small call's work
         numba.set_num_threads(want)
         _STATE["threads"] = key
+    return want
 
 
 def _names(code) -> set[str]:

@@ -167,12 +167,15 @@ def outputs_columns(states, winds, prm, y):
         xa = np.empty(17)
         wa = np.empty(6)
         ya = np.empty(21)
+        pa = np.empty(prm.shape[0])  # its own copy: a view of prm would update prm's shared reference count
+        for r in range(prm.shape[0]):
+            pa[r] = prm[r, a]
         for i in range(k):
             for r in range(17):
                 xa[r] = states[a, i, r]
             for r in range(6):
                 wa[r] = winds[a, i, r] if per_sample else winds[a, 0, r]
-            rates(xa, clipped_positions(xa), wa, prm[:, a], xdot, ya, True)
+            rates(xa, clipped_positions(xa), wa, pa, xdot, ya, True)
             for r in range(21):
                 y[a, i, r] = ya[r]
 
