@@ -47,12 +47,15 @@ def test_spectra_integrate_to_the_variance():
 
 @pytest.fixture(scope="module")
 def long_run():
-    """64 aircraft at 1000 m and 64 at 100 m, 80 m/s, 3000 s each, sampled at 20 Hz
-    (the discretisation is exact for any step at fixed speed and altitude)."""
+    """64 aircraft at 1000 m and 64 at 100 m, 80 m/s, 3000 s each, sampled at 10 Hz
+    (the discretisation is exact for any step at fixed speed and altitude). Sampling
+    folds the spectrum above the Nyquist frequency (31 rad/s) back below it: the
+    spectra fall as omega^-2 there, which adds (5/57.8)^2 + (5/67.8)^2 = 1.3 % at
+    5 rad/s, the top of the bands compared, against their 20 % tolerance."""
     n = 128
     h = np.where(np.arange(n) < 64, 1000.0, 100.0)
     VA = np.full(n, 80.0)
-    dt = 0.05
+    dt = 0.1
     turb = DrydenTurbulence(np.arange(n) + 1000)
     return h, dt, fly_filters(turb, VA, h, dt, int(3000.0 / dt))
 
