@@ -48,7 +48,7 @@ def bare_loop():
 
     from rcam_bench.model import backend
 
-    step = backend.compiled("rk4").dispatcher
+    step, take, put = (backend.compiled(name).dispatcher for name in ("rk4", "take_column", "put_column"))
 
     @numba.njit(parallel=True, cache=False)
     def bare(X, cmd, prm, steps, dt):
@@ -56,17 +56,13 @@ def bare_loop():
             # Each aircraft's own arrays: views of an array the threads share would update its reference count.
             xa, xn, ca, wa, pa = np.empty(17), np.empty(17), np.empty(5), np.zeros(6), np.empty(prm.shape[0])
             work = np.empty((5, 17))
-            for k in range(17):
-                xa[k] = X[k, a]
-            for k in range(5):
-                ca[k] = cmd[k, a]
-            for k in range(prm.shape[0]):
-                pa[k] = prm[k, a]
+            take(xa, X, a)
+            take(ca, cmd, a)
+            take(pa, prm, a)
             for _ in range(steps):
                 step(xa, ca, wa, pa, False, False, dt, work, xn)
                 xa[:] = xn
-            for k in range(17):
-                X[k, a] = xa[k]
+            put(X, a, xa)
 
     return bare
 

@@ -26,7 +26,7 @@ import numpy as np
 from rcam_bench.environment.dryden import dryden_gusts, dryden_step
 from rcam_bench.environment.windshear import shear_wind
 from rcam_bench.model import backend
-from rcam_bench.model.backend import kernel, prange, select
+from rcam_bench.model.backend import kernel, prange, put_column, select, take_column
 from rcam_bench.model.equations import airspeed_kernel, rates
 from rcam_bench.model.plant import clipped_positions, rk4
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
@@ -95,14 +95,10 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
         sha = np.empty(sh.shape[0])
         ya = np.empty(y.shape[0])
         for a in range(c * n // chunks, (c + 1) * n // chunks):
-            for k in range(17):
-                xa[k] = X[k, a]
-            for k in range(5):
-                s[k] = ts[k, a]
-            for k in range(prm.shape[0]):
-                pa[k] = prm[k, a]
-            for k in range(sh.shape[0]):
-                sha[k] = sh[k, a]
+            take_column(xa, X, a)
+            take_column(s, ts, a)
+            take_column(pa, prm, a)
+            take_column(sha, sh, a)
             st0, st1, st2 = steady[0, a], steady[1, a], steady[2, a]
             shear, turb, W20a = shear_on[a], turb_on[a], W20[a]
             act = active[a]
@@ -175,17 +171,13 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     end_code[a] = code
                     end_step[a] = i0 + m
             active[a] = act
-            for k in range(17):
-                X[k, a] = xa[k]
-            for k in range(5):
-                ts[k, a] = s[k]
+            put_column(X, a, xa)
+            put_column(ts, a, s)
             # What the controller measures next: the outputs at the new state, in its wind.
             wind_column(xa, s, st0, st1, st2, sha, shear, W20a, turb, w)
-            for k in range(6):
-                wnow[k, a] = w[k]
+            put_column(wnow, a, w)
             rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
-            for k in range(ya.shape[0]):
-                y[k, a] = ya[k]
+            put_column(y, a, ya)
 
 
 advance_columns.parallel = True

@@ -134,6 +134,25 @@ def rk4_sum(out, x, k1, k2, k3, k4, sixth):
 def clamp(value, low, high):
     """``value`` held inside [low, high], for the kernels."""
     return np.minimum(np.maximum(value, low), high)
+
+
+def take_column(dst, src, a):
+    """``dst[k] = src[k, a]`` for every row k of ``dst``: aircraft a's column of
+    a batch array copied into an array of its own, element by element. In a
+    compiled loop run by several threads, a view of the column would update
+    the batch array's reference count, which every thread shares (see
+    :func:`rcam_bench.evaluation.advance.advance_columns`)."""
+    for k in range(dst.shape[0]):
+        dst[k] = src[k, a]
+
+
+def put_column(dst, a, src):
+    """``dst[k, a] = src[k]`` for every row k of ``src``: the inverse of :func:`take_column`."""
+    for k in range(src.shape[0]):
+        dst[k, a] = src[k]
+
+
+take_column.inline = put_column.inline = True
 _COMPILED: dict[str, object] = {}
 _PRIMITIVES: dict[str, object] = {}
 _STATE = {"cache_dir": None, "failure": None, "override": None}
@@ -146,6 +165,8 @@ def kernel(func):
 
 
 kernel(clamp)
+kernel(take_column)
+kernel(put_column)
 
 
 def default_backend() -> str:

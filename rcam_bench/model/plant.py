@@ -16,7 +16,7 @@ import numpy as np
 
 from rcam_bench.errors import StateError
 from rcam_bench.model import parameters as P
-from rcam_bench.model.backend import clamp, kernel, prange, rk4_sum, select, stage
+from rcam_bench.model.backend import clamp, kernel, prange, rk4_sum, select, stage, take_column
 from rcam_bench.model.equations import check_finite, dynamics, rates
 from rcam_bench.model.signals import CONTROLS, OUTPUTS, STATES, WINDS
 
@@ -167,9 +167,8 @@ def outputs_columns(states, winds, prm, y):
         xa = np.empty(17)
         wa = np.empty(6)
         ya = np.empty(21)
-        pa = np.empty(prm.shape[0])  # its own copy: a view of prm would update prm's shared reference count
-        for r in range(prm.shape[0]):
-            pa[r] = prm[r, a]
+        pa = np.empty(prm.shape[0])
+        take_column(pa, prm, a)  # its own copy: a view of prm would update prm's shared reference count
         for i in range(k):
             for r in range(17):
                 xa[r] = states[a, i, r]
