@@ -23,9 +23,12 @@ def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool
     report, analysis, recording). With a
     :class:`~rcam_bench.report.recording.Recorder`, the recording is written
     by its process (handed over while the figures are drawn); without, here.
-    A recording that fails is not left half written."""
+    A recording that fails is not left half written, and the report is
+    written whole before its :class:`~rcam_bench.report.recording.RecordingError`
+    is raised."""
     written = [] if written is None else written
     rrd = out_dir / "recording.rrd"
+    failed = []
 
     def record():
         if recorder is not None:
@@ -37,6 +40,16 @@ def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool
 
             written.append(("recording", write_recording(results, data, rrd).name))
 
+    def record_meanwhile():
+        # A recording that fails while the figures are drawn does not cancel them: the report is
+        # still written, and the recording's error raised after it.
+        from rcam_bench.report.recording import RecordingError
+
+        try:
+            record()
+        except RecordingError as exc:
+            failed.append(exc)
+
     try:
         if report:
             from rcam_bench.report.evaluation import write_report  # matplotlib only when a report is drawn
@@ -45,10 +58,12 @@ def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool
                 progress("drawing the report" + (" (the recording is written meanwhile)" if recording else "") + " ...")
             # The recording is handed over or written here while the pool of processes draws the figures.
             name = write_report(results, data, out_dir, with_analysis=analysis, progress=progress,
-                                meanwhile=record if recording else None).name
+                                meanwhile=record_meanwhile if recording else None).name
             written.append(("report", name))
             if analysis:
                 written.append(("analysis", "analysis.html"))
+            if failed:
+                raise failed[0]
         elif recording:
             record()
         if recording and recorder is not None:

@@ -64,6 +64,34 @@ def test_a_recording_that_cannot_be_written_is_one_line_here_and_apart(scored, t
     assert not target.exists()
 
 
+@pytest.mark.parametrize("apart", [False, True], ids=["here", "apart"])
+def test_a_recording_that_fails_while_the_report_draws_leaves_the_report_whole(scored, tmp_path, monkeypatch, apart):
+    """Under --isolate the recording is written here while the figures are drawn (by its own process
+    otherwise): either way its failure is raised after report.html is written, not instead of it."""
+    from rcam_bench.report import recording
+    from rcam_bench.report.files import write_artifacts
+
+    res, data, _ = scored
+
+    def fails(*args):
+        raise RecordingError("cannot write the recording: disk full; use --no-rerun")
+
+    monkeypatch.setattr(recording, "write_recording", fails)
+    monkeypatch.setattr(recording, "write_payload", fails)
+    written = []
+    with pytest.raises(RecordingError, match="disk full"):
+        if apart:
+            with Recorder() as rec:
+                monkeypatch.setattr(rec, "wait", fails)  # the writer's own failure, as Recorder.wait raises it
+                write_artifacts(res, data, tmp_path, analysis=False, written=written, recorder=rec)
+        else:
+            write_artifacts(res, data, tmp_path, analysis=False, written=written)
+    assert written == [("report", "report.html")]
+    html = (tmp_path / "report.html").read_text(encoding="utf-8")
+    assert html.rstrip().endswith("</html>") and 'id="fig-engine-failure-histories"' in html
+    assert not (tmp_path / "recording.rrd").exists()
+
+
 def test_a_recorder_closed_before_it_was_given_anything_ends_at_once():
     t0 = time.monotonic()
     with Recorder() as rec:
