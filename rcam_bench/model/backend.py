@@ -153,6 +153,8 @@ def put_column(dst, a, src):
 
 
 take_column.inline = put_column.inline = True
+
+
 _COMPILED: dict[str, object] = {}
 _PRIMITIVES: dict[str, object] = {}
 _STATE = {"cache_dir": None, "failure": None, "override": None}
