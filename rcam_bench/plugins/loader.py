@@ -248,8 +248,11 @@ def _import_file(path: Path):
         spec.loader.exec_module(module)
     except SyntaxError as exc:
         sys.modules.pop(name, None)
+        # No line where the file is not text at all (null bytes): it is not Python source.
+        where = f", line {exc.lineno}" if exc.lineno else ""
+        fix = "" if exc.lineno else "; a .py controller file is Python source text"
         raise PluginLoadError(
-            f"syntax error in controller file {str(path)!r}, line {exc.lineno}: {exc.msg}"
+            f"syntax error in controller file {str(path)!r}{where}: {exc.msg}{fix}"
             + (f"\n    {exc.text.rstrip()}" if exc.text else "")
         ) from None
     except BaseException as exc:  # SystemExit and KeyboardInterrupt raised by the plugin are its errors too

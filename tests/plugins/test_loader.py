@@ -111,6 +111,15 @@ def test_load_errors_name_the_problem(hostile, stem, attr, message):
         load_controller(spec)
 
 
+def test_a_file_that_is_not_text_is_a_syntax_error_without_a_line(tmp_path):
+    path = tmp_path / "binary.py"
+    path.write_bytes(b"\x00\x01\x7fELF")
+    with pytest.raises(PluginLoadError) as err:
+        load_controller(str(path))
+    assert str(err.value) == (f"syntax error in controller file {str(path)!r}: source code string cannot contain "
+                              "null bytes; a .py controller file is Python source text")
+
+
 def test_two_classes_with_a_name_given(hostile):
     controller, _ = load_controller(hostile("two_classes") + ":Beta")
     assert type(controller).__name__ == "Beta"
