@@ -81,6 +81,8 @@ ROWS = [
     ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
     ("unknown-scenario", ["evaluate", TEMPLATE, "--scenario", "nominall", "--out", "{tmp}/o"], 2,
      "did you mean 'nominal'"),
+    ("scenarios-in-one-name", ["evaluate", TEMPLATE, "--scenario", "nominal,crosswind", "--out", "{tmp}/o"], 2,
+     "unknown scenario 'nominal,crosswind'; give each scenario its own --scenario: --scenario nominal --scenario crosswind;"),
     ("system-exit-at-import", ["evaluate", HOSTILE / "exit_at_import.py", *QUICK, "--out", "{tmp}/o"], 2,
      "SystemExit"),
     ("system-exit-in-reset", ["evaluate", HOSTILE / "system_exit.py", "--param", "where=reset", *QUICK,

@@ -76,6 +76,9 @@ def check_scenarios(names) -> list[Scenario]:
 
             close = difflib.get_close_matches(s, known, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
+            parts = [p.strip() for p in str(s).split(",")]
+            if len(parts) > 1 and all(p in known for p in parts):  # a list in one name: say how to give several
+                hint = f"; give each scenario its own --scenario: {' '.join('--scenario ' + p for p in parts)}"
             raise ScenarioError(f"unknown scenario {s!r}{hint}; scenarios are {', '.join(known)}")
     return list(dict.fromkeys(Scenario(s) for s in names))
 
