@@ -185,8 +185,7 @@ def band_or_lines(ax, xs, ys, worst, grid=None, label=None):
     n = len(ys)
     if n > BAND:
         # Only the band's columns are filled: a Monte-Carlo panel is 300 aircraft of 15 000 samples.
-        longest = max(y.size for y in ys)
-        full_grid = grid if grid is not None else next(x for x in xs if x.size == longest)
+        full_grid = grid if grid is not None else max(xs, key=len)  # the first of the longest
         k = max(1, -(-full_grid.size // BAND_POINTS))
         keep = np.r_[np.arange(0, full_grid.size - 1, k), full_grid.size - 1]
         g = full_grid[keep]
