@@ -41,13 +41,14 @@ def write_artifacts(results: Results, data: dict, out_dir: Path, *, report: bool
             written.append(("recording", write_recording(results, data, rrd).name))
 
     def record_meanwhile():
-        # A recording that fails while the figures are drawn does not cancel them: the report is
+        # A recording that fails while the figures are drawn (rerun's error, or the file system's:
+        # write_recording lets an OSError through as it is) does not cancel them: the report is
         # still written, and the recording's error raised after it.
         from rcam_bench.report.recording import RecordingError
 
         try:
             record()
-        except RecordingError as exc:
+        except (RecordingError, OSError) as exc:
             failed.append(exc)
 
     try:

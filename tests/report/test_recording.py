@@ -92,6 +92,27 @@ def test_a_recording_that_fails_while_the_report_draws_leaves_the_report_whole(s
     assert not (tmp_path / "recording.rrd").exists()
 
 
+def test_a_recording_the_disk_refuses_while_the_report_draws_leaves_the_report_whole(scored, tmp_path,
+                                                                                    monkeypatch):
+    """write_recording lets the file system's OSError through as it is (the CLI names the folder):
+    it too is raised after report.html is written."""
+    from rcam_bench.report import recording
+    from rcam_bench.report.files import write_artifacts
+
+    res, data, _ = scored
+
+    def full(*args):
+        raise OSError(28, "No space left on device", str(tmp_path / "recording.rrd"))
+
+    monkeypatch.setattr(recording, "write_recording", full)
+    written = []
+    with pytest.raises(OSError, match="No space left"):
+        write_artifacts(res, data, tmp_path, analysis=False, written=written)
+    assert written == [("report", "report.html")]
+    assert (tmp_path / "report.html").read_text(encoding="utf-8").rstrip().endswith("</html>")
+    assert not (tmp_path / "recording.rrd").exists()
+
+
 def test_a_recorder_closed_before_it_was_given_anything_ends_at_once():
     t0 = time.monotonic()
     with Recorder() as rec:
