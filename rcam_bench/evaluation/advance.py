@@ -101,6 +101,7 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
             take_column(sha, sh, a)
             st0, st1, st2 = steady[0, a], steady[1, a], steady[2, a]
             shear, turb, W20a = shear_on[a], turb_on[a], W20[a]
+            d, stop, fail1_t, fail2_t = d_steps[a], stop_step[a], fail_t[0, a], fail_t[1, a]  # fixed within a call
             act = active[a]
             for st in range(m):
                 i = i0 + st
@@ -117,11 +118,10 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     kk = st if per_step else 0
                     for k in range(5):
                         buf[a, i % L, k] = inc[kk, k, a]
-                    d = d_steps[a]
                     for k in range(5):
                         cmd[k] = trim[k, a] + (buf[a, (i - d) % L, k] if i >= d else 0.0)
-                    f1 = t >= fail_t[0, a]
-                    f2 = t >= fail_t[1, a]
+                    f1 = t >= fail1_t
+                    f2 = t >= fail2_t
                     if f1 and fail_step[0, a] < 0:
                         fail_step[0, a] = i
                     if f2 and fail_step[1, a] < 0:
@@ -140,7 +140,7 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                             rec_fail[a, j, 0] = f1
                             rec_fail[a, j, 1] = f2
                         end_index[a] = j
-                    if i >= stop_step[a]:
+                    if i >= stop:
                         act = False
                         end_code[a] = STOPPED
                         end_step[a] = i
@@ -162,8 +162,8 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                         for k in range(6):
                             rec_w[a, j, k] = 0.0
                     if record_fail:
-                        rec_fail[a, j, 0] = t >= fail_t[0, a]
-                        rec_fail[a, j, 1] = t >= fail_t[1, a]
+                        rec_fail[a, j, 0] = t >= fail1_t
+                        rec_fail[a, j, 1] = t >= fail2_t
             if act:  # the check of step i0 + m, before the controller reads that state
                 code = diverged(xa)
                 if code != RUNNING:
