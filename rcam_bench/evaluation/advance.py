@@ -357,7 +357,15 @@ class PlantBatch:
     def advance(self, increments, m: int):
         """Move the batch on by m plant steps (0: only measure) with the
         increments (1, 5, n) held, or (m, 5, n) one per step; returns the
-        outputs (21, n) and wind (6, n) at the new state."""
+        outputs (21, n) and wind (6, n) at the new state.
+
+        Raises
+        ------
+        ValueError: m steps would run past the last plant step, beyond the
+            records (the compiled loop checks no index: it would write past
+            their end)."""
+        if m < 0 or self.i + m > self.steps + 1:
+            raise ValueError(f"cannot advance {m} plant steps from step {self.i}: the last is step {self.steps}")
         if not self._started:
             self._start_turbulence()
             self._started = True

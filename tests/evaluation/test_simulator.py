@@ -182,3 +182,20 @@ def test_an_impossible_sample_time_is_one_line_before_any_flight(tmp_path, ts, s
         in res.output.splitlines()[0]
     res = CliRunner().invoke(app, ["check", str(path), *args])
     assert res.exit_code == 1 and f"PROBLEM: controller sample_time {shown} s is not a positive multiple" in res.output
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_the_plant_refuses_steps_past_its_records(batch, backend):
+    """The compiled loop checks no index: asked for steps beyond the last, it
+    would write past the records' end (the heap corrupted, the process
+    aborted by the allocator). The batch refuses instead, and flies on."""
+    from rcam_bench.evaluation.simulator import ClosedLoop
+
+    loop = ClosedLoop(batch, 0.02, 1.0, backend=backend)
+    plant = loop.plant
+    hold = np.zeros((1, 5, batch.aircraft.n))
+    plant.advance(hold, plant.steps + 1)  # every step there is, records 0 to 100
+    with pytest.raises(ValueError, match="cannot advance 1 plant steps from step 101: the last is step 100"):
+        plant.advance(hold, 1)
+    plant.advance(hold, 0)  # measuring the state still works
+    assert plant.records == plant.k_max
