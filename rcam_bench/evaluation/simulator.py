@@ -44,7 +44,10 @@ from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
 from rcam_bench.model.trim import TrimResult
 from rcam_bench.plugins.runner import InProcessRunner
 
-_MEAS_ROWS = np.array([OUTPUTS.index(k) for k in MEASUREMENTS])
+_MEAS_ROWS = [OUTPUTS.index(k) for k in MEASUREMENTS]
+# The measurements are the outputs' first rows: read as a slice, a view, where an index would copy them every sample.
+_MEAS_ROWS = (slice(_MEAS_ROWS[0], _MEAS_ROWS[-1] + 1) if _MEAS_ROWS == list(range(_MEAS_ROWS[0], _MEAS_ROWS[-1] + 1))
+              else np.array(_MEAS_ROWS))
 
 
 @dataclass
@@ -255,7 +258,7 @@ class _Ends:
     def end(self, plant, mask, reason: str, t: float):
         """End the aircraft of ``mask`` still flying, now (before this step's record)."""
         hit = mask & plant.active
-        if not hit.any():
+        if not np.count_nonzero(hit):
             return
         for a in np.flatnonzero(hit):
             self.reason[a] = reason
@@ -265,7 +268,7 @@ class _Ends:
     def collect(self, plant, before, finishing, engine_seen):
         """Name the ends and engine failures the plant met in its last advance."""
         ended = before > plant.active  # flying before, not now
-        for a in np.flatnonzero(ended) if ended.any() else ():
+        for a in np.flatnonzero(ended) if np.count_nonzero(ended) else ():
             code, t = int(plant.end_code[a]), float(plant.end_step[a] * plant.dt)
             if code == STOPPED:
                 reason = "finished" if finishing[a] else "time limit"
@@ -274,7 +277,7 @@ class _Ends:
             self.reason[a] = reason
             self.events.append(Event(t, int(a), "end", reason))
         failed = (plant.fail_step >= 0) > engine_seen  # failed, not yet named
-        for e, a in zip(*np.nonzero(failed)) if failed.any() else ():
+        for e, a in zip(*np.nonzero(failed)) if np.count_nonzero(failed) else ():
             t = float(plant.fail_step[e, a] * plant.dt)
             self.events.append(Event(t, int(a), "engine failure", f"engine {e + 1}"))
             engine_seen[e, a] = True
@@ -318,6 +321,10 @@ class ClosedLoop:
     sample in one call (:class:`~rcam_bench.evaluation.advance.PlantBatch`);
     :meth:`fail` ends every aircraft for a controller error. Parameters are
     those of :func:`fly`.
+
+    A flight of one aircraft is numpy's fixed cost per call, tens of calls a
+    sample: the tests asked at every sample are ``np.count_nonzero`` (0.4 us
+    on a few aircraft, ``.any()`` 1.5 us).
     """
 
     def __init__(self, trim: TrimResult, sample_time, t_final, *, state=None, dt: float = PLANT_DT, references=None,
@@ -402,7 +409,7 @@ class ClosedLoop:
         """(t, measurements (15, n), references (10, n)) at the next sample, or
         None when the flight is over. Ended aircraft show their last
         measurements. An interrupt (SIGINT/SIGTERM) ends every aircraft."""
-        if self.i > self.steps or not self.plant.active.any() or self._interrupted():
+        if self.i > self.steps or not np.count_nonzero(self.plant.active) or self._interrupted():
             return None
         t = self.t
         self.refs = self.refsrc(t, self.y)
@@ -430,8 +437,9 @@ class ClosedLoop:
         aircraft given non-finite ones end; the reference source's verdicts
         apply; the plant advances."""
         plant, ends = self.plant, self.ends
-        bad = ~np.isfinite(increments).all(axis=0) & plant.active
-        for a in np.flatnonzero(bad) if bad.any() else ():
+        finite = np.isfinite(increments)
+        bad = () if finite.all() else np.flatnonzero(~finite.all(axis=0) & plant.active)
+        for a in bad:
             rows = [INCREMENTS[r] for r in np.flatnonzero(~np.isfinite(increments[:, a]))]
             ends.end(plant, np.eye(1, plant.n, a, dtype=bool)[0],
                      f"controller: step returned non-finite increments ({', '.join(rows)}) at t = {t:.2f} s", t)
@@ -446,15 +454,15 @@ class ClosedLoop:
             finished, failures = refsrc.status(t, y, self.refs)
             for reason, mask in failures.items():
                 mask = np.asarray(mask, bool)
-                if mask.any():  # the reason's text only for an aircraft it ends
+                if np.count_nonzero(mask):  # the reason's text only for an aircraft it ends
                     self.ends.end(plant, mask, f"diverged: {reason} at t = {t:.2f} s", t)
             done = np.asarray(finished, bool) & plant.active
-            if done.any():
+            if np.count_nonzero(done):
                 self.finishing |= done
                 plant.stop_step[done] = np.minimum(plant.stop_step[done], self.i)
         if hasattr(refsrc, "engine_failures"):
             trigger = np.asarray(refsrc.engine_failures(t, y, self.refs), bool)
-            if trigger.any():
+            if np.count_nonzero(trigger):
                 trigger &= np.isinf(plant.fail_t) & plant.active
                 plant.fail_t[trigger] = t
 
