@@ -172,10 +172,12 @@ def segment_point(c, u):
 @kernel
 def segment_curvature(c, u):
     """The last two of :func:`segment_point`, (curvature_h, curvature_v),
-    alone: what a look-ahead on the plan reads, without the rest of the point."""
-    turn = c[0] == _TURN
-    pitch = c[0] == _PITCH
-    return select(turn, c[15], 0.0), select(np.logical_and(pitch, np.logical_and(u >= 0.0, u <= c[23])), c[24], 0.0)
+    alone: what a look-ahead on the plan reads, without the rest of the point.
+    A turn's curvature (column 15, d / R) and a pitch-over's (column 24,
+    dp / Rp) are 0 on every segment of another kind (:class:`_Table`), so
+    neither asks the kind: a controller asks at every sample, and a call on
+    a few aircraft is numpy's fixed cost per operation."""
+    return c[15], select(np.logical_and(u >= 0.0, u <= c[23]), c[24], 0.0)
 
 
 POINT = ("x", "y", "h", "course", "gamma", "curvature_h", "curvature_v")
@@ -209,6 +211,7 @@ class _Table:
             x0, y0, h0 = seg.start
             chi0 = seg.course
             kind = KINDS.index(seg.kind)
+            # d and dp are 0 on the other kinds: their curvatures d / R and dp / Rp are 0 there (segment_curvature)
             d = seg.turn if kind == _TURN else 0
             R = seg.radius if kind == _TURN else 1.0
             dp = (1.0 if seg.gamma_end > seg.gamma_start else -1.0) if kind == _PITCH else 0.0
