@@ -251,6 +251,8 @@ def _import_file(path: Path):
         # No line where the file is not text at all (null bytes): it is not Python source.
         where = f", line {exc.lineno}" if exc.lineno else ""
         fix = "" if exc.lineno else "; a .py controller file is Python source text"
+        if "codec can't decode" in str(exc.msg):  # a string literal in another encoding (Latin-1, cp1252)
+            fix = "; save the file as UTF-8, or declare its encoding on its first line (PEP 263)"
         raise PluginLoadError(
             f"syntax error in controller file {str(path)!r}{where}: {exc.msg}{fix}"
             + (f"\n    {exc.text.rstrip()}" if exc.text else "")

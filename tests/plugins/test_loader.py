@@ -120,6 +120,19 @@ def test_a_file_that_is_not_text_is_a_syntax_error_without_a_line(tmp_path):
                               "null bytes; a .py controller file is Python source text")
 
 
+def test_a_string_in_another_encoding_says_to_save_the_file_as_utf8(tmp_path):
+    path = tmp_path / "latin.py"
+    path.write_bytes('NAME = "caf\u00e9"\n'.encode("latin-1"))
+    with pytest.raises(PluginLoadError) as err:
+        load_controller(str(path))
+    first = str(err.value).splitlines()[0]
+    assert first.startswith(f"syntax error in controller file {str(path)!r}, line 1: (unicode error) 'utf-8' codec")
+    assert first.endswith("; save the file as UTF-8, or declare its encoding on its first line (PEP 263)")
+    controller = b"class C:\n    def reset(self, n, info):\n        pass\n\n    def step(self, t, m, r):\n        pass\n"
+    path.write_bytes(b"# -*- coding: latin-1 -*-\n" + path.read_bytes() + controller)
+    assert type(load_controller(f"{path}:C")[0]).__name__ == "C"  # what the fix says works
+
+
 def test_two_classes_with_a_name_given(hostile):
     controller, _ = load_controller(hostile("two_classes") + ":Beta")
     assert type(controller).__name__ == "Beta"
