@@ -192,6 +192,22 @@ def sample_signals(y: np.ndarray, refs: np.ndarray, mass) -> dict:
     }
 
 
+def record_rates(pos: np.ndarray, t: np.ndarray, rows=None) -> np.ndarray:
+    """Rates between records, as the rate criteria read them: row j of
+    ``pos`` (k, m) over the record times ``t`` (k,) is (pos[j] - pos[j-1]) /
+    (t[j] - t[j-1]), row 0 zero. With ``rows`` (record indices), only those
+    rows, the same numbers (what a report's band of many aircraft draws)."""
+    across = (-1,) + (1,) * (pos.ndim - 1)  # the times against every column
+    if rows is None:
+        return np.concatenate((np.zeros((1,) + pos.shape[1:]), np.diff(pos, axis=0) / np.diff(t).reshape(across)))
+    rows = np.asarray(rows)
+    later = rows > 0
+    j = rows[later]
+    out = np.zeros((rows.size,) + pos.shape[1:])
+    out[later] = (pos[j] - pos[j - 1]) / (t[j] - t[j - 1]).reshape(across)
+    return out
+
+
 def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     """Named signals (SI) of aircraft i up to its end: (t, signals)."""
     k = rec.end_index[i] + 1
@@ -205,8 +221,7 @@ def aircraft_signals(rec: FlightRecord, i: int) -> tuple[np.ndarray, dict]:
     # Actuators: rates between records, limits, the failed engine excluded.
     pos = rec.states[:k, -len(INCREMENTS):, i]
     failed = np.asarray(rec.failed[:k, :, i])
-    rates = np.vstack((np.zeros((1, pos.shape[1])), np.diff(pos, axis=0) / np.diff(t)[:, None])) if k > 1 \
-        else np.zeros_like(pos)
+    rates = record_rates(pos, t)
     lo, hi = POSITION_MIN, POSITION_MAX
     ratio = np.abs(rates) / RATE_LIMITS
     dead = np.zeros_like(pos, dtype=bool)

@@ -20,6 +20,7 @@ from rcam_bench.analysis.plots import subplots
 from rcam_bench.controller import INCREMENTS
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS
+from rcam_bench.evaluation.evaluate import record_rates
 from rcam_bench.evaluation.kinds import FlightKind
 from rcam_bench.evaluation.metrics import Samples, crossing, normalised_step
 from rcam_bench.evaluation.output import unit_suffix, value_text
@@ -176,28 +177,37 @@ def mark_events(ax, x_failure=None, shear=None):
         ax.axvspan(*shear, color="#ff9800", alpha=0.13, lw=0, label="windshear vortices")
 
 
-def band_or_lines(ax, xs, ys, worst, grid=None, label=None):
+def band_or_lines(ax, xs, ys, worst, grid=None, label=None, factor=1.0, at=None):
     """Each aircraft's line, or for more than :data:`BAND` aircraft their
     min-max and 5-95 % bands on ``grid`` (x values; each aircraft
     interpolated there, NaN beyond what it flew); the worst aircraft bold.
+    Values are drawn times ``factor`` (a unit).
+
+    A band on the samples' own times (no ``grid``) reads each aircraft only
+    at the band's columns, through ``at(r, idx)``: aircraft r's values at its
+    sample indices ``idx`` (default ``ys[r][idx]``). A Monte-Carlo panel is
+    300 aircraft of 15 000 samples, of which the band draws 600 each: with
+    ``at``, only the worst aircraft's entry of ``ys`` is read, whole.
+
     Returns the y values drawn, for :func:`robust_ylim`: every aircraft's
     samples, or the bands' samples and the worst aircraft's."""
     n = len(ys)
     if n > BAND:
-        # Only the band's columns are filled: a Monte-Carlo panel is 300 aircraft of 15 000 samples.
         full_grid = grid if grid is not None else max(xs, key=len)  # the first of the longest
         k = max(1, -(-full_grid.size // BAND_POINTS))
         keep = np.r_[np.arange(0, full_grid.size - 1, k), full_grid.size - 1]
         g = full_grid[keep]
         stack = np.full((n, keep.size), np.nan)
-        for r, (x, y) in enumerate(zip(xs, ys)):
+        for r, x in enumerate(xs):
             if grid is None:  # on the samples' own times: each aircraft's up to its end
-                have = keep[keep < y.size]
-                stack[r, : have.size] = y[have]
+                have = keep[keep < x.size]
+                stack[r, : have.size] = ys[r][have] if at is None else at(r, have)
             elif x.size > 1:
                 xm = np.maximum.accumulate(x)
                 inside = (g >= xm[0]) & (g <= xm[-1])
-                stack[r, inside] = np.interp(g[inside], xm, y)
+                stack[r, inside] = np.interp(g[inside], xm, ys[r])
+        if factor != 1.0:
+            stack *= factor
         full = np.isfinite(stack).all(axis=0)  # every aircraft still flying: the fast, vectorised percentile
         p5, p95 = np.full(g.size, np.nan), np.full(g.size, np.nan)
         with warnings.catch_warnings():
@@ -208,15 +218,20 @@ def band_or_lines(ax, xs, ys, worst, grid=None, label=None):
                 p5[~full], p95[~full] = np.nanpercentile(stack[:, ~full], [5, 95], axis=0)
         ax.fill_between(g, lo, hi, color="C0", alpha=0.18, lw=0, label=f"{n} aircraft: min to max")
         ax.fill_between(g, p5, p95, color="C0", alpha=0.35, lw=0, label="5 to 95 %")
-        drawn = [stack, ys[worst]]
+        drawn = [stack, _times(ys[worst], factor)]
     else:
-        for k, (x, y) in enumerate(zip(xs, ys)):
-            if k != worst:
+        drawn = [_times(y, factor) for y in ys]
+        for r, (x, y) in enumerate(zip(xs, drawn)):
+            if r != worst:
                 ax.plot(*thin(x, y), lw=0.8, alpha=0.6)
-        drawn = ys
-    ax.plot(*thin(xs[worst], ys[worst], points=3 * POINTS), lw=1.7, color=_WORST if n > 1 else "C0",
-            label=label if n > 1 else None)
+    ax.plot(*thin(xs[worst], drawn[-1] if n > BAND else drawn[worst], points=3 * POINTS), lw=1.7,
+            color=_WORST if n > 1 else "C0", label=label if n > 1 else None)
     return drawn
+
+
+def _times(y, factor):
+    """``y`` in the unit ``factor`` converts to: the array itself where that is 1."""
+    return y if factor == 1.0 else y * factor
 
 
 def robust_ylim(ax, ys, limits=(), factor=1.0):
@@ -399,11 +414,11 @@ def histories(g: Group, series=SERIES):
         if on_path:
             shade_segments(ax, wv.t, wv.signals["segment"], label=ax in axes[0])
         mark_events(ax, t_fail, shear)
-        ys = [v.signals[name] * factor for v in g.views]
-        drawn = band_or_lines(ax, [v.t for v in g.views], ys, g.worst, label=f"bold: {g.label}")
+        ys = [v.signals[name] for v in g.views]
+        drawn = band_or_lines(ax, [v.t for v in g.views], ys, g.worst, label=f"bold: {g.label}", factor=factor)
         draw_limits(ax, g.limits(name), wv.t, wv.signals["segment"], wv.signals["failed"], factor)
         robust_ylim(ax, drawn, g.limits(name), factor)
-        mark_end(ax, g, wv.t, ys[g.worst])
+        mark_end(ax, g, wv.t, ys[g.worst] * factor)
         mark_worst(ax, g.marks(name), axis="t", factor=factor)
         ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(True, alpha=0.3)
@@ -421,14 +436,17 @@ def histories(g: Group, series=SERIES):
 
 
 def controls(g: Group):
-    """Surface positions and rates against their limits."""
+    """Surface positions, and their rates between records (what the rate criteria score), against their limits."""
     fig, axes = subplots(5, 2, figsize=(12, 10), sharex=True, reuse=True)
     ts = [v.t for v in g.views]
+    band = len(g.idx) > BAND
     for j, (a, name) in enumerate(zip(P.ACTUATORS, INCREMENTS)):
-        pos = [g.rec.channel(f"{name}_pos", i) * DEG for i in g.idx]
-        rate = [np.gradient(p, t) if t.size > 1 else np.zeros_like(p) for p, t in zip(pos, ts)]
-        band_or_lines(axes[j, 0], ts, pos, g.worst, label=f"bold: {g.label}")
-        robust_ylim(axes[j, 1], band_or_lines(axes[j, 1], ts, rate, g.worst))
+        pos = [g.rec.channel(f"{name}_pos", i) for i in g.idx]  # views of the records [rad]
+        # The rates between records the rate criteria score (record_rates); a band's only at its columns.
+        rate = [record_rates(p, t) if r == g.worst or not band else None for r, (p, t) in enumerate(zip(pos, ts))]
+        band_or_lines(axes[j, 0], ts, pos, g.worst, label=f"bold: {g.label}", factor=DEG)
+        robust_ylim(axes[j, 1], band_or_lines(axes[j, 1], ts, rate, g.worst, factor=DEG,
+                                              at=lambda r, idx: record_rates(pos[r], ts[r], idx)))
         for lim in (a.min, a.max):
             axes[j, 0].axhline(lim * DEG, color="#d32f2f", ls="--", lw=0.8)
         for lim in (-a.rate, a.rate):

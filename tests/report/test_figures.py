@@ -67,6 +67,39 @@ def test_bands_of_aircraft_that_end_apart_are_the_percentiles_of_every_aircraft_
     assert worst is ys[3]
 
 
+def test_a_band_read_at_its_columns_is_the_band_of_the_whole_series_in_the_unit_drawn():
+    """The controls figure's rate band: 30 aircraft of unequal lengths, whose
+    rates between records (the scorer's record_rates) are read only at the
+    band's columns, in deg/s. The band is that of every aircraft's whole
+    rate series; the other aircraft are never read whole (their entries are
+    None); the bold line is the worst aircraft's whole series."""
+    from rcam_bench.evaluation.evaluate import record_rates
+
+    rng = np.random.default_rng(11)
+    t = np.arange(15001) * 0.01
+    ends = rng.integers(2000, t.size + 1, 30)
+    pos = [np.cumsum(rng.normal(scale=1e-3, size=e)) for e in ends]
+    whole = [record_rates(p, t[: p.size]) for p in pos]
+    ys = [whole[r] if r == 5 else None for r in range(30)]
+    fig, ax = subplots(figsize=(6, 3))
+    read = []
+
+    def at(r, idx):
+        read.append(idx.size)
+        return record_rates(pos[r], t[: pos[r].size], idx)
+
+    stack, worst = F.band_or_lines(ax, [t[:e] for e in ends], ys, worst=5, factor=F.DEG, at=at)
+    minmax = ax.collections[0]
+    cols = np.searchsorted(t, np.unique(minmax.get_paths()[0].vertices[:, 0]))
+    full = np.full((30, t.size), np.nan)
+    for r, w in enumerate(whole):
+        full[r, : w.size] = w * F.DEG
+    np.testing.assert_array_equal(stack, full[:, cols])
+    assert len(read) == 30 and max(read) == cols.size <= F.BAND_POINTS + 1
+    np.testing.assert_array_equal(worst, whole[5] * F.DEG)
+    np.testing.assert_array_equal(ax.lines[-1].get_ydata(), F.thin(t[: ends[5]], worst, points=3 * F.POINTS)[1])
+
+
 def test_without_an_outlier_the_axis_is_left_to_matplotlib():
     t = np.linspace(0.0, 10.0, 1001)
     ys = [np.sin(t + k) * (1 + 0.1 * k) for k in range(20)]
