@@ -194,9 +194,10 @@ def sample_signals(y: np.ndarray, refs: np.ndarray, mass) -> dict:
 
 def record_rates(pos: np.ndarray, t: np.ndarray, rows=None) -> np.ndarray:
     """Rates between records, as the rate criteria read them: row j of
-    ``pos`` (k, m) over the record times ``t`` (k,) is (pos[j] - pos[j-1]) /
-    (t[j] - t[j-1]), row 0 zero. With ``rows`` (record indices), only those
-    rows, the same numbers (what a report's band of many aircraft draws)."""
+    ``pos`` (k, or k by any columns) over the record times ``t`` (k,) is
+    (pos[j] - pos[j-1]) / (t[j] - t[j-1]), row 0 zero. With ``rows``
+    (record indices), only those rows, the same numbers (what a report's
+    band of many aircraft draws)."""
     across = (-1,) + (1,) * (pos.ndim - 1)  # the times against every column
     if rows is None:
         return np.concatenate((np.zeros((1,) + pos.shape[1:]), np.diff(pos, axis=0) / np.diff(t).reshape(across)))
