@@ -196,7 +196,8 @@ def _scenario_figures(results, data, flight, scen, idx, records, columns=None) -
         out.append({"id": f"fig-{scen}-histories", "caption": "The scored signals against time, with their limits "
                     "(over their windows), the segments, the engine failure and the windshear zone." + ends,
                     "draw": png(F.histories, g, F.PATH_SERIES)})
-        out.append({"id": f"fig-{scen}-controls", "caption": "Surface positions and rates against their limits.",
+        out.append({"id": f"fig-{scen}-controls", "caption": "Surface positions, and their rates between records as "
+                    "the rate criteria score them, against their limits.",
                     "draw": png(F.controls, g)})
         out.append({"id": f"fig-{scen}-track", "caption": "Ground track and altitude profile.",
                     "draw": png(F.ground_track, g)})
