@@ -44,10 +44,9 @@ from rcam_bench.model.signals import CONTROLS, OUTPUTS, WINDS
 from rcam_bench.model.trim import TrimResult
 from rcam_bench.plugins.runner import InProcessRunner
 
-_MEAS_ROWS = [OUTPUTS.index(k) for k in MEASUREMENTS]
-# The measurements are the outputs' first rows: read as a slice, a view, where an index would copy them every sample.
-_MEAS_ROWS = (slice(_MEAS_ROWS[0], _MEAS_ROWS[-1] + 1) if _MEAS_ROWS == list(range(_MEAS_ROWS[0], _MEAS_ROWS[-1] + 1))
-              else np.array(_MEAS_ROWS))
+_MEAS_ROWS = slice(0, len(MEASUREMENTS))
+"""The measurements are the outputs' first rows: a slice, a view, where an index would copy them every sample."""
+assert OUTPUTS[_MEAS_ROWS] == MEASUREMENTS
 
 
 @dataclass

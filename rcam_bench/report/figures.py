@@ -218,14 +218,16 @@ def band_or_lines(ax, xs, ys, worst, grid=None, label=None, factor=1.0, at=None)
                 p5[~full], p95[~full] = np.nanpercentile(stack[:, ~full], [5, 95], axis=0)
         ax.fill_between(g, lo, hi, color="C0", alpha=0.18, lw=0, label=f"{n} aircraft: min to max")
         ax.fill_between(g, p5, p95, color="C0", alpha=0.35, lw=0, label="5 to 95 %")
-        drawn = [stack, _times(ys[worst], factor)]
+        bold = _times(ys[worst], factor)
+        drawn = [stack, bold]
     else:
         drawn = [_times(y, factor) for y in ys]
+        bold = drawn[worst]
         for r, (x, y) in enumerate(zip(xs, drawn)):
             if r != worst:
                 ax.plot(*thin(x, y), lw=0.8, alpha=0.6)
-    ax.plot(*thin(xs[worst], drawn[-1] if n > BAND else drawn[worst], points=3 * POINTS), lw=1.7,
-            color=_WORST if n > 1 else "C0", label=label if n > 1 else None)
+    ax.plot(*thin(xs[worst], bold, points=3 * POINTS), lw=1.7, color=_WORST if n > 1 else "C0",
+            label=label if n > 1 else None)
     return drawn
 
 
