@@ -114,6 +114,9 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                         act = False
                         end_code[a] = code
                         end_step[a] = i
+                if rec:  # the state at step i, flying or ended
+                    for k in range(17):
+                        rec_X[a, j, k] = xa[k]
                 if act:
                     kk = st if per_step else 0
                     for k in range(5):
@@ -128,8 +131,6 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                         fail_step[1, a] = i
                     VA = wind_column(xa, s, st0, st1, st2, sha, shear, W20a, turb, w)
                     if rec:
-                        for k in range(17):
-                            rec_X[a, j, k] = xa[k]
                         for k in range(5):
                             rec_inc[a, j, k] = inc[kk, k, a]
                             rec_cmd[a, j, k] = cmd[k]
@@ -153,8 +154,6 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                             s[0], s[1], s[2], s[3], s[4] = s0, s1, s2, s3, s4
                         xa[:] = xn
                 elif rec:
-                    for k in range(17):
-                        rec_X[a, j, k] = xa[k]
                     for k in range(5):
                         rec_inc[a, j, k] = 0.0
                         rec_cmd[a, j, k] = trim[k, a]
