@@ -67,7 +67,19 @@ def _cache_is_cold() -> bool:
         return True
     if not backend._numba_usable() or backend._cache_dir() is None:
         return False
-    return not any(backend._cache_dir().glob("*/advance.advance_columns-*.nbi"))
+    # numba keeps a source's machine code in a subfolder named by the source's folder, and its index is
+    # stale once the source is newer: another clone's entries (a session's, beside CI's fresh clone of the
+    # same sources) are no cache for this one. Asking numba for the name; if it cannot say, warm anyway.
+    source = Path(backend.__file__).resolve().parents[1] / "evaluation" / "advance.py"
+    try:
+        from numba.core import caching
+
+        locator = getattr(caching, "UserProvidedCacheLocator", None) or caching._UserProvidedCacheLocator
+        folder = backend._cache_dir() / locator.get_suitable_cache_subpath(str(source))
+    except Exception:  # noqa: BLE001 - a numba that names it otherwise: warming costs 2 s
+        return True
+    return not any(index.stat().st_mtime >= source.stat().st_mtime
+                   for index in folder.glob("advance.advance_columns-*.nbi"))
 
 
 def _compile_the_package() -> None:
