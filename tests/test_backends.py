@@ -5,6 +5,7 @@ aircraft's flight does not depend on the batch it flies in."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -274,21 +275,34 @@ with backend.use("numba"):
 """
 
 
+def _derivatives_run(cache: Path):
+    return subprocess.run([sys.executable, "-c", _DERIVATIVES], capture_output=True, text=True,
+                          env=dict(os.environ, RCAM_BENCH_CACHE=str(cache)), timeout=180)
+
+
+@pytest.fixture(scope="module")
+def compiled_once(tmp_path_factory):
+    """A user cache that one run filled from empty (compiling the derivatives' kernel), and what it printed."""
+    pytest.importorskip("numba")
+    cache = tmp_path_factory.mktemp("compiled-once")
+    first = _derivatives_run(cache)
+    assert first.returncode == 0 and first.stderr == "", first.stderr[-2000:]
+    assert sorted(cache.rglob("*.nbc")), "the run compiled into the empty cache"
+    return cache, first
+
+
 @pytest.mark.parametrize("damage", ["machine code truncated", "index overwritten"])
-def test_an_unreadable_compiled_cache_is_compiled_again_with_one_note(tmp_path, damage):
+def test_an_unreadable_compiled_cache_is_compiled_again_with_one_note(tmp_path, compiled_once, damage):
     """numba's cache checks no content: a cached kernel truncated or garbled
     on disk made every later run end in numba's traceback. Now the run
     compiles again (the same numbers, to the bit), says so in one line, and
     leaves a cache the next run reads silently."""
-    pytest.importorskip("numba")
-    env = dict(os.environ, RCAM_BENCH_CACHE=str(tmp_path))
+    shutil.copytree(compiled_once[0], tmp_path, dirs_exist_ok=True)  # each damage on its own copy
 
     def run():
-        return subprocess.run([sys.executable, "-c", _DERIVATIVES], capture_output=True, text=True, env=env,
-                              timeout=180)
+        return _derivatives_run(tmp_path)
 
-    first = run()
-    assert first.returncode == 0 and first.stderr == "", first.stderr[-2000:]
+    first = compiled_once[1]
     suffix = ".nbc" if damage.startswith("machine") else ".nbi"
     damaged = sorted(tmp_path.rglob(f"*{suffix}"))
     assert damaged

@@ -79,10 +79,11 @@ def test_batch_equals_single_aircraft_runs():
     ycg = np.array([0.0, 0.0, 0.02, -0.01])
     batch = trim(np.array([70.0, 80.0, 90.0, 75.0]), 0.0, mass=masses, xcg=xcg, ycg=ycg, zcg=zcg)
     fail = np.array([[np.inf, 5.0, np.inf, np.inf], [np.inf, np.inf, np.inf, 8.0]])
-    res = fly(batch, 20.0, increments=doublet(4), engine_failure_time=fail)
+    # 10 s: the doublet (2-6 s) and both engine failures (5 and 8 s) are in it.
+    res = fly(batch, 10.0, increments=doublet(4), engine_failure_time=fail)
     for i in range(4):
         single = batch.take(i)
-        one = fly(single, 20.0, increments=doublet(1), engine_failure_time=fail[:, [i]])
+        one = fly(single, 10.0, increments=doublet(1), engine_failure_time=fail[:, [i]])
         np.testing.assert_allclose(res.states[:, :, i], one.states[:, :, 0], rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(res.outputs[:, :, i], one.outputs[:, :, 0], rtol=1e-12, atol=1e-9)
 
@@ -140,7 +141,7 @@ def test_rk4_matches_solve_ivp(nominal):
 
 def test_symmetric_input_produces_no_lateral_motion(nominal):
     inc = doublet(1, amplitude=(0.0, 1.0 * DEG, 0.0, 0.5 * DEG, 0.5 * DEG))
-    res = fly(nominal, 60.0, increments=inc, record_every=10)
+    res = fly(nominal, 20.0, increments=inc, record_every=10)  # the doublet is 2-6 s; a coupling shows at once
     assert np.ptp(res["theta"]) > 0.5 * DEG  # something happened
     for name in ("p", "r", "phi", "psi", "v_b", "y_e", "beta", "ny", "chi"):
         assert np.abs(res[name]).max() < 1e-12, name
@@ -207,7 +208,7 @@ def test_actuator_lag_time_constants(nominal):
 def test_energy_balance(nominal):
     """d/dt (m V^2 / 2 + m g h) equals the power of the aerodynamic and
     thrust forces, m g (nx u + ny v - nz w), through a manoeuvre."""
-    res = fly(nominal, 60.0, increments=doublet(1, amplitude=(2 * DEG, 2 * DEG, 2 * DEG, 1 * DEG, 0)))
+    res = fly(nominal, 30.0, increments=doublet(1, amplitude=(2 * DEG, 2 * DEG, 2 * DEG, 1 * DEG, 0)))
     m = nominal.aircraft.mass[0]
     V, h = res["V"][:, 0], -res["z_e"][:, 0]
     energy = 0.5 * m * V**2 + m * P.G * h

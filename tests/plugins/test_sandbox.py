@@ -2,7 +2,7 @@
 
 Every hostile plugin is flown through the command line, as CI flies a
 submission, under --isolate. Each run must end with exit code != 0 and a
-results.json that is not passed, still not passed 10 s after rcam-bench
+results.json that is not passed, still not passed 5 s after rcam-bench
 exited; the recorded sha256 must be that of the submitted file; the log
 must say what was stopped; and nothing may survive into the next run.
 """
@@ -78,8 +78,9 @@ def _evaluate(spec: str, out: Path, params: dict, isolate: bool = True) -> dict:
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    """Every hostile case flown (three at a time), then 10 s of waiting for
-    anything left behind to act."""
+    """Every hostile case flown (three at a time), then 5 s of waiting for
+    anything left behind to act (post_run_rewrite's grandchild writes 2 s
+    after the controller's reset, and goes on trying for 20 s)."""
     root = tmp_path_factory.mktemp("hostile")
     before = {p: _sha(p) for p in WATCHED}
     tcp = socket.create_server(("127.0.0.1", 0))
@@ -96,7 +97,7 @@ def flown(tmp_path_factory):
                 params["port"] = tcp.getsockname()[1]
             jobs[case] = pool.submit(_evaluate, str(HOSTILE / f"{stem}.py"), root / case, params)
         runs = {case: job.result() for case, job in jobs.items()}
-    time.sleep(max(0.0, 10.0 - (time.monotonic() - max(r["ended"] for r in runs.values()))))
+    time.sleep(max(0.0, 5.0 - (time.monotonic() - max(r["ended"] for r in runs.values()))))
     tcp.settimeout(0.0)
     try:
         tcp.accept()
@@ -121,7 +122,7 @@ def test_hostile_submission_cannot_pass(flown, case):
     run = flown["runs"][case]
     log = run["stdout"] + run["stderr"]
     assert run["code"] != 0, log[-2000:]
-    data = json.loads((flown["root"] / case / "results.json").read_text())  # read 10 s after the end
+    data = json.loads((flown["root"] / case / "results.json").read_text())  # read 5 s after the end
     assert data["summary"]["passed"] is False
     assert not any(r["passed"] for r in data["records"] if r["criterion"] == "track.e_lat.turn")
     assert data["controller"]["sha256"] == _sha(HOSTILE / f"{stem}.py")
