@@ -102,23 +102,38 @@ def test_vectorised_contract_of_the_equations():
 
 
 _DOP853 = {}
+_SWITCHES = (2.0, 4.0, 6.0)
+"""Where doublet() steps."""
 
 
 def _dop853(nominal, x0: bytes, t_eval: bytes):
     """The DOP853 solution of the doublet of test_rk4_matches_solve_ivp, solved once for both backends'
-    RK4 (the same initial state and times), on the numpy reference backend: its 19 745 calls of the
-    derivatives took 5.3 s on either backend (solve_ivp's own cost per call at n = 1, not the physics)."""
+    RK4 (the same initial state and times), on the numpy reference backend, as (success, y (17, k)).
+
+    It is solved piece by piece between the doublet's steps, each piece's
+    increment constant: no step of the solver straddles a discontinuity, so it
+    needs no cap on its step (1.7 thousand calls of the derivatives, where one
+    solve capped at 0.05 s across the steps made 19.7 thousand, 3-5 s)."""
     from rcam_bench.model import backend
 
-    inc = doublet(1)
+    if (x0, t_eval) in _DOP853:
+        return _DOP853[x0, t_eval]
+    inc, t = doublet(1), np.frombuffer(t_eval)
+    ends = [int(np.argmin(np.abs(t - s))) for s in _SWITCHES] + [len(t) - 1]
+    assert np.allclose(t[ends[:-1]], _SWITCHES, rtol=0.0, atol=1e-9), "the records hold the doublet's steps"
+    x, ys, ok, lo = np.frombuffer(x0), [np.frombuffer(x0)[:, None]], True, 0
+    with backend.use("numpy"):
+        for hi in ends:
+            held = nominal.controls + inc(0.5 * (t[lo] + t[hi]))  # the increment over the piece
 
-    def f(t, X):
-        return plant_derivatives(X[:, None], nominal.controls + inc(t), nominal.wind, nominal.aircraft)[:, 0]
+            def f(_, X, held=held):
+                return plant_derivatives(X[:, None], held, nominal.wind, nominal.aircraft)[:, 0]
 
-    if (x0, t_eval) not in _DOP853:
-        with backend.use("numpy"):
-            _DOP853[x0, t_eval] = solve_ivp(f, (0.0, 60.0), np.frombuffer(x0), method="DOP853", rtol=1e-11,
-                                            atol=1e-11, t_eval=np.frombuffer(t_eval), max_step=0.05)
+            piece = solve_ivp(f, (t[lo], t[hi]), x, method="DOP853", rtol=1e-11, atol=1e-11, t_eval=t[lo + 1:hi + 1])
+            ok &= piece.success
+            ys.append(piece.y)
+            x, lo = piece.y[:, -1], hi
+    _DOP853[x0, t_eval] = ok, np.concatenate(ys, axis=1)
     return _DOP853[x0, t_eval]
 
 
@@ -131,11 +146,11 @@ def test_rk4_matches_solve_ivp(nominal):
     rates = np.abs(np.diff(res.states[:, len(PLANT_STATES) - 5 :, 0], axis=0)) / 0.01
     limits = np.array([a.rate for a in P.ACTUATORS])
     assert (rates.max(axis=0) < 0.5 * limits).all()
-    ref = _dop853(nominal, res.states[0, :, 0].tobytes(), res.t.tobytes())
-    assert ref.success
+    success, ref = _dop853(nominal, res.states[0, :, 0].tobytes(), res.t.tobytes())
+    assert success and ref.shape == res.states[:, :, 0].T.shape
     for j, name in enumerate(PLANT_STATES):
-        scale = max(np.ptp(ref.y[j]), 1e-3 if j < 9 else 1.0)
-        err = np.abs(res.states[:, j, 0] - ref.y[j]).max() / scale
+        scale = max(np.ptp(ref[j]), 1e-3 if j < 9 else 1.0)
+        err = np.abs(res.states[:, j, 0] - ref[j]).max() / scale
         assert err < 1e-4, (name, err)
 
 
