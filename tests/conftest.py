@@ -67,9 +67,11 @@ def _cache_is_cold() -> bool:
         return True
     if not backend._numba_usable() or backend._cache_dir() is None:
         return False
-    # numba keeps a source's machine code in a subfolder named by the source's folder, and its index is
-    # stale once the source is newer: another clone's entries (a session's, beside CI's fresh clone of the
-    # same sources) are no cache for this one. Asking numba for the name; if it cannot say, warm anyway.
+    # numba keeps a source's machine code in a subfolder named by the source's folder: another clone's
+    # entries (a session's, beside CI's fresh clone of the same sources) are no cache for this one. Asking
+    # numba for the name; if it cannot say, warm anyway. An index older than the source is taken as cold
+    # too: numba 0.68 stamps an index with the source's hash, older releases with its time and size (a
+    # warm-up that finds everything compiled costs 2 s).
     source = Path(backend.__file__).resolve().parents[1] / "evaluation" / "advance.py"
     try:
         from numba.core import caching
