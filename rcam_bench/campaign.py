@@ -51,6 +51,36 @@ a batch keeps its time histories until it is scored, about 8 MB per
 aircraft, and per-sample costs are spread well before this."""
 WORKER_WAIT = 60.0
 """How long a scheduler may take to have a worker. [s]"""
+AIRCRAFT_BYTES = 8 * 1024
+"""What the client keeps for each of a campaign's aircraft until results.json
+is written, with room to spare: its drawn parameters (about 1.1 KB) and its
+values (about 2.1 KB), measured with tracemalloc in the tests."""
+
+
+def memory_room() -> int:
+    """The bytes this process may use: the machine's memory, or its address-space limit if lower."""
+    import resource
+
+    room = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    return room if soft == resource.RLIM_INFINITY else min(room, soft)
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e12:.1f} TB" if n >= 1e12 else f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.0f} MB"
+
+
+def size_problem(n: int) -> str | None:
+    """Why a campaign of ``n`` aircraft cannot be held here, checked before
+    any is drawn: what it keeps per aircraft (:data:`AIRCRAFT_BYTES`) may take
+    at most half of :func:`memory_room`, leaving the rest to the batch that
+    flies (about 8 MB an aircraft while it flies)."""
+    need, room = n * AIRCRAFT_BYTES, memory_room()
+    if 2 * need <= room:
+        return None
+    most = room // (2 * AIRCRAFT_BYTES)
+    return (f"--monte-carlo {n}: the campaign would keep about {_gb(need)} for the draws and values of its aircraft, "
+            f"more than half of the {_gb(room)} this process may use; give N up to {most}")
 
 
 class CampaignError(RcamBenchError):
@@ -340,6 +370,9 @@ class Campaign:
         self.controller, self.params, self.isolate, self.strict = controller, params, isolate, strict
         self.limits, self.step_timeout, self.backend, self.criteria = limits, step_timeout, backend, criteria
         self.n, self.seed, self.workers, self.scheduler = n, seed, workers, scheduler
+        problem = size_problem(n if only is None else 1)
+        if problem:
+            raise S.ScenarioError(problem)
         self.indices = list(range(n)) if only is None else [only]
         self.specs = S.monte_carlo_batch(n, seed, only=only)
         size = chunk_size or (default_chunk(len(self.indices), workers or 1) if self.distributed else DEFAULT_CHUNK)

@@ -321,6 +321,10 @@ def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
     if n not in (None, 0) and scenarios and Scenario.MONTE_CARLO not in scenarios:
         return (f"--monte-carlo {n} has no effect: --scenario does not include monte-carlo; add "
                 "--scenario monte-carlo or drop --monte-carlo")
+    if n and k is None and (not scenarios or Scenario.MONTE_CARLO in scenarios):
+        from rcam_bench.campaign import size_problem
+
+        return size_problem(n)
     return None
 
 
@@ -486,10 +490,13 @@ def evaluate(
                                          progress=not quiet, command_line=command_line, limits=limits,
                                          strict=isolate_strict, backend=backend, workers=workers,
                                          scheduler=scheduler, chunk_size=chunk_size)
-            except RcamBenchError as exc:
-                write_failed_start(folder.staging, str(exc), command_line, controller)
+            except (RcamBenchError, MemoryError) as exc:
+                problem = str(exc) if isinstance(exc, RcamBenchError) else (
+                    f"out of memory while evaluating ({exc or 'an allocation failed'}); fly fewer aircraft at once "
+                    "(a smaller --chunk-size or --monte-carlo), or give the run more memory")
+                write_failed_start(folder.staging, problem, command_line, controller)
                 folder.commit()
-                typer.echo(f"error: {exc}", err=True)
+                typer.echo(f"error: {problem}", err=True)
                 typer.echo(f"results (no records): {out_dir / 'results.json'}", err=True)
                 raise typer.Exit(2) from None
             data = write_results(results, folder.staging)

@@ -68,6 +68,9 @@ ROWS = [
      "written for evaluation 'rcam-bench-v1'"),
     ("criteria-malformed", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{malformed}", "--out", "{tmp}/o"], 2,
      "line 7"),
+    # A campaign whose draws and values alone would not fit: refused before a single aircraft is drawn.
+    ("monte-carlo-huge", ["evaluate", TEMPLATE, "--monte-carlo", "1000000000", "--out", "{tmp}/o"], 2,
+     "--monte-carlo 1000000000: the campaign would keep about 8.2 TB"),
     ("monte-carlo-negative", ["evaluate", TEMPLATE, "--monte-carlo", "-1", "--out", "{tmp}/o"], 2,
      "--monte-carlo -1: N must be 0"),
     ("monte-carlo-dropped", ["evaluate", TEMPLATE, "--monte-carlo", "8", "--scenario", "nominal", "--out", "{tmp}/o"],
@@ -78,6 +81,10 @@ ROWS = [
                                     "--out", "{tmp}/o"], 2, "flies nothing"),
     ("criteria-is-a-directory", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{tmp}", "--out", "{tmp}/o"], 2,
      "is a directory; give the path of a .toml file"),
+    ("module-name-empty", ["evaluate", ":WingsLevel", *QUICK, "--out", "{tmp}/o"], 2,
+     "controller module '' is not a module name; give path/to/file.py"),
+    ("module-name-relative-isolated", ["evaluate", ".controllers:WingsLevel", *QUICK, "--isolate", "--out", "{tmp}/o"],
+     2, "controller module '.controllers' is not a module name"),
     ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
     ("unknown-scenario", ["evaluate", TEMPLATE, "--scenario", "nominall", "--out", "{tmp}/o"], 2,
      "did you mean 'nominal'"),
@@ -256,3 +263,54 @@ def test_compare_lists_a_run_that_did_not_complete(tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     assert "did not complete: " in run.stdout and "defines 2 controller classes" in run.stdout
     assert "did not complete" in (tmp_path / "cmp" / "compare.html").read_text()
+
+
+def test_a_campaign_s_kept_bytes_per_aircraft_are_within_what_the_size_check_assumes():
+    """campaign.AIRCRAFT_BYTES, which refuses a campaign too large for the
+    machine before any aircraft is drawn, against tracemalloc: the drawn
+    parameters of 2 000 aircraft and the values of flown ones, per aircraft,
+    with room to spare (JSON and the npz are written from them later)."""
+    import copy
+    import tracemalloc
+
+    import rcam_bench
+    from rcam_bench.campaign import AIRCRAFT_BYTES
+    from rcam_bench.evaluation.scenarios import monte_carlo_batch
+
+    flown = rcam_bench.evaluate(TEMPLATE, monte_carlo=2, scenarios=["monte-carlo"]).monte_carlo["aircraft"]
+    tracemalloc.start()
+    try:
+        specs = monte_carlo_batch(2000, 0)
+        after_draws = tracemalloc.get_traced_memory()[0]
+        values = [copy.deepcopy(a) for a in flown for _ in range(500)]
+        after_values = tracemalloc.get_traced_memory()[0]
+    finally:
+        tracemalloc.stop()
+    drawn, valued = after_draws / len(specs), (after_values - after_draws) / len(values)
+    assert len(values) == 1000 and drawn > 500 and valued > 500, (drawn, valued)  # what was measured is there
+    assert 2 * (drawn + valued) < AIRCRAFT_BYTES, (drawn, valued)
+
+
+def test_running_out_of_memory_in_the_scorer_is_one_line_and_keeps_a_results_json(tmp_path, monkeypatch):
+    """An allocation the scorer cannot make (the records of a batch on a small
+    machine) ends the run with one line naming the fix and exit 2, not a
+    traceback; results.json says why."""
+    import numpy as np
+    from typer.testing import CliRunner
+
+    from rcam_bench.cli import app
+    from rcam_bench.evaluation import evaluate as E
+
+    def too_big(*args, **kwargs):
+        return np.zeros((512, 14763, 6, 10**9))  # numpy's own MemoryError, as the records' allocation meets it
+
+    monkeypatch.setattr(E, "evaluate", too_big)
+    run = CliRunner().invoke(app, ["evaluate", TEMPLATE, *QUICK, "--out", str(tmp_path / "o")])
+    assert run.exit_code == 2, run.output
+    errors = [ln for ln in run.stderr.splitlines() if ln.startswith("error")]
+    assert len(errors) == 1, run.stderr
+    assert errors[0].startswith("error: out of memory while evaluating (Unable to allocate"), run.stderr
+    assert "a smaller --chunk-size or --monte-carlo" in errors[0] and "Traceback" not in run.stderr
+    data = json.loads((tmp_path / "o" / "results.json").read_text())
+    jsonschema.validate(data, schema())
+    assert data["summary"]["passed"] is False and "out of memory" in data["errors"][0]["message"]

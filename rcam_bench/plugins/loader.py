@@ -284,6 +284,10 @@ def _plugin_traceback(exc: BaseException) -> str:
 
 
 def _import_module(modname: str):
+    if not all(part.isidentifier() for part in modname.split(".")):  # '', '.rel', 'a..b', 'my-module'
+        raise PluginLoadError(
+            f"controller module {modname!r} is not a module name; give path/to/file.py, file.py:Class, "
+            "package.module:Class or an entry point name")
     try:
         return importlib.import_module(modname)
     except ModuleNotFoundError as exc:
