@@ -119,6 +119,9 @@ ROWS = [
      None),
     ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),
     ("trim-huge-airspeed", ["trim", "--va", "1e6"], 2, "thrust limit"),
+    # An airspeed whose square overflows reached the solver as a NaN guess (scipy's ValueError, a traceback).
+    ("trim-overflowing-airspeed", ["trim", "--va", "1e200"], 2,
+     "VA 1e+200 m/s is beyond what full thrust holds on any flight path (at most 277 m/s even diving vertically"),
     ("unknown-backend", ["evaluate", str(ROOT / "controllers/template.py"), "--backend", "fortran"], 2,
      "the backend is one of auto, numba, numpy"),
     ("trim-mass-out-of-range", ["trim", "--mass", "200000"], 2, "outside table 2.1's range"),

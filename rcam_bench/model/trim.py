@@ -232,6 +232,7 @@ def trim(
     failed = c["failed_engine"].astype(int)
     if not np.all(np.isin(failed, (0, 1, 2))):
         raise ParameterError(f"trim: failed_engine must be 0 (none), 1 or 2, received {failed}")
+    _check_thrust_on_any_path(c["VA"], failed, aircraft)
 
     th_fixed = None
     if throttle is not None:
@@ -491,12 +492,34 @@ def _check_lift(VA, gamma_a, turn_rate, aircraft):
         )
 
 
+def _full_thrust(failed):
+    """Full thrust of the working engines [N], and a throttle's upper limit [rad]."""
+    th_max = next(a.max for a in P.ACTUATORS if a.name == "TH1")
+    return np.where(failed > 0, 1.0, 2.0) * th_max * P.THRUST_PER_RAD, th_max
+
+
+def _check_thrust_on_any_path(VA, failed, aircraft):
+    """Reject, before anything is computed from it, an airspeed that full thrust
+    cannot hold on any flight path: drag at its least (CD0) beyond full thrust
+    plus the whole weight (a vertical dive). Compared as airspeeds, which
+    cannot overflow where the drag of an absurd airspeed would."""
+    thrust, _ = _full_thrust(failed)
+    v_any = np.sqrt((thrust + aircraft.mass * P.G) / (0.5 * P.RHO * P.S_WING * P.CD0))
+    bad = VA > v_any
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise TrimInfeasibleError(
+            f"aircraft {i}: thrust limit: VA {VA[i]:.6g} m/s is beyond what full thrust holds on any flight path "
+            f"(at most {v_any[i]:.0f} m/s even diving vertically, with the drag at CD0 {P.CD0} alone); give an "
+            "airspeed it can fly (the approach flies 70-90 m/s)",
+            ("TH1 max", "TH2 max"),
+        )
+
+
 def _check_thrust(VA, gamma_a, failed, aircraft):
     """Reject requests whose drag at its least (CD0) exceeds full thrust,
-    before solving (the solver would only report a residual)."""
-    th_max = next(a.max for a in P.ACTUATORS if a.name == "TH1")
-    engines = np.where(failed > 0, 1.0, 2.0)
-    thrust = engines * th_max * P.THRUST_PER_RAD
+    once the solver found no equilibrium (it can only report a residual)."""
+    thrust, th_max = _full_thrust(failed)
     need = 0.5 * P.RHO * VA**2 * P.S_WING * P.CD0 + aircraft.mass * P.G * np.sin(gamma_a)
     bad = need > thrust
     if bad.any():

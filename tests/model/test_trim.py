@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -161,6 +163,23 @@ def test_steep_climb_names_the_thrust_limit():
     with pytest.raises(TrimInfeasibleError, match=r"thrust limit: needs TH1 .* > max 10.0 deg") as err:
         trim(70.0, 20.0 * DEG)
     assert "TH1 max" in err.value.limits
+
+
+def test_an_airspeed_no_flight_path_can_hold_is_refused_before_the_solve():
+    """The bound is where the least drag (CD0) equals full thrust plus the
+    whole weight (a vertical dive): above it no trim exists; below it the
+    solver runs and names what limits it (here, at 250 m/s, the throttle)."""
+    mass = 120000.0
+    with pytest.raises(TrimInfeasibleError, match=r"VA 300 m/s is beyond what full thrust holds on any flight "
+                                                  r"path \(at most (\d+) m/s") as err:
+        trim(300.0, 0.0, mass=mass)
+    bound = float(re.search(r"at most (\d+) m/s", str(err.value)).group(1))
+    full = 2 * 10.0 * DEG * P.THRUST_PER_RAD
+    drag = 0.5 * P.RHO * bound**2 * P.S_WING * P.CD0
+    assert abs(drag - (full + mass * P.G)) < 0.01 * (full + mass * P.G)  # to the bound's rounding to 1 m/s
+    assert err.value.limits == ("TH1 max", "TH2 max")
+    with pytest.raises(TrimInfeasibleError, match=r"thrust limit: needs TH1 .* > max 10.0 deg"):
+        trim(0.9 * bound, 0.0, mass=mass)
 
 
 def test_steep_descent_names_the_idle_limit():
