@@ -120,6 +120,9 @@ ROWS = [
     ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),
     ("trim-huge-airspeed", ["trim", "--va", "1e6"], 2, "thrust limit"),
     # An airspeed whose square overflows reached the solver as a NaN guess (scipy's ValueError, a traceback).
+    ("trim-overflowing-turn-rate", ["trim", "--va", "70", "--turn-rate", "1e300"], 2,
+     "lift limit: VA 70.0 m/s needs CL 1.88e+299 > CLmax 2.75; the stall speed for 120000 kg at this load factor is "
+     "1.83e+151 m/s"),
     ("trim-overflowing-airspeed", ["trim", "--va", "1e200"], 2,
      "VA 1e+200 m/s is beyond what full thrust holds on any flight path (at most 277 m/s even diving vertically"),
     ("unknown-backend", ["evaluate", str(ROOT / "controllers/template.py"), "--backend", "fortran"], 2,
@@ -148,6 +151,7 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     words = [str(a).format(tmp=tmp_path, **files) for a in args]
     run = cli(*words)
     assert run.returncode == code, (run.stdout[-2000:], run.stderr[-2000:])
+    assert "Warning:" not in run.stderr, run.stderr[-2000:]  # numpy's overflow warnings, say: not the user's to read
     if says is not None:
         line = one_error_line(run) if code == 2 else run.stdout + run.stderr
         assert says in line, run.stderr[-2000:]

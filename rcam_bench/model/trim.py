@@ -477,17 +477,22 @@ def _wind_triangle(VA, gamma, track, wind):
     return V, np.arcsin(np.clip(-va_e[2] / VA, -1, 1)), np.arctan2(va_e[1], va_e[0])
 
 
+def _fixed(value: float, digits: int) -> str:
+    """``value`` with ``digits`` decimals, or in three significant digits where that would run to many figures."""
+    return f"{value:.{digits}f}" if abs(value) < 1e6 else f"{value:.3g}"
+
+
 def _check_lift(VA, gamma_a, turn_rate, aircraft):
     """Reject requests whose lift exceeds CLmax before solving."""
-    load = np.cos(gamma_a) * np.sqrt(1.0 + (VA * turn_rate / P.G) ** 2)
+    load = np.cos(gamma_a) * np.hypot(1.0, VA * turn_rate / P.G)  # sqrt(1 + x^2) that does not overflow
     cl_req = aircraft.mass * P.G * load / (0.5 * P.RHO * VA**2 * P.S_WING)
     bad = cl_req > P.CL_MAX
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         v_stall = stall_speed(aircraft.mass[i], load[i])
         raise TrimInfeasibleError(
-            f"aircraft {i}: lift limit: VA {VA[i]:.1f} m/s needs CL {cl_req[i]:.2f} > CLmax {P.CL_MAX}; "
-            f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {v_stall:.1f} m/s",
+            f"aircraft {i}: lift limit: VA {VA[i]:.1f} m/s needs CL {_fixed(cl_req[i], 2)} > CLmax {P.CL_MAX}; "
+            f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {_fixed(v_stall, 1)} m/s",
             ("CLmax",),
         )
 
