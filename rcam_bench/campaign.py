@@ -59,14 +59,17 @@ values (about 2.1 KB), measured with tracemalloc in the tests."""
 
 def memory_room() -> int:
     """The bytes this process may use: the machine's memory, or its address-space limit if lower."""
-    import resource
+    try:
+        import resource
 
-    room = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        room = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, AttributeError, OSError, ValueError):  # a system that cannot say: no bound
+        return sys.maxsize
     return room if soft == resource.RLIM_INFINITY else min(room, soft)
 
 
-def _gb(n: float) -> str:
+def _bytes_text(n: float) -> str:
     return f"{n / 1e12:.1f} TB" if n >= 1e12 else f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.0f} MB"
 
 
@@ -79,8 +82,8 @@ def size_problem(n: int) -> str | None:
     if 2 * need <= room:
         return None
     most = room // (2 * AIRCRAFT_BYTES)
-    return (f"--monte-carlo {n}: the campaign would keep about {_gb(need)} for the draws and values of its aircraft, "
-            f"more than half of the {_gb(room)} this process may use; give N up to {most}")
+    return (f"--monte-carlo {n}: the campaign would keep about {_bytes_text(need)} for the draws and values of its "
+            f"aircraft, more than half of the {_bytes_text(room)} this process may use; give N up to {most}")
 
 
 class CampaignError(RcamBenchError):

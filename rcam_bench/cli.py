@@ -492,7 +492,7 @@ def evaluate(
                                          scheduler=scheduler, chunk_size=chunk_size)
             except (RcamBenchError, MemoryError) as exc:
                 problem = str(exc) if isinstance(exc, RcamBenchError) else (
-                    f"out of memory while evaluating ({exc or 'an allocation failed'}); fly fewer aircraft at once "
+                    f"out of memory while evaluating ({str(exc) or 'an allocation failed'}); fly fewer aircraft at once "
                     "(a smaller --chunk-size or --monte-carlo), or give the run more memory")
                 write_failed_start(folder.staging, problem, command_line, controller)
                 folder.commit()
