@@ -241,6 +241,10 @@ def modes(point, condition: dict, method: METHOD_OPT = Method.central, as_json: 
         typer.echo(f"{m.name:<26}{m.real:10.4f}{m.imag:10.4f}{damp:>9}{omega:>9}{tau:>9}")
 
 
+CHECK_DURATION_MAX = 600.0
+"""The longest calm check flight `check` flies (the evaluation's longest flight is 150 s). [s]"""
+
+
 @_command
 def check(
     controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class, an entry point name, or a .fmu or .onnx file.")],
@@ -252,6 +256,11 @@ def check(
     from rcam_bench.evaluation.check import check_controller
     from rcam_bench.plugins.loader import parse_params
 
+    if not 0.0 < duration <= CHECK_DURATION_MAX:  # False for nan too
+        typer.echo(f"error: --duration {duration:g}: give a check flight of more than 0 and at most "
+                   f"{CHECK_DURATION_MAX:g} s (the default is 10 s; `rcam-bench evaluate` flies the evaluation)",
+                   err=True)
+        raise typer.Exit(2)
     report = check_controller(controller, parse_params(param), isolate=isolate, duration=duration)
     for line in report.lines():
         typer.echo(line)

@@ -115,6 +115,11 @@ ROWS = [
     ("constructor-raises-isolated", ["evaluate", HOSTILE / "raises.py", "--param", "where=construct", *QUICK,
                                      "--isolate", "--out", "{tmp}/o"], 2,
      "raised RuntimeError: boom in the constructor"),
+    # The check flight's length: 1e300 s overflowed the step count (numpy's warning, then a traceback).
+    ("check-duration-huge", ["check", TEMPLATE, "--duration", "1e300"], 2,
+     "--duration 1e+300: give a check flight of more than 0 and at most 600 s"),
+    ("check-duration-negative", ["check", TEMPLATE, "--duration", "-1"], 2,
+     "--duration -1: give a check flight of more than 0 and at most 600 s"),
     ("check-system-exit", ["check", HOSTILE / "system_exit.py", "--param", "where=reset", "--duration", "1"], 1,
      None),
     ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),

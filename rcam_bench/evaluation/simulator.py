@@ -337,6 +337,8 @@ class ClosedLoop:
         t_limit = np.broadcast_to(np.asarray(t_final, dtype=float), (n,)).copy()
         if not np.all(t_limit > 0):
             raise StateError(f"t_final must be positive, received {t_final}")
+        if not np.all(t_limit / dt < 2.0**53):  # inf, or more steps than an index holds
+            raise StateError(f"t_final must be a finite time in seconds, received {t_final}")
         ts = sample_time
         problem = sample_time_problem(ts, dt)
         if problem:

@@ -104,6 +104,14 @@ def test_hold_between_slow_samples(batch):
     assert np.all(inc[(rec.t > 0.9) & (rec.t < 1.0 - 1e-9)] == 0)
 
 
+@pytest.mark.parametrize("t_final", [float("inf"), 1e300, [1.0, 1e300, 1.0]])
+def test_a_flight_time_with_no_step_count_is_one_line(batch, t_final):
+    """inf or 1e300 s made numpy's cast warn and the step count overflow (a
+    traceback out of `check --duration 1e300`)."""
+    with pytest.raises(StateError, match=r"t_final must be a finite time in seconds, received"):
+        fly(batch, Step(), t_final)
+
+
 def test_bad_delay_and_sample_time(batch):
     with pytest.raises(StateError, match=r"delays must lie in 0 to 0.5 s and be multiples of the plant step 0.01 s"):
         fly(batch, Step(), 1.0, delays=[0.0, 0.015, 0.0])
