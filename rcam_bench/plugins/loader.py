@@ -82,6 +82,25 @@ class ControllerIdentity:
         }
 
 
+NAME_CHARS, VERSION_CHARS, QUALNAME_CHARS, DOC_CHARS = 200, 100, 300, 2000
+"""The most characters of a controller's name, version, qualname and doc that are recorded."""
+
+
+def claimed_text(value, limit: int, lines: bool = False) -> str:
+    """What a plugin says of itself, made safe to record and print: a str,
+    int or float as text (anything else as ""), no control characters
+    (newlines only where ``lines``), at most ``limit`` characters. The same
+    in process and under --isolate, so a run's identity does not depend on
+    its isolation (a 3 MB name was 3 MB of results.json in process and too
+    large a message isolated)."""
+    if value is None:
+        return ""
+    from rcam_bench.plugins.sandbox import printable
+
+    text = str(value) if isinstance(value, (str, int, float)) else ""
+    return printable(text[:limit], "\n\t" if lines else "")
+
+
 def parse_params(pairs) -> dict[str, Any]:
     """``["k=v", ...]`` to a dict; values are read as JSON when they parse
     (numbers, true/false, lists), else kept as strings."""
@@ -427,14 +446,14 @@ def load_controller(spec: str, params: dict | None = None):
     sample_time = getattr(controller, "sample_time", DEFAULT_SAMPLE_TIME)
     identity = ControllerIdentity(
         spec=spec,
-        name=str(getattr(controller, "name", cls.__name__)),
-        version=str(version) if version is not None else dist_version,
+        name=claimed_text(getattr(controller, "name", cls.__name__), NAME_CHARS) or cls.__name__,
+        version=claimed_text(version, VERSION_CHARS) if version is not None else dist_version,
         source=str(src) if src else None,
         sha256=_sha256(src) if src else None,
-        qualname=f"{cls.__module__}:{cls.__qualname__}",
+        qualname=claimed_text(f"{cls.__module__}:{cls.__qualname__}", QUALNAME_CHARS),
         params=params,
         sample_time=_as_float(sample_time),
-        doc=doc.split("\n\n")[0],
+        doc=claimed_text(doc.split("\n\n")[0], DOC_CHARS, lines=True),
     )
     return controller, identity
 
@@ -466,8 +485,10 @@ def _load_model_file(spec: str, path: Path, attr: str | None, params: dict):
     cls = type(controller)
     doc = inspect.cleandoc(getattr(controller, "__doc__", "") or "")
     identity = ControllerIdentity(
-        spec=spec, name=str(controller.name), version=None if controller.version is None else str(controller.version),
+        spec=spec, name=claimed_text(controller.name, NAME_CHARS) or path.stem,
+        version=None if controller.version is None else claimed_text(controller.version, VERSION_CHARS),
         source=str(path.resolve()), sha256=_sha256(path), qualname=f"{cls.__module__}:{cls.__qualname__}",
-        params=params, sample_time=float(controller.sample_time), doc=doc.split("\n\n")[0],
+        params=params, sample_time=float(controller.sample_time),
+        doc=claimed_text(doc.split("\n\n")[0], DOC_CHARS, lines=True),
     )
     return controller, identity

@@ -52,10 +52,15 @@ from rcam_bench.errors import (
 from rcam_bench.plugins import landlock
 from rcam_bench.plugins._child import MAX_PACKET, OK, STEP
 from rcam_bench.plugins.loader import (
+    DOC_CHARS,
+    NAME_CHARS,
+    QUALNAME_CHARS,
+    VERSION_CHARS,
     ControllerIdentity,
     _is_file_spec,
     _plugin_traceback,
     _split_spec,
+    claimed_text,
     load_controller,
     resolve_source,
 )
@@ -66,7 +71,6 @@ from rcam_bench.plugins.sandbox import (
     descendants,
     kill_descendants,
     own_limits,
-    printable,
     process_table,
     protect_scorer,
     restore_limits,
@@ -250,13 +254,7 @@ class ProtocolViolation(ControllerError):
     """The isolated process sent something that is not a valid message."""
 
 
-def _text(value, limit: int, lines: bool = False) -> str:
-    """A claimed string, made safe to record and print: str, no control
-    characters (newlines only where ``lines``), at most ``limit`` characters."""
-    if value is None:
-        return ""
-    text = str(value) if isinstance(value, (str, int, float)) else ""
-    return printable(text[:limit], "\n\t" if lines else "")
+_text = claimed_text
 
 
 PRIVATE_PREFIX = "rcam-bench-controller-"
@@ -370,12 +368,13 @@ class IsolatedRunner(_Budget):
         claim = self._receive(start_timeout, "load", None, expect="identity")
         ts = claim.get("sample_time")
         self.identity = ControllerIdentity(
-            spec=spec, name=_text(claim.get("name"), 200) or Path(spec.split(":")[0]).stem,
-            version=_text(claim.get("version"), 100) if claim.get("version") is not None else None,
-            source=source, sha256=sha256, qualname=_text(claim.get("qualname"), 300), params=dict(params or {}),
+            spec=spec, name=_text(claim.get("name"), NAME_CHARS) or Path(spec.split(":")[0]).stem,
+            version=_text(claim.get("version"), VERSION_CHARS) if claim.get("version") is not None else None,
+            source=source, sha256=sha256, qualname=_text(claim.get("qualname"), QUALNAME_CHARS),
+            params=dict(params or {}),
             sample_time=float(ts) if (isinstance(ts, (int, float)) and not isinstance(ts, bool))
             or ts in ("inf", "-inf", "nan") else float("nan"),
-            doc=_text(claim.get("doc"), 2000, lines=True),
+            doc=_text(claim.get("doc"), DOC_CHARS, lines=True),
             claimed=("name", "version", "qualname", "sample_time", "doc"),
         )
 

@@ -231,3 +231,29 @@ def test_an_isolated_run_removes_the_private_folders_its_killed_predecessors_lef
     assert folders["recent"].exists() and folders["alive"].exists()
     assert link.is_symlink() and (outside / "keep.txt").read_text() == "not rcam-bench's"
     assert not os.path.exists(runner._private)  # its own folder goes when it closes
+
+
+def test_what_a_controller_says_of_itself_is_recorded_alike_in_process_and_isolated(tmp_path):
+    """A 3 MB name was 3 MB of results.json in process, and under --isolate too
+    large a message for the child to send (the run ended INCOMPLETE): the
+    identity of a run must not depend on its isolation. Both now keep at most
+    200 characters of the name, 100 of the version, 2 000 of the doc, and the
+    text of a str, int or float only."""
+    from rcam_bench.plugins.loader import DOC_CHARS, NAME_CHARS
+
+    path = tmp_path / "talkative.py"
+    path.write_text('"""' + "Says much. " * 1000 + '"""\nimport numpy as np\n\n\nclass Talkative:\n'
+                    '    name = "x\\x1b[2J" * 1_000_000\n    version = {"major": 1}\n'
+                    '    def reset(self, n, info):\n        self.n = n\n'
+                    '    def step(self, t, m, r):\n        return np.zeros((5, self.n))\n')
+    seen = {}
+    for isolate in (False, True):
+        runner = make_runner(str(path), isolate=isolate)
+        try:
+            seen[isolate] = runner.identity.to_dict()
+        finally:
+            runner.close()
+    mine, boxed = seen[False], seen[True]
+    assert {k: mine[k] for k in ("name", "version", "doc")} == {k: boxed[k] for k in ("name", "version", "doc")}
+    assert len(mine["name"]) == NAME_CHARS and set(mine["name"]) == {"x", "?", "[", "2", "J"}  # no escape kept
+    assert mine["version"] == "" and len(mine["doc"]) == DOC_CHARS
