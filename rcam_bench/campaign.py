@@ -75,7 +75,8 @@ def _bytes_text(n: float) -> str:
 
 def size_problem(n: int) -> str | None:
     """Why a campaign of ``n`` aircraft cannot be held here, checked before
-    any is drawn: what it keeps per aircraft (:data:`AIRCRAFT_BYTES`) may take
+    any is drawn (:func:`~rcam_bench.evaluation.scenarios.monte_carlo_batch`,
+    and the command line before anything else): what it keeps per aircraft (:data:`AIRCRAFT_BYTES`) may take
     at most half of :func:`memory_room`, leaving the rest to the batch that
     flies (about 8 MB an aircraft while it flies)."""
     need, room = n * AIRCRAFT_BYTES, memory_room()
@@ -373,11 +374,8 @@ class Campaign:
         self.controller, self.params, self.isolate, self.strict = controller, params, isolate, strict
         self.limits, self.step_timeout, self.backend, self.criteria = limits, step_timeout, backend, criteria
         self.n, self.seed, self.workers, self.scheduler = n, seed, workers, scheduler
-        problem = size_problem(n if only is None else 1)
-        if problem:
-            raise S.ScenarioError(problem)
+        self.specs = S.monte_carlo_batch(n, seed, only=only)  # first: it refuses an N too large to hold
         self.indices = list(range(n)) if only is None else [only]
-        self.specs = S.monte_carlo_batch(n, seed, only=only)
         size = chunk_size or (default_chunk(len(self.indices), workers or 1) if self.distributed else DEFAULT_CHUNK)
         self.chunks = [self.indices[a:b] for a, b in chunk_bounds(len(self.indices), size)]
         self.chunk_size = size

@@ -326,3 +326,17 @@ def test_running_out_of_memory_in_the_scorer_is_one_line_and_keeps_a_results_jso
     data = json.loads((tmp_path / "o" / "results.json").read_text())
     jsonschema.validate(data, schema())
     assert data["summary"]["passed"] is False and "out of memory" in data["errors"][0]["message"]
+
+
+def test_a_campaign_too_large_to_hold_is_refused_by_the_api_and_the_gym_before_any_draw():
+    """The same one line from rcam_bench.evaluate and the gymnasium environment
+    (which draw the campaign themselves): a billion aircraft are refused
+    before a list of their indices, let alone their draws, is built."""
+    import rcam_bench
+    from rcam_bench import gym as G
+    from rcam_bench.evaluation.scenarios import ScenarioError
+
+    for make in (lambda: rcam_bench.evaluate(TEMPLATE, monte_carlo=10**9),
+                 lambda: G.ApproachEnv(scenario="monte-carlo", monte_carlo=10**9)):
+        with pytest.raises(ScenarioError, match=r"--monte-carlo 1000000000: the campaign would keep about 8.2 TB"):
+            make()

@@ -175,6 +175,11 @@ def monte_carlo_batch(n: int, seed: int, only: int | None = None, indices=None) 
     if only is not None and not 0 <= only < n:
         raise ScenarioError(f"--monte-carlo-aircraft {only}: the campaign has aircraft 0 to {n - 1}; "
                             "give an index in that range")
+    from rcam_bench.campaign import size_problem
+
+    problem = size_problem(n if only is None and indices is None else 1 if indices is None else len(indices))
+    if problem:  # before drawing: what cannot be held is refused, not drawn until the kernel kills the process
+        raise ScenarioError(problem)
     specs = []
     for i in (range(n) if only is None else (only,)) if indices is None else indices:
         d = monte_carlo_draws(seed, i)
