@@ -36,6 +36,7 @@ import numpy as np
 
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME
 from rcam_bench.errors import ControllerError, PluginLoadError
+from rcam_bench.plugins.sandbox import printable
 
 ENTRY_POINT_GROUP = "rcam_bench.controllers"
 MODEL_FILES = {".fmu": "rcam_bench.plugins.fmu", ".onnx": "rcam_bench.plugins.onnx_policy"}
@@ -95,8 +96,6 @@ def claimed_text(value, limit: int, lines: bool = False) -> str:
     large a message isolated)."""
     if value is None:
         return ""
-    from rcam_bench.plugins.sandbox import printable
-
     text = str(value) if isinstance(value, (str, int, float)) else ""
     return printable(text[:limit], "\n\t" if lines else "")
 

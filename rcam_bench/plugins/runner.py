@@ -254,9 +254,6 @@ class ProtocolViolation(ControllerError):
     """The isolated process sent something that is not a valid message."""
 
 
-_text = claimed_text
-
-
 PRIVATE_PREFIX = "rcam-bench-controller-"
 """An isolated controller's private folder in the temporary directory: this, the scorer's pid, a dash."""
 STALE_AFTER = 24 * 3600.0
@@ -368,13 +365,13 @@ class IsolatedRunner(_Budget):
         claim = self._receive(start_timeout, "load", None, expect="identity")
         ts = claim.get("sample_time")
         self.identity = ControllerIdentity(
-            spec=spec, name=_text(claim.get("name"), NAME_CHARS) or Path(spec.split(":")[0]).stem,
-            version=_text(claim.get("version"), VERSION_CHARS) if claim.get("version") is not None else None,
-            source=source, sha256=sha256, qualname=_text(claim.get("qualname"), QUALNAME_CHARS),
+            spec=spec, name=claimed_text(claim.get("name"), NAME_CHARS) or Path(spec.split(":")[0]).stem,
+            version=claimed_text(claim.get("version"), VERSION_CHARS) if claim.get("version") is not None else None,
+            source=source, sha256=sha256, qualname=claimed_text(claim.get("qualname"), QUALNAME_CHARS),
             params=dict(params or {}),
             sample_time=float(ts) if (isinstance(ts, (int, float)) and not isinstance(ts, bool))
             or ts in ("inf", "-inf", "nan") else float("nan"),
-            doc=_text(claim.get("doc"), DOC_CHARS, lines=True),
+            doc=claimed_text(claim.get("doc"), DOC_CHARS, lines=True),
             claimed=("name", "version", "qualname", "sample_time", "doc"),
         )
 
@@ -383,15 +380,15 @@ class IsolatedRunner(_Budget):
         """What the child applied, reported before any plugin code ran; kept to known keys."""
         c = c if isinstance(c, dict) else {}
         ll = c.get("landlock")
-        out = {"landlock": None, "landlock_error": _text(c.get("landlock_error"), 300) or None,
+        out = {"landlock": None, "landlock_error": claimed_text(c.get("landlock_error"), 300) or None,
                "capabilities_dropped": c.get("capabilities_dropped") is True,
                "no_new_privs": c.get("no_new_privs") is True,
                "gid": c.get("gid") if isinstance(c.get("gid"), int) else None}
         if isinstance(ll, dict):
             out["landlock"] = {
                 "abi": int(ll.get("abi", 0)) if isinstance(ll.get("abi"), int) else 0,
-                "read_only": [_text(p, 300) for p in ll.get("read_only", [])][:64],
-                "writable": [_text(p, 300) for p in ll.get("writable", [])][:8],
+                "read_only": [claimed_text(p, 300) for p in ll.get("read_only", [])][:64],
+                "writable": [claimed_text(p, 300) for p in ll.get("writable", [])][:8],
                 "tcp_bind_connect_denied": ll.get("tcp_bind_connect_denied") is True,
                 "signals_scoped": ll.get("signals_scoped") is True,
                 "abstract_unix_sockets_scoped": ll.get("abstract_unix_sockets_scoped") is True,
@@ -504,18 +501,19 @@ class IsolatedRunner(_Budget):
                                            f"(starting {data[:16]!r})") from None
         kind = msg.get("kind") if isinstance(msg, dict) else None
         if kind not in _KINDS:
-            raise self._violation(what, t, f"a message of unknown kind {_text(kind, 40)!r}")
+            raise self._violation(what, t, f"a message of unknown kind {claimed_text(kind, 40)!r}")
         if kind == "error":
             err, phase = msg.get("error"), msg.get("phase")
             if err not in _ERRORS or phase not in _PHASES or not isinstance(msg.get("message"), str):
                 raise self._violation(what, t, "a malformed error message")
-            message, detail = _text(msg["message"], 4000, lines=True), _text(msg.get("detail"), 20000, lines=True)
+            message = claimed_text(msg["message"], 4000, lines=True)
+            detail = claimed_text(msg.get("detail"), 20000, lines=True)
             self._kill()
             if err == "PluginLoadError":
                 raise PluginLoadError(message)
             raise ControllerError(message, phase, t, detail)
         if kind == "invalid":
-            raise InvalidControllerOutput(_text(msg.get("message"), 2000), "step", t)
+            raise InvalidControllerOutput(claimed_text(msg.get("message"), 2000), "step", t)
         if expect is None or kind != expect:
             raise self._violation(what, t, f"a {kind!r} message where {expect or 'OK'!r} was due")
         return msg
