@@ -69,6 +69,54 @@ def memory_room() -> int:
     return room if soft == resource.RLIM_INFINITY else min(room, soft)
 
 
+WORKER_BYTES = 256 * 1024**2
+"""A local worker process before what it flies: Python, numpy, numba, dask and
+rcam-bench's kernels loaded. A worker flying chunks of one aircraft peaked at
+213 MB (resident), measured; the tests check a real worker against it."""
+FLYING_BYTES = 10 * 1024**2
+"""What a batch keeps of each aircraft it flies until it is scored, its time
+histories: a worker flying chunks of 32 peaked 259 MB above one flying chunks
+of one, 8.3 MB an aircraft, measured; with room to spare."""
+
+
+def local_cluster(workers: int, tasks: int, batch: int) -> tuple[int, str | None]:
+    """(worker processes to start, problem) for ``tasks`` tasks, each flying
+    at most ``batch`` aircraft at a time, on a LocalCluster of ``workers``
+    asked for; checked before any process starts. No more processes start
+    than there are tasks: a worker beyond them would fly nothing. Those that
+    start may take at most half of :func:`memory_room` (each
+    :data:`WORKER_BYTES`, and :data:`FLYING_BYTES` for each aircraft of its
+    batch), leaving the rest to this process, which flies the evaluation's
+    other scenarios meanwhile."""
+    start = min(workers, tasks)
+    batch = min(batch, MAX_BATCH)
+    each = WORKER_BYTES + batch * FLYING_BYTES
+    room = memory_room()
+    if 2 * start * each <= room:
+        return start, None
+    most = room // (2 * each)
+    fix = (f"give --workers up to {most}" if most >= 1 else
+           f"give a --chunk-size below {batch}, or run the campaign on a larger machine (--scheduler)")
+    return start, (f"--workers {workers}: {start} worker processes flying {batch} aircraft at a time would need "
+                   f"about {_bytes_text(start * each)} (about {_bytes_text(each)} each), more than half of the "
+                   f"{_bytes_text(room)} this process may use; {fix}")
+
+
+def chunk_size_for(count: int, chunk_size: int | None, workers: int | None, distributed: bool) -> int:
+    """The chunk size of a campaign of ``count`` aircraft: the one asked for;
+    else, on dask, a few chunks for each worker (:func:`default_chunk`); else
+    :data:`DEFAULT_CHUNK`."""
+    return chunk_size or (default_chunk(count, workers or 1) if distributed else DEFAULT_CHUNK)
+
+
+def campaign_workers(workers: int, count: int, chunk_size: int | None) -> tuple[int, str | None]:
+    """:func:`local_cluster` for a campaign of ``count`` aircraft in chunks
+    (of ``chunk_size``, else :func:`chunk_size_for`'s), as :class:`Campaign`
+    will start it: for the command line to say before anything else."""
+    size = chunk_size_for(count, chunk_size, workers, True)
+    return local_cluster(workers, -(-count // size), size)
+
+
 def _bytes_text(n: float) -> str:
     return f"{n / 1e12:.1f} TB" if n >= 1e12 else f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.0f} MB"
 
@@ -376,8 +424,13 @@ class Campaign:
         self.n, self.seed, self.workers, self.scheduler = n, seed, workers, scheduler
         self.specs = S.monte_carlo_batch(n, seed, only=only)  # first: it refuses an N too large to hold
         self.indices = list(range(n)) if only is None else [only]
-        size = chunk_size or (default_chunk(len(self.indices), workers or 1) if self.distributed else DEFAULT_CHUNK)
+        size = chunk_size_for(len(self.indices), chunk_size, workers, self.distributed)
         self.chunks = [self.indices[a:b] for a, b in chunk_bounds(len(self.indices), size)]
+        self.started = None  # the worker processes a LocalCluster starts: one a chunk at most
+        if workers is not None:
+            self.started, problem = local_cluster(workers, len(self.chunks), size)
+            if problem:
+                raise S.ScenarioError(problem)
         self.chunk_size = size
         self.values = CampaignValues()
         self.engine = None
@@ -393,7 +446,7 @@ class Campaign:
                                      "chunks": 1 + -(-rest // self.chunk_size)}
             return self.specs[: self._here()]  # the first chunk's first batch flies with the other flights
         job = self._job(self._checked_payload())
-        self.engine = DaskEngine(self.workers, self.scheduler)
+        self.engine = DaskEngine(self.started, self.scheduler)
         try:
             self.values.execution = {"engine": "dask.distributed", "chunk_size": self.chunk_size,
                                      "chunks": len(self.chunks), **self.engine.describe()}

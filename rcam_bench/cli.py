@@ -337,7 +337,7 @@ def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
     return None
 
 
-def _campaign_problem(workers, scheduler, chunk_size, n, scenarios) -> str | None:
+def _campaign_problem(workers, scheduler, chunk_size, n, scenarios, k=None) -> str | None:
     """What is wrong with the campaign options, checked before anything flies."""
     if workers is not None and workers < 1:
         return f"--workers {workers}: give the number of worker processes, 1 or more"
@@ -352,7 +352,17 @@ def _campaign_problem(workers, scheduler, chunk_size, n, scenarios) -> str | Non
     if given and (n == 0 or (scenarios and Scenario.MONTE_CARLO not in scenarios)):
         return (f"{given} has no effect: it spreads the Monte-Carlo campaign, which this run does not fly; add "
                 f"--scenario monte-carlo or drop {given}")
+    if workers is not None and n != 0:
+        return _campaign_workers(workers, n, k, chunk_size)[1]
     return None
+
+
+def _campaign_workers(workers, n, k, chunk_size):
+    """(worker processes the campaign's LocalCluster starts, why it cannot) (campaign.campaign_workers)."""
+    from rcam_bench.campaign import campaign_workers
+    from rcam_bench.evaluation.scenarios import MONTE_CARLO_N
+
+    return campaign_workers(workers, 1 if k is not None else MONTE_CARLO_N if n is None else n, chunk_size)
 
 
 @app.command()
@@ -446,7 +456,7 @@ def evaluate(
     stem = Path(controller.split(":")[0]).stem or controller
     out_dir = Path(out) if out else default_out_dir(stem)
     problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario) or _campaign_problem(
-        workers, scheduler, chunk_size, monte_carlo, scenario)
+        workers, scheduler, chunk_size, monte_carlo, scenario, monte_carlo_aircraft)
     if seed < 0:
         problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
     if not problem:
@@ -460,6 +470,11 @@ def evaluate(
     if problem:
         typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(2)
+    if workers is not None and not quiet:
+        started = _campaign_workers(workers, monte_carlo, monte_carlo_aircraft, chunk_size)[0]
+        if started < workers:
+            typer.echo(f"--workers {workers}: the campaign has {started} chunk{'s' * (started != 1)}, so "
+                       f"{started} worker process{'es start' if started != 1 else ' starts'}", err=True)
     n_mc = MONTE_CARLO_N if monte_carlo is None else monte_carlo
     try:
         folder = OutputFolder(out_dir)

@@ -145,8 +145,13 @@ def sweep(controller: str, axes, *, scenarios=None, monte_carlo: int | None = No
     mc = Scenario.MONTE_CARLO in wanted
     chunks = []
     if mc:
-        size = chunk_size or (C.default_chunk(n_mc, workers or 1) if (workers or scheduler) else C.DEFAULT_CHUNK)
+        size = C.chunk_size_for(n_mc, chunk_size, workers, workers is not None or bool(scheduler))
         chunks = [list(range(a, b)) for a, b in C.chunk_bounds(n_mc, size)]
+    if workers is not None:  # a process a task at most (each point's fixed flights, its chunks); none too many
+        workers, problem = C.local_cluster(workers, len(grid) * (bool(fixed) + len(chunks)),
+                                           max(n_fixed if fixed else 0, len(chunks[0]) if chunks else 0))
+        if problem:
+            raise C.CampaignError(problem)
     # The first point's controller loads here: an unknown parameter or a broken file is one line, before any flight.
     runner = make_runner(controller, grid[0], isolate=isolate, step_timeout=limit, limits=limits, strict=strict)
     try:

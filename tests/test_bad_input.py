@@ -71,6 +71,14 @@ ROWS = [
     # A campaign whose draws and values alone would not fit: refused before a single aircraft is drawn.
     ("monte-carlo-huge", ["evaluate", TEMPLATE, "--monte-carlo", "1000000000", "--out", "{tmp}/o"], 2,
      "--monte-carlo 1000000000: the campaign would keep about 8.2 TB"),
+    # A local cluster of more workers than this machine can hold: refused before any process starts.
+    ("monte-carlo-workers-beyond-memory", ["evaluate", TEMPLATE, "--scenario", "monte-carlo", "--monte-carlo",
+                                           "100000", "--chunk-size", "1", "--workers", "100000", "--out", "{tmp}/o"],
+     2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 27.9 TB"),
+    ("sweep-workers-beyond-memory", ["sweep", TEMPLATE, "--param", "k_phi=0.5,1.5", "--scenario", "monte-carlo",
+                                     "--monte-carlo", "100000", "--chunk-size", "1", "--workers", "100000",
+                                     "--out", "{tmp}/o"],
+     2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 27.9 TB"),
     ("monte-carlo-negative", ["evaluate", TEMPLATE, "--monte-carlo", "-1", "--out", "{tmp}/o"], 2,
      "--monte-carlo -1: N must be 0"),
     ("monte-carlo-dropped", ["evaluate", TEMPLATE, "--monte-carlo", "8", "--scenario", "nominal", "--out", "{tmp}/o"],

@@ -80,6 +80,18 @@ def test_results_do_not_depend_on_chunks_or_workers(cluster, reference, tmp_path
     # The aircraft really differ (draws, ends): equality is not that of constants.
     assert len(set(cols["end_time"].tolist())) == N and np.all(cols["end_time"] > 20.0)
     assert [a["end_reason"] for a in got["monte_carlo"]["aircraft"]] == list(cols["end_reason"])
+    # What a worker holds is within what the size check of a local cluster assumes (campaign.local_cluster).
+    import resource
+
+    from distributed import Client
+
+    from rcam_bench.campaign import FLYING_BYTES, WORKER_BYTES
+
+    with Client(cluster) as client:
+        peaks = client.run(resource.getrusage, resource.RUSAGE_SELF)
+    assert len(peaks) == 2
+    for usage in peaks.values():  # ru_maxrss: KiB, the worker's peak over every chunk it flew
+        assert usage.ru_maxrss * 1024 <= WORKER_BYTES + chunk_size * FLYING_BYTES, usage.ru_maxrss
     if chunk_size == 1:
         # The report's command re-flies a criterion's worst aircraft alone, with the values it has in the campaign.
         from rcam_bench.evaluation.output import refly_command
@@ -92,6 +104,29 @@ def test_results_do_not_depend_on_chunks_or_workers(cluster, reference, tmp_path
         alone = evaluate(TEMPLATE, monte_carlo=N, seed=3, monte_carlo_aircraft=worst)
         [entry] = alone.monte_carlo["aircraft"]
         assert json.loads(json.dumps(_clean(entry))) == got["monte_carlo"]["aircraft"][worst]
+
+
+def test_a_local_cluster_starts_one_worker_a_chunk_at_most(monkeypatch):
+    """--workers beyond the campaign's chunks start no idle processes (1 000
+    asked for on a 2-core machine had started 1 000 dask workers)."""
+    from rcam_bench import campaign as C
+
+    started = []
+
+    class Engine:
+        def __init__(self, workers, scheduler):
+            started.append(workers)
+            raise CampaignError("no cluster in this test")
+
+    monkeypatch.setattr(C, "DaskEngine", Engine)
+    crit = load_criteria(None)
+    # (workers asked for, chunk size, chunks of the N = 6 aircraft, processes started)
+    for workers, chunk_size, chunks, expected in ((50, 2, 3, 3), (2, 2, 3, 2), (50, None, 1, 1)):
+        campaign = C.Campaign(TEMPLATE, params={}, isolate=False, strict=False, limits=None, step_timeout=None,
+                              backend="numpy", criteria=crit, n=N, seed=0, workers=workers, chunk_size=chunk_size)
+        with pytest.raises(CampaignError, match="no cluster"):
+            campaign.start()
+        assert len(campaign.chunks) == chunks and started.pop() == expected
 
 
 def test_in_process_chunks_equal_one_batch(reference, tmp_path):
