@@ -76,7 +76,8 @@ rcam-bench's kernels loaded. A worker flying chunks of one aircraft peaked at
 FLYING_BYTES = 10 * 1024**2
 """What a batch keeps of each aircraft it flies until it is scored, its time
 histories: a worker flying chunks of 32 peaked 259 MB above one flying chunks
-of one, 8.3 MB an aircraft, measured; with room to spare."""
+of one, 8.3 MB an aircraft, measured (the records alone are 5.1 MB for the
+nominal approach, which the tests check); with room to spare."""
 
 
 def local_cluster(workers: int, tasks: int, batch: int) -> tuple[int, str | None]:
@@ -100,6 +101,19 @@ def local_cluster(workers: int, tasks: int, batch: int) -> tuple[int, str | None
     return start, (f"--workers {workers}: {start} worker processes flying {batch} aircraft at a time would need "
                    f"about {_bytes_text(start * each)} (about {_bytes_text(each)} each), more than half of the "
                    f"{_bytes_text(room)} this process may use; {fix}")
+
+
+def batch_problem(n: int, what: str) -> str | None:
+    """Why ``n`` aircraft flying at once in one batch cannot be held here:
+    each keeps about :data:`FLYING_BYTES` of time histories while it flies,
+    and the batch may take at most half of :func:`memory_room`. ``what``
+    names the argument that asked for them."""
+    need, room = n * FLYING_BYTES, memory_room()
+    if 2 * need <= room:
+        return None
+    return (f"{what} {n}: {n} aircraft flying at once would keep about {_bytes_text(need)} of time histories "
+            f"(about {_bytes_text(FLYING_BYTES)} each), more than half of the {_bytes_text(room)} this process may "
+            f"use; give {what} up to {room // (2 * FLYING_BYTES)}")
 
 
 def chunk_size_for(count: int, chunk_size: int | None, workers: int | None, distributed: bool) -> int:

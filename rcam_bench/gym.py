@@ -285,6 +285,11 @@ class ApproachVectorEnv(VectorEnv):
                  safety_penalty: float = SAFETY_PENALTY, backend: str | None = None, render_mode=None):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs {num_envs!r}: expected a whole number >= 1")
+        from rcam_bench.campaign import batch_problem
+
+        problem = batch_problem(num_envs, "num_envs")  # before anything of the batch is built
+        if problem:
+            raise ValueError(problem)
         self._batch = _Batch(scenario, monte_carlo, seed, criteria, t_final, safety_penalty, backend)
         self.num_envs = num_envs
         self.aircraft = aircraft

@@ -155,6 +155,23 @@ def test_truncation_non_finite_actions_and_synchronous_episodes():
     assert obs.shape == (2, 25)
 
 
+def test_a_batch_too_large_to_hold_is_refused_before_it_is_built():
+    """num_envs = 10**6 had built its batch until the kernel's OOM killer ended
+    the process (global OOM on a 24 GB machine)."""
+    from rcam_bench.campaign import FLYING_BYTES, memory_room
+
+    most = memory_room() // (2 * FLYING_BYTES)
+    with pytest.raises(ValueError, match=rf"num_envs {10**9}: .* about 10485.8 TB .* give num_envs up to {most}$"):
+        G.ApproachVectorEnv(num_envs=10**9)
+    # What a batch keeps of each aircraft, its records over the scenario's time limit, is within FLYING_BYTES.
+    envs = G.ApproachVectorEnv(num_envs=2)
+    envs.reset(seed=0)
+    loop = envs._batch.loop
+    kept = sum(r.nbytes for r in (loop.plant.rec_X, loop.plant.rec_inc, loop.plant.rec_cmd, loop.plant.rec_w,
+                                  loop.plant.rec_fail, loop.rec_ref))
+    assert 2**20 < kept / 2 <= FLYING_BYTES, kept / 2  # 5.1 MB for the nominal approach
+
+
 def test_bad_arguments_and_a_missing_extra(monkeypatch):
     with pytest.raises(S.ScenarioError, match="unknown scenario 'nominl'; did you mean 'nominal'"):
         G.ApproachEnv(scenario="nominl")
