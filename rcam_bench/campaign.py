@@ -89,7 +89,7 @@ def local_cluster(workers: int, tasks: int, batch: int) -> tuple[int, str | None
     :data:`WORKER_BYTES`, and :data:`FLYING_BYTES` for each aircraft of its
     batch), leaving the rest to this process, which flies the evaluation's
     other scenarios meanwhile."""
-    start = min(workers, tasks)
+    start = max(1, min(workers, tasks))
     batch = min(batch, MAX_BATCH)
     each = WORKER_BYTES + batch * FLYING_BYTES
     room = memory_room()
