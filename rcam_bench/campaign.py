@@ -69,10 +69,12 @@ def memory_room() -> int:
     return room if soft == resource.RLIM_INFINITY else min(room, soft)
 
 
-WORKER_BYTES = 256 * 1024**2
+WORKER_BYTES = 1024**3
 """A local worker process before what it flies: Python, numpy, numba, dask and
-rcam-bench's kernels loaded. A worker flying chunks of one aircraft peaked at
-213 MB (resident), measured; the tests check a real worker against it."""
+rcam-bench's kernels. A worker flying chunks of one aircraft peaked at 213 MB
+(resident) with the kernels cached, and at 755 MB where it compiled them (an
+empty cache, as on a new machine: every worker compiles at once), measured;
+with room to spare. The tests check real workers against it."""
 FLYING_BYTES = 10 * 1024**2
 """What a batch keeps of each aircraft it flies until it is scored, its time
 histories: a worker flying chunks of 32 peaked 259 MB above one flying chunks

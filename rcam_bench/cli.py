@@ -337,7 +337,7 @@ def _monte_carlo_problem(n: int | None, k: int | None, scenarios) -> str | None:
     return None
 
 
-def _campaign_problem(workers, scheduler, chunk_size, n, scenarios, k=None) -> str | None:
+def _campaign_problem(workers, scheduler, chunk_size, n, scenarios) -> str | None:
     """What is wrong with the campaign options, checked before anything flies."""
     if workers is not None and workers < 1:
         return f"--workers {workers}: give the number of worker processes, 1 or more"
@@ -352,8 +352,6 @@ def _campaign_problem(workers, scheduler, chunk_size, n, scenarios, k=None) -> s
     if given and (n == 0 or (scenarios and Scenario.MONTE_CARLO not in scenarios)):
         return (f"{given} has no effect: it spreads the Monte-Carlo campaign, which this run does not fly; add "
                 f"--scenario monte-carlo or drop {given}")
-    if workers is not None and n != 0:
-        return _campaign_workers(workers, n, k, chunk_size)[1]
     return None
 
 
@@ -456,7 +454,8 @@ def evaluate(
     stem = Path(controller.split(":")[0]).stem or controller
     out_dir = Path(out) if out else default_out_dir(stem)
     problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario) or _campaign_problem(
-        workers, scheduler, chunk_size, monte_carlo, scenario, monte_carlo_aircraft)
+        workers, scheduler, chunk_size, monte_carlo, scenario) or (
+        _campaign_workers(workers, monte_carlo, monte_carlo_aircraft, chunk_size)[1] if workers is not None else None)
     if seed < 0:
         problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
     if not problem:

@@ -74,11 +74,11 @@ ROWS = [
     # A local cluster of more workers than this machine can hold: refused before any process starts.
     ("monte-carlo-workers-beyond-memory", ["evaluate", TEMPLATE, "--scenario", "monte-carlo", "--monte-carlo",
                                            "100000", "--chunk-size", "1", "--workers", "100000", "--out", "{tmp}/o"],
-     2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 27.9 TB"),
+     2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 108.4 TB"),
     ("sweep-workers-beyond-memory", ["sweep", TEMPLATE, "--param", "k_phi=0.5,1.5", "--scenario", "monte-carlo",
                                      "--monte-carlo", "100000", "--chunk-size", "1", "--workers", "100000",
                                      "--out", "{tmp}/o"],
-     2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 27.9 TB"),
+     2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 108.4 TB"),
     ("monte-carlo-negative", ["evaluate", TEMPLATE, "--monte-carlo", "-1", "--out", "{tmp}/o"], 2,
      "--monte-carlo -1: N must be 0"),
     ("monte-carlo-dropped", ["evaluate", TEMPLATE, "--monte-carlo", "8", "--scenario", "nominal", "--out", "{tmp}/o"],
