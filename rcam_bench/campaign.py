@@ -69,6 +69,13 @@ def memory_room() -> int:
     return room if soft == resource.RLIM_INFINITY else min(room, soft)
 
 
+def _beyond_half(count: int, each: int) -> tuple[int, int] | None:
+    """None where ``count`` things of ``each`` bytes take at most half of
+    :func:`memory_room`; else (that room, the most of them that would)."""
+    room = memory_room()
+    return None if 2 * count * each <= room else (room, room // (2 * each))
+
+
 WORKER_BYTES = 1024**3
 """A local worker process before what it flies: Python, numpy, numba, dask and
 rcam-bench's kernels. A worker flying chunks of one aircraft peaked at 213 MB
@@ -94,10 +101,10 @@ def local_cluster(workers: int, tasks: int, batch: int) -> tuple[int, str | None
     start = max(1, min(workers, tasks))
     batch = min(batch, MAX_BATCH)
     each = WORKER_BYTES + batch * FLYING_BYTES
-    room = memory_room()
-    if 2 * start * each <= room:
+    beyond = _beyond_half(start, each)
+    if beyond is None:
         return start, None
-    most = room // (2 * each)
+    room, most = beyond
     fix = (f"give --workers up to {most}" if most >= 1 else
            f"give a --chunk-size below {batch}, or run the campaign on a larger machine (--scheduler)")
     return start, (f"--workers {workers}: {start} worker processes flying {batch} aircraft at a time would need "
@@ -110,12 +117,13 @@ def batch_problem(n: int, what: str) -> str | None:
     each keeps about :data:`FLYING_BYTES` of time histories while it flies,
     and the batch may take at most half of :func:`memory_room`. ``what``
     names the argument that asked for them."""
-    need, room = n * FLYING_BYTES, memory_room()
-    if 2 * need <= room:
+    beyond = _beyond_half(n, FLYING_BYTES)
+    if beyond is None:
         return None
-    return (f"{what} {n}: {n} aircraft flying at once would keep about {_bytes_text(need)} of time histories "
-            f"(about {_bytes_text(FLYING_BYTES)} each), more than half of the {_bytes_text(room)} this process may "
-            f"use; give {what} up to {room // (2 * FLYING_BYTES)}")
+    room, most = beyond
+    return (f"{what} {n}: {n} aircraft flying at once would keep about {_bytes_text(n * FLYING_BYTES)} of time "
+            f"histories (about {_bytes_text(FLYING_BYTES)} each), more than half of the {_bytes_text(room)} this "
+            f"process may use; give {what} up to {most}")
 
 
 def chunk_size_for(count: int, chunk_size: int | None, workers: int | None, distributed: bool) -> int:
@@ -143,12 +151,12 @@ def size_problem(n: int) -> str | None:
     and the command line before anything else): what it keeps per aircraft (:data:`AIRCRAFT_BYTES`) may take
     at most half of :func:`memory_room`, leaving the rest to the batch that
     flies (about 8 MB an aircraft while it flies)."""
-    need, room = n * AIRCRAFT_BYTES, memory_room()
-    if 2 * need <= room:
+    beyond = _beyond_half(n, AIRCRAFT_BYTES)
+    if beyond is None:
         return None
-    most = room // (2 * AIRCRAFT_BYTES)
-    return (f"--monte-carlo {n}: the campaign would keep about {_bytes_text(need)} for the draws and values of its "
-            f"aircraft, more than half of the {_bytes_text(room)} this process may use; give N up to {most}")
+    room, most = beyond
+    return (f"--monte-carlo {n}: the campaign would keep about {_bytes_text(n * AIRCRAFT_BYTES)} for the draws "
+            f"and values of its aircraft, more than half of the {_bytes_text(room)} this process may use; give N up to {most}")
 
 
 class CampaignError(RcamBenchError):

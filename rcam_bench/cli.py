@@ -454,8 +454,10 @@ def evaluate(
     stem = Path(controller.split(":")[0]).stem or controller
     out_dir = Path(out) if out else default_out_dir(stem)
     problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario) or _campaign_problem(
-        workers, scheduler, chunk_size, monte_carlo, scenario) or (
-        _campaign_workers(workers, monte_carlo, monte_carlo_aircraft, chunk_size)[1] if workers is not None else None)
+        workers, scheduler, chunk_size, monte_carlo, scenario)
+    started = None  # the processes a LocalCluster starts (--workers): one a chunk at most
+    if not problem and workers is not None:
+        started, problem = _campaign_workers(workers, monte_carlo, monte_carlo_aircraft, chunk_size)
     if seed < 0:
         problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
     if not problem:
@@ -469,11 +471,9 @@ def evaluate(
     if problem:
         typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(2)
-    if workers is not None and not quiet:
-        started = _campaign_workers(workers, monte_carlo, monte_carlo_aircraft, chunk_size)[0]
-        if started < workers:
-            typer.echo(f"--workers {workers}: the campaign has {started} chunk{'s' * (started != 1)}, so "
-                       f"{started} worker process{'es start' if started != 1 else ' starts'}", err=True)
+    if started is not None and started < workers and not quiet:
+        typer.echo(f"--workers {workers}: the campaign has {started} chunk{'s' * (started != 1)}, so "
+                   f"{started} worker process{'es start' if started != 1 else ' starts'}", err=True)
     n_mc = MONTE_CARLO_N if monte_carlo is None else monte_carlo
     try:
         folder = OutputFolder(out_dir)
