@@ -156,7 +156,8 @@ def size_problem(n: int) -> str | None:
         return None
     room, most = beyond
     return (f"--monte-carlo {n}: the campaign would keep about {_bytes_text(n * AIRCRAFT_BYTES)} for the draws "
-            f"and values of its aircraft, more than half of the {_bytes_text(room)} this process may use; give N up to {most}")
+            f"and values of its aircraft, more than half of the {_bytes_text(room)} this process may use; give N up "
+            f"to {most}")
 
 
 class CampaignError(RcamBenchError):
