@@ -612,7 +612,7 @@ def sweep(
     from pathlib import Path
 
     from rcam_bench import interrupts
-    from rcam_bench.evaluation.output import default_out_dir
+    from rcam_bench.evaluation.output import default_out_dir, margin_text
     from rcam_bench.model.backend import resolve
     from rcam_bench.sweep import parse_axes, table_rows, write_sweep
     from rcam_bench.sweep import sweep as run_sweep
@@ -650,7 +650,7 @@ def sweep(
             vals = "  ".join(f"{(format(r[n], 'g') if isinstance(r[n], float) else str(r[n])):>{width[n]}}"
                              for n in names)
             verdict = "pass" if r["passed"] else ("FAIL" if r["complete"] else "incomplete")
-            sm = "-" if r["smallest_margin"] is None else format(r["smallest_margin"], "+.3f")
+            sm = margin_text(r["smallest_margin"])
             where = (f"{r['smallest_margin_criterion']} [{r['smallest_margin_scenario']}]"
                      if r["smallest_margin_criterion"] else "")
             typer.echo(f"{vals}  {verdict:<10} {r['criteria_passed']:>4}/{r['criteria_total']:<4} {sm:>16}  {where}")
@@ -674,7 +674,7 @@ def compare(
     """Leaderboard of several evaluations: ranked by criteria passed, then by smallest margin."""
     from pathlib import Path
 
-    from rcam_bench.evaluation.output import default_out_dir
+    from rcam_bench.evaluation.output import default_out_dir, margin_text
     from rcam_bench.report.compare import differences, load_results, write_compare
 
     try:
@@ -695,7 +695,7 @@ def compare(
         passed = (f"{r['summary']['criteria_passed']:>9}/{r['summary']['criteria_total']:<6}" if r["_complete"]
                   else f"{'-':>16}")
         typer.echo(f"{k if r['_complete'] else '-':<5} {r['_label']:<{width}} {passed} "
-                   f"{'-' if sm is None else format(sm['margin'], '+.3f'):>16}"
+                   f"{margin_text(None if sm is None else sm['margin']):>16}"
                    + ("" if r["_complete"] else f"  ({r['_status']})"))
     if why:
         typer.echo("not ranked (--force): " + "; ".join(why), err=True)

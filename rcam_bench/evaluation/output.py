@@ -365,7 +365,7 @@ def controller_line(data: dict) -> str:
 def _verdict(data: dict) -> str:
     s = data["summary"]
     sm = s.get("smallest_margin")
-    tail = f"smallest margin {sm['margin']:+.2f} ({sm['criterion']}, {sm['scenario']})" if sm else "no margins"
+    tail = f"smallest margin {margin_text(sm['margin'])} ({sm['criterion']}, {sm['scenario']})" if sm else "no margins"
     verdict = "PASSED" if s["passed"] else ("INCOMPLETE" if not s["complete"] else "FAILED")
     return (f"{verdict}: {s['criteria_passed']}/{s['criteria_total']} criteria passed, "
             f"{s['records_passed']}/{s['records_total']} criterion-scenario records; {tail}")
@@ -379,6 +379,18 @@ def unit_suffix(unit) -> str:
 def limit_text(record: dict) -> str:
     """A record's limit as people read it: ``<= 20 m``, ``>= 0.99``."""
     return f"{'>=' if record.get('bound') == 'lower' else '<='} {record['limit']:g}{unit_suffix(record.get('unit'))}"
+
+
+def margin_text(margin) -> str:
+    """A margin as every table and report prints it: signed, three decimals, and two significant digits
+    below 0.01, so that a pass by 0.24 % reads +0.0024, not +0.00 (at the limit); ``-`` for none."""
+    if margin is None:
+        return "-"
+    if abs(margin) >= 100:
+        return f"{margin:+.4g}"
+    if abs(margin) >= 0.01 or margin == 0:
+        return f"{margin:+.3f}"
+    return f"{margin:+.2g}"
 
 
 def value_text(value, limit, digits: int = 4) -> str:
@@ -414,7 +426,7 @@ def summary_lines(data: dict, width: int = 100) -> list[str]:
         for cid, w in worst.items():
             value = value_text(w["value"], w["limit"], 3)
             op = "<=" if next((r["bound"] for r in data["records"] if r["criterion"] == cid), "upper") == "upper" else ">="
-            margin = "-" if w["margin"] is None else f"{w['margin']:+.2f}"
+            margin = margin_text(w["margin"])
             out.append(f"{cid:<30} {w['scenario']:<18} {value:>10} {op}{w['limit']:>8g} {w['unit']:<5} {margin:>8}  "
                        f"{'pass' if w['passed'] else 'FAIL'}")
     out.append(_verdict(data))

@@ -10,7 +10,7 @@ import jinja2
 
 from rcam_bench import __version__
 from rcam_bench.analysis import Analysis, plots
-from rcam_bench.evaluation.output import limit_text, unit_suffix, value_text
+from rcam_bench.evaluation.output import limit_text, margin_text, unit_suffix, value_text
 
 DEG = 180.0 / math.pi
 
@@ -32,7 +32,7 @@ def _env() -> jinja2.Environment:
     env.filters["value"] = value_text
     env.filters["unit"] = unit_suffix
     env.filters["limit"] = limit_text
-    env.filters["margin"] = lambda m: "-" if m is None else f"{m:.3f}" if abs(m) < 100 else f"{m:.4g}"
+    env.filters["margin"] = margin_text
     return env
 
 

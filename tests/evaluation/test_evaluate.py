@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import xml.etree.ElementTree as ET
 from importlib import resources
 from pathlib import Path
@@ -234,3 +235,24 @@ def test_the_isolated_scorer_imports_nothing_of_its_own_after_the_controller_sta
     late = [line for line in done.stdout.splitlines() if line.startswith("LATE ")]
     assert done.returncode == 1 and late, done.stdout[-2000:] + done.stderr[-2000:]
     assert late == ["LATE []"]
+
+
+@pytest.mark.parametrize("margin", [0.00238, -0.0041, 0.0, 0.5, -12.25, 1234.5, 3e-7])
+def test_a_printed_margin_reads_back_as_the_margin_with_its_sign(template_run, margin):
+    """The verdict line, the summary table and the report print a margin so that it reads back within 5 %
+    and with its sign: a pass by 0.24 % (mc.safety's, once) printed +0.00, which reads as at the limit."""
+    import copy
+
+    from rcam_bench.evaluation.output import summary_lines, verdict_lines
+    from rcam_bench.report.html import _env
+
+    _, _, data = template_run
+    data = copy.deepcopy(data)
+    data["summary"]["smallest_margin"]["margin"] = margin
+    cid = next(iter(data["summary"]["worst_by_criterion"]))
+    data["summary"]["worst_by_criterion"][cid]["margin"] = margin
+    shown = [re.search(r"smallest margin (\S+)", verdict_lines(data)[-1]).group(1),
+             summary_lines(data)[2].split()[-2], _env().filters["margin"](margin)]
+    for text in shown:
+        assert text[0] in "+-" and (text[0] == "-") == (margin < 0), text
+        assert float(text) == pytest.approx(margin, rel=0.05, abs=1e-12), text

@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rcam_bench.cli import app
-from rcam_bench.evaluation.output import value_text
+from rcam_bench.evaluation.output import margin_text, value_text
 
 REPO = Path(__file__).resolve().parents[2]
 """The repository: tests name its files from here, whatever the working folder."""
@@ -41,7 +41,7 @@ def test_report_structure_and_numbers(run):
     s = data["summary"]
     assert f'<span id="criteria-passed">{s["criteria_passed"]}</span>' in html
     assert f'<span id="criteria-total">{s["criteria_total"]}</span>' in html
-    assert f'{s["smallest_margin"]["margin"]:.3f}' in html
+    assert f'<span id="smallest-margin">{margin_text(s["smallest_margin"]["margin"])}</span>' in html
     for cid, w in s["worst_by_criterion"].items():
         if w["value"] is not None:
             row = re.search(rf'data-criterion="{re.escape(cid)}">(.*?)</tr>', html, re.S).group(1)
