@@ -14,6 +14,7 @@ from enum import Enum
 from typing import Annotated
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from rcam_bench.errors import RcamBenchError
 from rcam_bench.evaluation.kinds import Scenario
@@ -32,7 +33,27 @@ def _linearize(*args, **kwargs):
 
     return linearize(*args, **kwargs)
 
+class _HelpFlag:
+    """``--help`` shown as the flag it is. typer shows the type of its own help option (``--help <bool>``);
+    every other flag here is declared with ``metavar=""``, which shows none."""
+
+    def get_help_option(self, ctx):
+        option = super().get_help_option(ctx)
+        if option is not None:
+            option.metavar = ""
+        return option
+
+
+class _Group(_HelpFlag, TyperGroup):
+    pass
+
+
+class _Command(_HelpFlag, TyperCommand):
+    pass
+
+
 app = typer.Typer(
+    cls=_Group,
     name="rcam-bench",
     help="Benchmark flight controllers on the GARTEUR Research Civil Aircraft Model (RCAM).",
     no_args_is_help=True,
@@ -151,7 +172,7 @@ def _command(func):
             typer.echo(f"error: {exc.cli_message or exc}", err=True)
             raise typer.Exit(2) from None
 
-    return app.command()(wrapper)
+    return app.command(cls=_Command)(wrapper)
 
 
 def _clean(v: float) -> float:
@@ -363,7 +384,7 @@ def _campaign_workers(workers, n, k, chunk_size):
     return campaign_workers(workers, 1 if k is not None else MONTE_CARLO_N if n is None else n, chunk_size)
 
 
-@app.command()
+@app.command(cls=_Command)
 def evaluate(
     controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class, an entry point name, or a .fmu or .onnx file.")],
     scenario: Annotated[list[str] | None, typer.Option("--scenario", help="Fly only this scenario (repeatable).")] = None,
@@ -578,7 +599,7 @@ def evaluate(
     raise typer.Exit(results.exit_code)
 
 
-@app.command()
+@app.command(cls=_Command)
 def sweep(
     controller: Annotated[str, typer.Argument(help="file.py, file.py:Class, package.module:Class, an entry point name, or a .fmu or .onnx file.")],
     param: Annotated[list[str], typer.Option(
@@ -665,7 +686,7 @@ def sweep(
     raise typer.Exit(res.exit_code)
 
 
-@app.command()
+@app.command(cls=_Command)
 def compare(
     results: Annotated[list[str], typer.Argument(help="Evaluation folders or results.json files.")],
     out: Annotated[str | None, typer.Option("--out", help="Folder for compare.html (default `reports/compare-<UTC time>`).")] = None,

@@ -275,6 +275,21 @@ def test_help_shows_flags_as_flags_and_real_defaults():
     assert "reports/<controller>-<" in run.stdout
 
 
+def test_no_help_screen_shows_a_type_for_a_flag():
+    """Every command's --help, and rcam-bench's own: a flag, --help included, shows no ``<bool>``."""
+    import typer
+    from typer.testing import CliRunner
+
+    from rcam_bench.cli import app
+
+    names = sorted(typer.main.get_command(app).commands)
+    assert {"evaluate", "trim", "compare", "sweep"} <= set(names)
+    for words in ([], *([name] for name in names)):
+        run = CliRunner().invoke(app, [*words, "--help"], env={"COLUMNS": "200"})
+        assert run.exit_code == 0 and "Show this message and exit." in run.output, (words, run.output)
+        assert "<bool>" not in run.output, (words, run.output)
+
+
 def test_compare_lists_a_run_that_did_not_complete(tmp_path):
     bad, good = tmp_path / "bad", tmp_path / "good"
     cli("evaluate", HOSTILE / "two_classes.py", "--out", bad)
