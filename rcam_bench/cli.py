@@ -660,6 +660,10 @@ def sweep(
     except RcamBenchError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    started, tasks = res.execution.get("workers"), res.execution["tasks"]
+    if workers is not None and started is not None and started < workers and not quiet:
+        typer.echo(f"--workers {workers}: the sweep had {tasks} task{'s' * (tasks != 1)} (each point's fixed flights "
+                   f"and Monte-Carlo chunks), so {started} worker process{'es' * (started != 1)} started", err=True)
     if not quiet:
         rows = table_rows(res)
         names = [n for n, _ in axes]

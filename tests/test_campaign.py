@@ -129,6 +129,33 @@ def test_a_local_cluster_starts_one_worker_a_chunk_at_most(monkeypatch):
         assert len(campaign.chunks) == chunks and started.pop() == expected
 
 
+def test_a_sweep_says_how_many_worker_processes_its_tasks_started(monkeypatch, tmp_path):
+    """As evaluate does: --workers beyond a sweep's tasks start one process a task, and the sweep says so."""
+    from typer.testing import CliRunner
+
+    from rcam_bench import campaign as C
+    from rcam_bench.cli import app
+
+    asked = []
+
+    class Engine(C.InProcessEngine):  # the tasks run here; the engine reports the workers it was given
+        def __init__(self, workers, scheduler):
+            super().__init__()
+            asked.append(workers)
+
+        def describe(self):
+            return {"workers": asked[-1], "scheduler": None}
+
+    monkeypatch.setattr(C, "DaskEngine", Engine)
+    run = CliRunner().invoke(app, ["sweep", TEMPLATE, "--param", "k_phi=0.5,1.5", "--scenario", "altitude-step",
+                                   "--workers", "7", "--out", str(tmp_path / "sweep")])
+    assert run.exit_code == 0, run.output
+    assert asked == [2]  # two points, each one task of fixed flights
+    assert ("--workers 7: the sweep had 2 tasks (each point's fixed flights and Monte-Carlo chunks), so 2 worker "
+            "processes started") in run.output
+    assert json.loads((tmp_path / "sweep" / "sweep.json").read_text())["execution"]["workers"] == 2
+
+
 def test_in_process_chunks_equal_one_batch(reference, tmp_path):
     ref, _ = reference
     res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3, chunk_size=4)
