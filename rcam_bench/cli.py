@@ -33,6 +33,7 @@ def _linearize(*args, **kwargs):
 
     return linearize(*args, **kwargs)
 
+
 class _HelpFlag:
     """``--help`` shown as the flag it is. typer shows the type of its own help option (``--help <bool>``);
     every other flag here is declared with ``metavar=""``, which shows none."""
