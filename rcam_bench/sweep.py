@@ -60,6 +60,9 @@ def parse_axis(pair: str) -> tuple[str, list]:
         except (ValueError, IndexError):
             raise SweepError(f"--param {pair!r}: a range is start:stop:count with finite numbers and a whole "
                              "count >= 1, e.g. gain=0.5:2.0:16") from None
+        if count > MAX_POINTS:  # before numpy draws them: 10^9 values had ended in the kernel's OOM killer
+            raise SweepError(f"--param {pair!r}: {count} values, more than a whole grid may have "
+                             f"({MAX_POINTS} points): use fewer values")
         values = np.linspace(start, stop, count)
         if count > 1 and all(float(v).is_integer() for v in values) and all(
                 p.strip().lstrip("+-").isdigit() for p in parts[:2]):

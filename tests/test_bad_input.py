@@ -75,6 +75,10 @@ ROWS = [
     ("monte-carlo-workers-beyond-memory", ["evaluate", TEMPLATE, "--scenario", "monte-carlo", "--monte-carlo",
                                            "100000", "--chunk-size", "1", "--workers", "100000", "--out", "{tmp}/o"],
      2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 108.4 TB"),
+    # 10^9 values had ended in the kernel's OOM killer (numpy drew the axis before the grid's size was checked);
+    # 10^6 tells the check apart without that risk if it regresses (the old message named the grid's points).
+    ("sweep-axis-beyond-a-grid", ["sweep", TEMPLATE, "--param", "k_phi=1:2:1000000", "--scenario", "nominal",
+                                  "--out", "{tmp}/o"], 2, "1000000 values, more than a whole grid may have"),
     ("sweep-workers-beyond-memory", ["sweep", TEMPLATE, "--param", "k_phi=0.5,1.5", "--scenario", "monte-carlo",
                                      "--monte-carlo", "100000", "--chunk-size", "1", "--workers", "100000",
                                      "--out", "{tmp}/o"],
