@@ -136,6 +136,8 @@ ROWS = [
      None),
     ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),
     ("trim-huge-airspeed", ["trim", "--va", "1e6"], 2, "thrust limit"),
+    ("trim-overflowing-wind", ["trim", "--wind", "1e300,0,0"], 2, "a steady wind of 1e+300 m/s is beyond 340 m/s"),
+    ("linearize-overflowing-wind", ["linearize", "--wind", "0,-1e200,1e200"], 2, "is beyond 340 m/s"),
     # An airspeed whose square overflows reached the solver as a NaN guess (scipy's ValueError, a traceback).
     ("trim-overflowing-turn-rate", ["trim", "--va", "70", "--turn-rate", "1e300"], 2,
      "lift limit: VA 70.0 m/s needs CL 1.88e+299 > CLmax 2.75; the stall speed for 120000 kg at this load factor is "

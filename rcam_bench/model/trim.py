@@ -41,6 +41,9 @@ LATERAL_CONDITIONS = ("zero_sideslip", "zero_bank", "zero_rudder")
 _UNKNOWNS = ("alpha", "beta", "phi", "theta", "psi", "dA", "dT", "dR", "TH")
 _NZ = len(_UNKNOWNS)
 _ALPHA_CL_MAX = 18.0 * P.DEG
+WIND_MAX = 340.0
+"""Largest steady wind a trim takes [m/s]: the speed of sound at sea level; the wind triangle of a much
+larger one overflowed (1e300 m/s ended in scipy's "initial guess is outside of provided bounds")."""
 _LIMITS = {a.name: a for a in P.ACTUATORS}
 
 
@@ -227,6 +230,10 @@ def trim(
             raise ParameterError(f"trim: {k} must be finite, received {v}")
     if np.any(c["VA"] <= 0):
         raise ParameterError(f"trim: VA must be a positive airspeed in m/s, received {c['VA']}")
+    speed = np.hypot(np.hypot(wind[0], wind[1]), wind[2])  # hypot: no overflow on the way
+    if np.any(speed > WIND_MAX):
+        raise ParameterError(f"trim: a steady wind of {np.max(speed):.3g} m/s is beyond {WIND_MAX:g} m/s (the speed "
+                             "of sound at sea level); give a wind below it")
     if np.any(np.abs(c["gamma"]) >= np.pi / 2):
         raise ParameterError("trim: |gamma| must be below 90 deg")
     failed = c["failed_engine"].astype(int)
