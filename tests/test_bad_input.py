@@ -147,6 +147,8 @@ ROWS = [
     ("unknown-backend", ["evaluate", str(ROOT / "controllers/template.py"), "--backend", "fortran"], 2,
      "the backend is one of auto, numba, numpy"),
     ("trim-mass-out-of-range", ["trim", "--mass", "200000"], 2, "outside table 2.1's range"),
+    ("modes-huge-cg", ["modes", "--xcg", "1e300"], 2,  # not the 301 digits "%.3f" gives 1e300
+     "xcg of aircraft 0 is 1e+300 c, outside table 2.1's range 0.150 to 0.310 c; give a value in that range"),
 ]
 
 

@@ -298,7 +298,8 @@ def _check_range(name, arr, bounds, unit, fmt):
     bad = np.flatnonzero((arr < lo - tol) | (arr > hi + tol))
     if bad.size:
         i = int(bad[0])
-        base = (f"{name} of aircraft {i} is {fmt % arr[i]} {unit}, outside table 2.1's range "
+        shown = fmt % arr[i] if abs(arr[i]) < 1e6 else f"{arr[i]:g}"  # not 1e300's 301 digits of "%.3f"
+        base = (f"{name} of aircraft {i} is {shown} {unit}, outside table 2.1's range "
                 f"{fmt % lo} to {fmt % hi} {unit}")
         exc = ParameterError(f"{base}; pass check_ranges=False to study it anyway")
         exc.cli_message = f"{base}; give a value in that range"

@@ -476,7 +476,7 @@ def _wind_triangle(VA, gamma, track, wind):
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise TrimInfeasibleError(
-            f"aircraft {i}: the wind {np.linalg.norm(wind[:, i]):.1f} m/s is too strong for VA {VA[i]:.1f} m/s "
+            f"aircraft {i}: the wind {np.linalg.norm(wind[:, i]):.3g} m/s is too strong for VA {VA[i]:.3g} m/s "
             "to hold the requested ground track: raise VA or reduce the wind",
             ("wind",),
         )

@@ -193,7 +193,7 @@ def test_slow_engine_out_names_the_rudder_limit():
 
 
 def test_wind_stronger_than_airspeed():
-    with pytest.raises(TrimInfeasibleError, match=r"wind 30.0 m/s is too strong for VA 20.0 m/s"):
+    with pytest.raises(TrimInfeasibleError, match=r"wind 30 m/s is too strong for VA 20 m/s"):
         trim(20.0, 0.0, wind_e=(-30.0, 0.0, 0.0))
 
 
