@@ -54,3 +54,11 @@ def test_results_write_produces_the_files_and_records_of_the_cli(tmp_path):
     res.write(tmp_path / "api", recording=False)
     assert not (tmp_path / "api" / "recording.rrd").exists()
     assert 'id="verdict"' in (tmp_path / "api" / "report.html").read_text()
+
+
+def test_one_scenario_may_be_named_by_a_string():
+    """``scenarios="altitude-step"`` flies that scenario; it had been read letter by letter ("unknown scenario 'a'")."""
+    import rcam_bench
+
+    res = rcam_bench.evaluate(str(ROOT / "controllers" / "template.py"), scenarios="altitude-step")
+    assert {r["scenario"] for r in res.records} == {"altitude-step"} and res.records

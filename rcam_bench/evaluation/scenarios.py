@@ -68,7 +68,10 @@ class AircraftSpec:
 
 
 def check_scenarios(names) -> list[Scenario]:
-    """The scenarios named, each once, in the order given (ScenarioError for an unknown name)."""
+    """The scenarios named, each once, in the order given (ScenarioError for an unknown name). One name
+    alone may be given as a string: ``scenarios="nominal"`` from Python had been read letter by letter."""
+    if isinstance(names, str):
+        names = [names]
     known = tuple(s.value for s in SCENARIOS)
     for s in names:
         if s not in known:
