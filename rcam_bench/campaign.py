@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rcam_bench import interrupts
-from rcam_bench.errors import RcamBenchError
+from rcam_bench.errors import RcamBenchError, whole
 
 DEFAULT_CHUNK = 512
 """Aircraft per chunk in this process (the default campaign of 300 is one
@@ -433,11 +433,11 @@ class Campaign:
                  only=None, chunk_size=None, workers=None, scheduler=None):
         from rcam_bench.evaluation import scenarios as S
 
-        if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(chunk_size, int)
-                                       or chunk_size < 1):
+        if chunk_size is not None and (whole(chunk_size) is None or chunk_size < 1):
             raise S.ScenarioError(f"--chunk-size {chunk_size}: give a whole number of aircraft >= 1")
-        if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        if workers is not None and (whole(workers) is None or workers < 1):
             raise S.ScenarioError(f"--workers {workers}: give a whole number of worker processes >= 1")
+        chunk_size, workers = (None if v is None else whole(v) for v in (chunk_size, workers))
         if workers is not None and scheduler:
             raise S.ScenarioError("--workers starts a cluster here and --scheduler uses a running one: give one")
         self.distributed = workers is not None or bool(scheduler)

@@ -69,3 +69,15 @@ class ControllerTimeout(ControllerError):
 
 class SandboxUnavailable(RcamBenchError):
     """--isolate-strict was asked for where the controller cannot be confined."""
+
+
+def whole(value) -> int | None:
+    """``value`` as an int where it is a whole number (an int or a numpy integer, not a bool), else None.
+
+    The checks of counts and seeds share it: ``np.int64(8)`` from a script is the count 8 (they had
+    refused it), and what they keep is a plain int that JSON can write."""
+    import numbers
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        return None
+    return int(value)

@@ -48,6 +48,7 @@ import numpy as np
 
 from rcam_bench import GYM_ID, register_gym_env
 from rcam_bench.controller import INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
+from rcam_bench.errors import whole
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS, load_criteria
 from rcam_bench.evaluation.evaluate import Flight, flight_setup, sample_signals
@@ -283,8 +284,9 @@ class ApproachVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, scenario: str = "nominal", monte_carlo: int = S.MONTE_CARLO_N,
                  seed: int = 0, aircraft=None, t_final: float | None = None, criteria=None,
                  safety_penalty: float = SAFETY_PENALTY, backend: str | None = None, render_mode=None):
-        if not isinstance(num_envs, int) or num_envs < 1:
+        if whole(num_envs) is None or num_envs < 1:
             raise ValueError(f"num_envs {num_envs!r}: expected a whole number >= 1")
+        num_envs = whole(num_envs)
         from rcam_bench.campaign import batch_problem
 
         problem = batch_problem(num_envs, "num_envs")  # before anything of the batch is built

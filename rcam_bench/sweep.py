@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rcam_bench.errors import RcamBenchError
+from rcam_bench.errors import RcamBenchError, whole
 
 MAX_POINTS = 10000
 
@@ -140,6 +140,7 @@ def sweep(controller: str, axes, *, scenarios=None, monte_carlo: int | None = No
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
     n_mc = S.MONTE_CARLO_N if monte_carlo is None else monte_carlo
     wanted = wanted_scenarios(crit, scenarios, n_mc, seed)
+    n_mc, seed = whole(n_mc), whole(seed)  # checked: plain ints from here on
     plant = resolve(backend)
     limit = STEP_TIMEOUT if step_timeout is None else step_timeout
     grid = [dict(zip([n for n, _ in axes], combo)) for combo in itertools.product(*[v for _, v in axes])]

@@ -62,3 +62,30 @@ def test_one_scenario_may_be_named_by_a_string():
 
     res = rcam_bench.evaluate(str(ROOT / "controllers" / "template.py"), scenarios="altitude-step")
     assert {r["scenario"] for r in res.records} == {"altitude-step"} and res.records
+
+
+def test_counts_and_seeds_may_be_numpy_integers_but_not_bools(tmp_path):
+    """np.int64(2) from a script is the count 2 (the checks had refused it), and results.json is written
+    with plain numbers; True is not a count."""
+    import numpy as np
+    import pytest
+
+    import rcam_bench
+    from rcam_bench.errors import RcamBenchError
+    from rcam_bench.evaluation.output import write_results
+    from rcam_bench.gym import ApproachVectorEnv
+
+    template = str(ROOT / "controllers" / "template.py")
+    kw = dict(scenarios=["monte-carlo"], chunk_size=1)
+    plain = rcam_bench.evaluate(template, monte_carlo=2, seed=3, **kw)
+    numpy = rcam_bench.evaluate(template, monte_carlo=np.int64(2), seed=np.uint32(3),
+                                **{**kw, "chunk_size": np.int8(1)})
+    assert numpy.records == plain.records and len(numpy.records) > 0
+    data = write_results(numpy, tmp_path / "out")
+    assert data["monte_carlo"]["N"] == 2 and type(data["monte_carlo"]["N"]) is int
+    assert ApproachVectorEnv(num_envs=np.int64(2)).num_envs == 2
+    for bad in (dict(monte_carlo=True), dict(seed=False), dict(chunk_size=True)):
+        with pytest.raises(RcamBenchError, match="whole number"):
+            rcam_bench.evaluate(template, **{**kw, **bad})
+    with pytest.raises(ValueError, match="whole number"):
+        ApproachVectorEnv(num_envs=True)

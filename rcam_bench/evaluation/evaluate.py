@@ -21,7 +21,7 @@ import numpy as np
 
 from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
-from rcam_bench.errors import ControllerError
+from rcam_bench.errors import ControllerError, whole
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.kinds import FlightKind, Scenario
@@ -301,6 +301,7 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
     run_tick = now_ticks()
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
     wanted = wanted_scenarios(crit, scenarios, monte_carlo, seed, monte_carlo_aircraft)
+    monte_carlo, seed = whole(monte_carlo), whole(seed)  # checked: plain ints from here on
     limit = STEP_TIMEOUT if step_timeout is None else step_timeout
 
     def new_runner():
@@ -353,10 +354,10 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
 def wanted_scenarios(crit: CriteriaSet, scenarios, monte_carlo, seed, monte_carlo_aircraft=None) -> list[Scenario]:
     """The scenarios a run flies: those named, else every scenario of the
     criteria (the Monte Carlo when N > 0); ScenarioError for a bad request."""
-    if isinstance(monte_carlo, bool) or not isinstance(monte_carlo, int) or monte_carlo < 0:
+    if whole(monte_carlo) is None or monte_carlo < 0:
         raise S.ScenarioError(f"--monte-carlo {monte_carlo}: the number of Monte-Carlo aircraft must be a whole "
                               "number >= 0 (0 leaves the scenario out)")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+    if whole(seed) is None or seed < 0:
         raise S.ScenarioError(f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0")
     if scenarios:
         wanted = S.check_scenarios(scenarios)
