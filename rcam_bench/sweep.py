@@ -27,19 +27,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rcam_bench.errors import RcamBenchError, whole
+from rcam_bench.plugins.loader import param_value
 
 MAX_POINTS = 10000
 
 
 class SweepError(RcamBenchError):
     """A sweep axis that cannot be read."""
-
-
-def _value(text: str):
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
 
 
 def parse_axis(pair: str) -> tuple[str, list]:
@@ -72,8 +66,8 @@ def parse_axis(pair: str) -> tuple[str, list]:
         items = [t.strip() for t in text.split(",")]
         if any(not t for t in items):
             raise SweepError(f"--param {pair!r}: an empty value in the list; give name=a,b,c")
-        return name, [_value(t) for t in items]
-    return name, [_value(text.strip())]
+        return name, [param_value(t, name) for t in items]
+    return name, [param_value(text.strip(), name)]
 
 
 def parse_axes(pairs) -> list[tuple[str, list]]:

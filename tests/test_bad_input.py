@@ -23,6 +23,8 @@ ROOT = Path(__file__).parents[1]
 HOSTILE = ROOT / "tests" / "plugins" / "hostile"
 TEMPLATE = str(ROOT / "controllers" / "template.py")
 QUICK = ["--scenario", "altitude-step", "--no-report", "--no-rerun"]
+DEEP = "[" * 50_000 + "]" * 50_000
+"""A --param value nested deeper than Python's JSON parser goes (it had ended in its RecursionError)."""
 
 
 def cli(*args, timeout=180, **kw):
@@ -77,6 +79,10 @@ ROWS = [
      2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 108.4 TB"),
     # 10^9 values had ended in the kernel's OOM killer (numpy drew the axis before the grid's size was checked);
     # 10^6 tells the check apart without that risk if it regresses (the old message named the grid's points).
+    ("param-nested-too-deep", ["evaluate", TEMPLATE, "--param", f"k_phi={DEEP}", *QUICK, "--out", "{tmp}/o"], 2,
+     "--param k_phi: its value nests deeper than rcam-bench reads JSON"),
+    ("sweep-param-nested-too-deep", ["sweep", TEMPLATE, "--param", f"k_phi=1,{DEEP}", "--scenario", "altitude-step",
+                                     "--out", "{tmp}/o"], 2, "--param k_phi: its value nests deeper"),
     ("sweep-axis-beyond-a-grid", ["sweep", TEMPLATE, "--param", "k_phi=1:2:1000000", "--scenario", "nominal",
                                   "--out", "{tmp}/o"], 2, "1000000 values, more than a whole grid may have"),
     ("sweep-workers-beyond-memory", ["sweep", TEMPLATE, "--param", "k_phi=0.5,1.5", "--scenario", "monte-carlo",

@@ -112,11 +112,20 @@ def parse_params(pairs) -> dict[str, Any]:
         if key in given:
             raise PluginLoadError(f"--param {key} is given twice ({given[key]!r} and {value!r}); give it once")
         given[key] = value
-        try:
-            params[key] = json.loads(value)
-        except json.JSONDecodeError:
-            params[key] = value
+        params[key] = param_value(value, key)
     return params
+
+
+def param_value(text: str, name: str) -> Any:
+    """A --param value: JSON where it parses (numbers, true/false, lists), else the text itself; an error
+    for JSON nested deeper than Python's parser goes (50 000 brackets had ended in its RecursionError)."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+    except RecursionError:
+        raise PluginLoadError(f"--param {name}: its value nests deeper than rcam-bench reads JSON; give a number, "
+                              "true/false, a word, or a list of them") from None
 
 
 def _value_problem(sig, params: dict, name: str) -> str | None:
