@@ -91,7 +91,7 @@ def _load_from(folder: Path, kind: str, key: str):
         if folder == user_cache_dir():
             _touch(path)  # in use: kept when entries of other sources are removed (see store)
         return doc["payload"]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):  # nesting past the parser too
         return None
 
 

@@ -79,6 +79,10 @@ ROWS = [
      2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 108.4 TB"),
     # 10^9 values had ended in the kernel's OOM killer (numpy drew the axis before the grid's size was checked);
     # 10^6 tells the check apart without that risk if it regresses (the old message named the grid's points).
+    ("criteria-nested-too-deep", ["evaluate", TEMPLATE, "--criteria", "{deep}", *QUICK, "--out", "{tmp}/o"], 2,
+     "not valid criteria TOML: it nests deeper than the parser goes"),
+    ("compare-nested-too-deep", ["compare", "{tmp}/deep-run", "{tmp}/deep-run", "--out", "{tmp}/c"], 2,
+     "results.json' is not valid results JSON: it nests deeper than the parser goes"),
     ("param-nested-too-deep", ["evaluate", TEMPLATE, "--param", f"k_phi={DEEP}", *QUICK, "--out", "{tmp}/o"], 2,
      "--param k_phi: its value nests deeper than rcam-bench reads JSON"),
     ("sweep-param-nested-too-deep", ["sweep", TEMPLATE, "--param", f"k_phi=1,{DEEP}", "--scenario", "altitude-step",
@@ -170,6 +174,10 @@ def test_bad_input_row(tmp_path, case, args, code, says):
         "negative": _criteria(tmp_path / "negative.toml", {"limit = 10.0": "limit = -1.0"}),
         "v1": _criteria(tmp_path / "v1.toml", {'evaluation = "rcam-bench-v2"': 'evaluation = "rcam-bench-v1"'}),
     }
+    files["deep"] = tmp_path / "deep.toml"  # nested past tomllib's recursion (it had ended in its RecursionError)
+    files["deep"].write_text('schema = "rcam-bench-criteria/1"\nx = ' + DEEP + "\n")
+    (tmp_path / "deep-run").mkdir()
+    (tmp_path / "deep-run" / "results.json").write_text(DEEP)  # and json's
     malformed = tmp_path / "malformed.toml"
     malformed.write_text('schema = "rcam-bench-criteria/1"\nevaluation = "rcam-bench-v2"\n\n[[criterion]]\n'
                          'id = "x"\ndescription = "d"\nmetric = "maxx"\nsignal = "e_lat"\nscenarios = ["nominal"]\n'

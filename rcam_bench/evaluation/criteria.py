@@ -214,6 +214,8 @@ def parse_criteria(text: str, where: str = "criteria") -> CriteriaSet:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CriteriaError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise CriteriaError(f"{where}: not valid criteria TOML: it nests deeper than the parser goes") from None
     if doc.get("schema") != SCHEMA:
         raise CriteriaError(f"{where}, line 1: schema must be {SCHEMA!r}, received {doc.get('schema')!r}")
     unknown_top = set(doc) - {"schema", "evaluation", "criterion", "description"}

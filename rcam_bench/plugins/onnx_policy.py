@@ -132,10 +132,10 @@ class ONNXPolicy:
             return DEFAULT_FEATURES
         try:
             names = json.loads(text) if text.lstrip().startswith("[") else [p.strip() for p in text.split(",")]
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             names = None
         if not isinstance(names, list) or not names or not all(isinstance(x, str) and x for x in names):
-            raise PluginLoadError(f"{where}: metadata rcam_bench.inputs is {text!r}; expected feature names, "
+            raise PluginLoadError(f"{where}: metadata rcam_bench.inputs is {text[:80]!r}; expected feature names, "
                                   "comma-separated (e.g. \"q,VA,e_vert\")")
         unknown = [x for x in names if x not in FEATURES]
         if unknown:
@@ -168,7 +168,7 @@ class ONNXPolicy:
             return np.full(k, default)
         try:
             value = np.asarray(json.loads(text), dtype=float)
-        except (json.JSONDecodeError, TypeError, ValueError):
+        except (json.JSONDecodeError, TypeError, ValueError, RecursionError):
             value = None
         if value is None or value.shape != (k,) or not np.all(np.isfinite(value)) or (nonzero and np.any(value == 0)):
             raise PluginLoadError(f"{where}: metadata {KEY}{name} is {text[:80]!r}; expected a JSON list of {k} finite "
@@ -202,7 +202,7 @@ def _number(where, props, name, default) -> float:
     except ValueError:
         value = float("nan")
     if not np.isfinite(value) or value <= 0:
-        raise PluginLoadError(f"{where}: metadata {KEY}{name} is {text!r}; expected a positive number of seconds")
+        raise PluginLoadError(f"{where}: metadata {KEY}{name} is {text[:80]!r}; expected a positive number of seconds")
     return value
 
 

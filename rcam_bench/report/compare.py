@@ -37,6 +37,9 @@ def load_results(items) -> list[dict]:
             data = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
             raise RcamBenchError(f"{str(p)!r} is not valid JSON: {exc}") from None
+        except RecursionError:
+            raise RcamBenchError(f"{str(p)!r} is not valid results JSON: it nests deeper than the parser "
+                                 "goes") from None
         if not isinstance(data, dict) or not str(data.get("schema", "")).startswith("rcam-bench-results/"):
             schema = data.get("schema") if isinstance(data, dict) else None
             raise RcamBenchError(f"{str(p)!r} is not an rcam-bench results file (schema {schema!r})")

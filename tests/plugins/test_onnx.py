@@ -113,6 +113,12 @@ BAD = [
      dict(FEATS, **{"rcam_bench.input_offset": "[1, 2]"}), "expected a JSON list of 3 finite numbers"),
     ("sample-time", [_info("x", ["n", 3])], [_info("u", ["n", 5])], dict(FEATS, **{"rcam_bench.sample_time": "-1"}),
      "metadata rcam_bench.sample_time is '-1'; expected a positive number of seconds"),
+    # nested past json's recursion (its RecursionError, not a ValueError)
+    ("inputs-nested-too-deep", [_info("x", ["n", 3])], [_info("u", ["n", 5])],
+     {"rcam_bench.inputs": "[" * 50_000 + "]" * 50_000}, "metadata rcam_bench.inputs is '[[[["),
+    ("scale-nested-too-deep", [_info("x", ["n", 3])], [_info("u", ["n", 5])],
+     dict(FEATS, **{"rcam_bench.input_scale": "[" * 50_000 + "]" * 50_000}),
+     "metadata rcam_bench.input_scale is '[[[["),
 ]
 
 

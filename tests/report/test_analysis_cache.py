@@ -34,7 +34,7 @@ def test_computed_once_then_read_back(user_cache):
     assert first == second == {"speeds": [61.2, 70.0]}
 
 
-@pytest.mark.parametrize("damage", ["truncated", "tampered", "other key", "not json"])
+@pytest.mark.parametrize("damage", ["truncated", "tampered", "other key", "not json", "nested too deep"])
 def test_a_damaged_cache_is_recomputed(user_cache, damage):
     compute, calls = counting({"vmc": 57.0})
     cache.cached([[70.0, 120000.0]], compute)
@@ -50,6 +50,8 @@ def test_a_damaged_cache_is_recomputed(user_cache, damage):
         doc = json.loads(text)
         doc["key"] = "0" * 32
         path.write_text(json.dumps(doc))
+    elif damage == "nested too deep":  # past json's recursion: its RecursionError, not a ValueError
+        path.write_text("[" * 50_000 + "]" * 50_000)
     else:
         path.write_bytes(b"\x00\xff" * 10)
     value, hit = cache.cached([[70.0, 120000.0]], compute)
