@@ -108,6 +108,10 @@ ROWS = [
     ("module-name-relative-isolated", ["evaluate", ".controllers:WingsLevel", *QUICK, "--isolate", "--out", "{tmp}/o"],
      2, "controller module '.controllers' is not a module name"),
     ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
+    ("plugin-symlink-loop", ["evaluate", "{tmp}/loop1.py", *QUICK, "--out", "{tmp}/o"], 2,
+     "loop1.py' is a symbolic link to no file (a loop, or its target is missing)"),
+    ("plugin-name-too-long", ["evaluate", "{tmp}/" + "a" * 5000 + ".py", *QUICK, "--out", "{tmp}/o"], 2,
+     "cannot be looked up: File name too long"),  # it had read as "cannot write ...; choose a writable --out"
     ("unknown-scenario", ["evaluate", TEMPLATE, "--scenario", "nominall", "--out", "{tmp}/o"], 2,
      "did you mean 'nominal'"),
     ("scenarios-in-one-name", ["evaluate", TEMPLATE, "--scenario", "nominal,crosswind", "--out", "{tmp}/o"], 2,
@@ -168,6 +172,8 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "thesis.tex").write_text("precious")
     (tmp_path / "x.py").mkdir()
+    (tmp_path / "loop1.py").symlink_to("loop2.py")  # resolve() had raised RuntimeError, a traceback
+    (tmp_path / "loop2.py").symlink_to("loop1.py")
     files = {
         "latin1": _criteria(tmp_path / "latin1.toml",
                             raw='schema = "rcam-bench-criteria/1"\n# caf\u00e9\n'.encode("latin-1")),

@@ -199,14 +199,23 @@ def _sha256(path) -> str | None:
 
 
 def _check_file(path: Path) -> None:
-    if path.is_dir():
+    name = str(path) if len(str(path)) <= 300 else f"{str(path)[:200]}...{str(path)[-60:]}"
+    try:
+        is_dir, is_file = path.is_dir(), path.is_file()
+    except OSError as exc:  # a name longer than the system takes, say (it had read as "cannot write")
+        raise PluginLoadError(f"controller file {name!r} cannot be looked up: {exc.strerror or exc}; give the path "
+                              "of a .py, .fmu or .onnx file") from None
+    if is_dir:
         raise PluginLoadError(
-            f"controller file {str(path)!r} is a directory, not a file; give the path of the .py file that "
+            f"controller file {name!r} is a directory, not a file; give the path of the .py file that "
             "defines the controller class (or of a .fmu or .onnx file)"
         )
-    if not path.is_file():
+    if path.is_symlink():  # and no file behind it: a loop (resolve() raised RuntimeError) or a missing target
+        raise PluginLoadError(f"controller file {name!r} is a symbolic link to no file (a loop, or its target is "
+                              "missing); give the path of the file itself")
+    if not is_file:
         raise PluginLoadError(
-            f"controller file {str(path)!r} not found (looked at {path.resolve()}); "
+            f"controller file {name!r} not found (looked at {path.absolute()}); "
             "give the path of a .py, .fmu or .onnx file, package.module:Class or an entry point name"
         )
 
