@@ -112,6 +112,10 @@ ROWS = [
      "loop1.py' is a symbolic link to no file (a loop, or its target is missing)"),
     ("plugin-name-too-long", ["evaluate", "{tmp}/" + "a" * 5000 + ".py", *QUICK, "--out", "{tmp}/o"], 2,
      "cannot be looked up: File name too long"),  # it had read as "cannot write ...; choose a writable --out"
+    ("criteria-name-too-long", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{tmp}/" + "a" * 5000 + ".toml",
+                                "--out", "{tmp}/o"], 2, ".toml' cannot be looked up: File name too long"),
+    ("compare-name-too-long", ["compare", "{tmp}/" + "a" * 5000, "{tmp}/" + "b" * 5000, "--out", "{tmp}/c"], 2,
+     "cannot be looked up: File name too long; give evaluation folders"),  # it had been OSError's traceback
     ("unknown-scenario", ["evaluate", TEMPLATE, "--scenario", "nominall", "--out", "{tmp}/o"], 2,
      "did you mean 'nominal'"),
     ("scenarios-in-one-name", ["evaluate", TEMPLATE, "--scenario", "nominal,crosswind", "--out", "{tmp}/o"], 2,

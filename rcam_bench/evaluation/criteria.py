@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from rcam_bench.controller import EVALUATION_VERSION
-from rcam_bench.errors import RcamBenchError
+from rcam_bench.errors import RcamBenchError, look_up, shown_path
 from rcam_bench.evaluation.kinds import FlightKind, Scenario, ScenarioGroup, of_flight
 from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
 from rcam_bench.evaluation.path import SEGMENTS
@@ -177,11 +177,15 @@ def load_criteria(path: str | Path | None = None) -> CriteriaSet:
         text, where = default_criteria_text()
     else:
         p = Path(path)
-        if p.is_dir():
-            raise CriteriaError(f"criteria file {str(p)!r} is a directory; give the path of a .toml file")
-        if not p.is_file():
-            raise CriteriaError(f"criteria file {str(p)!r} not found")
-        where = f"criteria file {str(p)!r}"
+        try:
+            is_dir, is_file = look_up(p, "criteria file", "give the path of a .toml file")
+        except RcamBenchError as exc:
+            raise CriteriaError(str(exc)) from None
+        if is_dir:
+            raise CriteriaError(f"criteria file {shown_path(p)!r} is a directory; give the path of a .toml file")
+        if not is_file:
+            raise CriteriaError(f"criteria file {shown_path(p)!r} not found")
+        where = f"criteria file {shown_path(p)!r}"
         try:
             text = p.read_text(encoding="utf-8")
         except UnicodeDecodeError as exc:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME
-from rcam_bench.errors import ControllerError, PluginLoadError
+from rcam_bench.errors import ControllerError, PluginLoadError, RcamBenchError, look_up, shown_path
 from rcam_bench.plugins.sandbox import printable
 
 ENTRY_POINT_GROUP = "rcam_bench.controllers"
@@ -199,12 +199,11 @@ def _sha256(path) -> str | None:
 
 
 def _check_file(path: Path) -> None:
-    name = str(path) if len(str(path)) <= 300 else f"{str(path)[:200]}...{str(path)[-60:]}"
+    name = shown_path(path)
     try:
-        is_dir, is_file = path.is_dir(), path.is_file()
-    except OSError as exc:  # a name longer than the system takes, say (it had read as "cannot write")
-        raise PluginLoadError(f"controller file {name!r} cannot be looked up: {exc.strerror or exc}; give the path "
-                              "of a .py, .fmu or .onnx file") from None
+        is_dir, is_file = look_up(path, "controller file", "give the path of a .py, .fmu or .onnx file")
+    except RcamBenchError as exc:
+        raise PluginLoadError(str(exc)) from None
     if is_dir:
         raise PluginLoadError(
             f"controller file {name!r} is a directory, not a file; give the path of the .py file that "

@@ -17,7 +17,7 @@ import matplotlib
 import numpy as np
 
 from rcam_bench.analysis.plots import cmap, png_base64, subplots
-from rcam_bench.errors import RcamBenchError
+from rcam_bench.errors import RcamBenchError, look_up, shown_path
 from rcam_bench.evaluation.kinds import Scenario
 from rcam_bench.report.figures import robust_ylim
 from rcam_bench.report.html import _env
@@ -30,9 +30,10 @@ def load_results(items) -> list[dict]:
     runs = []
     for item in items:
         p = Path(item)
-        p = p / "results.json" if p.is_dir() else p
-        if not p.is_file():
-            raise RcamBenchError(f"no results.json at {str(p)!r}: give evaluation folders or results.json files")
+        fix = "give evaluation folders or results.json files"
+        p = p / "results.json" if look_up(p, "run", fix)[0] else p
+        if not look_up(p, "run", fix)[1]:
+            raise RcamBenchError(f"no results.json at {shown_path(p)!r}: {fix}")
         try:
             data = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
