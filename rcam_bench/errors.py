@@ -1,8 +1,10 @@
-"""The exceptions rcam-bench raises on bad input.
+"""The exceptions rcam-bench raises on bad input, and the checks of input that several modules share.
 
 Every message names what was expected, what arrived and, where one exists,
 the fix. The CLI catches :class:`RcamBenchError`, prints its message on one
-line and exits with code 2.
+line and exits with code 2. :func:`whole` (counts and seeds), :func:`look_up`
+(input paths) and :func:`shown_path` (long names in messages) serve every
+module that checks such input.
 """
 
 from __future__ import annotations
