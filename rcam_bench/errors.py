@@ -91,11 +91,11 @@ def shown_path(path) -> str:
     return text if len(text) <= 300 else f"{text[:200]}...{text[-60:]}"
 
 
-def look_up(path, what: str, fix: str) -> tuple[bool, bool]:
-    """(is a directory, is a file) of a path given as input; RcamBenchError naming ``what`` and ``fix``
-    where the system cannot look it up: a name too long raises ENAMETOOLONG from ``is_file``, which had
+def look_up(path, what: str, fix: str, error: type[RcamBenchError] = RcamBenchError) -> tuple[bool, bool]:
+    """(is a directory, is a file) of a path given as input; ``error`` naming ``what`` and ``fix`` where
+    the system cannot look it up: a name too long raises ENAMETOOLONG from ``is_file``, which had
     surfaced as a traceback, or as a failure to write the output."""
     try:
         return path.is_dir(), path.is_file()
     except OSError as exc:
-        raise RcamBenchError(f"{what} {shown_path(path)!r} cannot be looked up: {exc.strerror or exc}; {fix}") from None
+        raise error(f"{what} {shown_path(path)!r} cannot be looked up: {exc.strerror or exc}; {fix}") from None

@@ -177,10 +177,7 @@ def load_criteria(path: str | Path | None = None) -> CriteriaSet:
         text, where = default_criteria_text()
     else:
         p = Path(path)
-        try:
-            is_dir, is_file = look_up(p, "criteria file", "give the path of a .toml file")
-        except RcamBenchError as exc:
-            raise CriteriaError(str(exc)) from None
+        is_dir, is_file = look_up(p, "criteria file", "give the path of a .toml file", CriteriaError)
         if is_dir:
             raise CriteriaError(f"criteria file {shown_path(p)!r} is a directory; give the path of a .toml file")
         if not is_file:

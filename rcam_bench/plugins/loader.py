@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME
-from rcam_bench.errors import ControllerError, PluginLoadError, RcamBenchError, look_up, shown_path
+from rcam_bench.errors import ControllerError, PluginLoadError, look_up, shown_path
 from rcam_bench.plugins.sandbox import printable
 
 ENTRY_POINT_GROUP = "rcam_bench.controllers"
@@ -200,10 +200,7 @@ def _sha256(path) -> str | None:
 
 def _check_file(path: Path) -> None:
     name = shown_path(path)
-    try:
-        is_dir, is_file = look_up(path, "controller file", "give the path of a .py, .fmu or .onnx file")
-    except RcamBenchError as exc:
-        raise PluginLoadError(str(exc)) from None
+    is_dir, is_file = look_up(path, "controller file", "give the path of a .py, .fmu or .onnx file", PluginLoadError)
     if is_dir:
         raise PluginLoadError(
             f"controller file {name!r} is a directory, not a file; give the path of the .py file that "
