@@ -79,6 +79,10 @@ ROWS = [
      2, "--workers 100000: 100000 worker processes flying 1 aircraft at a time would need about 108.4 TB"),
     # 10^9 values had ended in the kernel's OOM killer (numpy drew the axis before the grid's size was checked);
     # 10^6 tells the check apart without that risk if it regresses (the old message named the grid's points).
+    # control characters had reached the terminal raw and made junit.xml ill-formed
+    ("criteria-id-with-control-characters", ["evaluate", TEMPLATE, "--criteria", "{control}", *QUICK, "--out",
+                                             "{tmp}/o"], 2,
+     "line 18 (criterion 'x\\x01y\\x1b[2J'): id 'x\\x01y\\x1b[2J' must be"),
     ("criteria-nested-too-deep", ["evaluate", TEMPLATE, "--criteria", "{deep}", *QUICK, "--out", "{tmp}/o"], 2,
      "not valid criteria TOML: it nests deeper than the parser goes"),
     ("compare-nested-too-deep", ["compare", "{tmp}/deep-run", "{tmp}/deep-run", "--out", "{tmp}/c"], 2,
@@ -188,6 +192,8 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     files["deep"].write_text('schema = "rcam-bench-criteria/1"\nx = ' + DEEP + "\n")
     (tmp_path / "deep-run").mkdir()
     (tmp_path / "deep-run" / "results.json").write_text(DEEP)  # and json's
+    files["control"] = _criteria(tmp_path / "control.toml",
+                                 {'id = "track.e_lat.straight"': 'id = "x\\u0001y\\u001b[2J"'})
     malformed = tmp_path / "malformed.toml"
     malformed.write_text('schema = "rcam-bench-criteria/1"\nevaluation = "rcam-bench-v2"\n\n[[criterion]]\n'
                          'id = "x"\ndescription = "d"\nmetric = "maxx"\nsignal = "e_lat"\nscenarios = ["nominal"]\n'

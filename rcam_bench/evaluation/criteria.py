@@ -79,6 +79,9 @@ UNITS = {"m": 1.0, "m/s": 1.0, "deg": 180.0 / np.pi, "g": 1.0, "s": 1.0, "%": 10
 WINDOWS = ("all", "before-failure", "after-failure")
 BOUNDS = ("upper", "lower")
 _REQUIRED = ("id", "description", "metric", "signal", "scenarios", "limit", "unit", "provenance")
+_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+"""A criterion's id. One with control characters had reached the terminal raw and made junit.xml
+ill-formed XML."""
 _OPTIONAL = ("segments", "window", "bound", "members", "confidence")
 
 
@@ -291,6 +294,9 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
     for key in ("id", "description", "metric", "signal", "unit", "provenance"):
         if not isinstance(entry[key], str) or not entry[key].strip():
             raise CriteriaError(f"{here(key)}: {key} must be a non-empty string, received {entry[key]!r}")
+    if not _ID.fullmatch(entry["id"]):  # it names the record in the terminal, junit.xml and the report's anchors
+        raise CriteriaError(f"{here('id')}: id {entry['id']!r} must be letters, digits, '.', '_' and '-', starting "
+                            "with a letter or digit (e.g. track.e_lat.turn)")
     if entry["metric"] not in METRICS and entry["metric"] not in (POPULATION, MARGIN):
         raise CriteriaError(f"{here('metric')}: unknown metric {entry['metric']!r}{_suggest(entry['metric'], (*METRICS, POPULATION, MARGIN))}")
     if entry["signal"] not in SIGNALS:
