@@ -114,6 +114,8 @@ ROWS = [
     ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
     ("plugin-symlink-loop", ["evaluate", "{tmp}/loop1.py", *QUICK, "--out", "{tmp}/o"], 2,
      "loop1.py' is a symbolic link to no file (a loop, or its target is missing)"),
+    ("plugin-symlink-to-a-file", ["evaluate", "{tmp}/link.py", *QUICK, "--out", "{tmp}/o"], 1,
+     "template-wings-level"),  # it flies (and fails the step criteria, exit 1)
     ("plugin-name-too-long", ["evaluate", "{tmp}/" + "a" * 5000 + ".py", *QUICK, "--out", "{tmp}/o"], 2,
      "cannot be looked up: File name too long"),  # it had read as "cannot write ...; choose a writable --out"
     ("criteria-name-too-long", ["evaluate", TEMPLATE, *QUICK, "--criteria", "{tmp}/" + "a" * 5000 + ".toml",
@@ -182,6 +184,7 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     (tmp_path / "x.py").mkdir()
     (tmp_path / "loop1.py").symlink_to("loop2.py")  # resolve() had raised RuntimeError, a traceback
     (tmp_path / "loop2.py").symlink_to("loop1.py")
+    (tmp_path / "link.py").symlink_to(TEMPLATE)  # a link to a real file is that file (d660142 had refused it)
     files = {
         "latin1": _criteria(tmp_path / "latin1.toml",
                             raw='schema = "rcam-bench-criteria/1"\n# caf\u00e9\n'.encode("latin-1")),

@@ -206,7 +206,7 @@ def _check_file(path: Path) -> None:
             f"controller file {name!r} is a directory, not a file; give the path of the .py file that "
             "defines the controller class (or of a .fmu or .onnx file)"
         )
-    if path.is_symlink():  # and no file behind it: a loop (resolve() raised RuntimeError) or a missing target
+    if not is_file and path.is_symlink():  # a loop (resolve() had raised RuntimeError) or a missing target
         raise PluginLoadError(f"controller file {name!r} is a symbolic link to no file (a loop, or its target is "
                               "missing); give the path of the file itself")
     if not is_file:
