@@ -437,7 +437,7 @@ class Campaign:
             raise S.ScenarioError(f"--chunk-size {chunk_size}: give a whole number of aircraft >= 1")
         if workers is not None and (whole(workers) is None or workers < 1):
             raise S.ScenarioError(f"--workers {workers}: give a whole number of worker processes >= 1")
-        chunk_size, workers = (None if v is None else whole(v) for v in (chunk_size, workers))
+        chunk_size, workers = whole(chunk_size), whole(workers)  # checked: plain ints (whole(None) is None)
         if workers is not None and scheduler:
             raise S.ScenarioError("--workers starts a cluster here and --scheduler uses a running one: give one")
         self.distributed = workers is not None or bool(scheduler)

@@ -141,9 +141,10 @@ def sweep(controller: str, axes, *, scenarios=None, monte_carlo: int | None = No
     fixed = [s for s in wanted if s != Scenario.MONTE_CARLO]
     n_fixed = sum(len(f.specs) for f in fixed_flights(fixed, ApproachPath()))
     mc = Scenario.MONTE_CARLO in wanted
+    distributed = workers is not None or bool(scheduler)
     chunks = []
     if mc:
-        size = C.chunk_size_for(n_mc, chunk_size, workers, workers is not None or bool(scheduler))
+        size = C.chunk_size_for(n_mc, chunk_size, workers, distributed)
         chunks = [list(range(a, b)) for a, b in C.chunk_bounds(n_mc, size)]
     if workers is not None:  # a process a task at most (each point's fixed flights, its chunks); none too many
         workers, problem = C.local_cluster(workers, len(grid) * (bool(fixed) + len(chunks)),
@@ -156,7 +157,6 @@ def sweep(controller: str, axes, *, scenarios=None, monte_carlo: int | None = No
         identity = runner.identity.to_dict()
     finally:
         runner.close()
-    distributed = workers is not None or bool(scheduler)
     payload = C.ControllerPayload.of(controller) if distributed else controller
     job = C.Job(payload, None, isolate, strict, limits, limit, plant, crit, n_mc, seed, C.fingerprint(),
                 identity.get("sha256"))
