@@ -115,6 +115,39 @@ def pytest_configure(config):
     print(f"\nuser cache filled in {time.perf_counter() - t0:.0f} s (compiled kernels, open-loop analysis)")
 
 
+# Longest first. xdist hands each worker whole files (--dist loadfile), by default those with
+# the most tests first; a long file of few tests then started last and ran alone while the other
+# worker idled: the backends' whole evaluation (one test, 20 s) and the cascade's (10 s) at the
+# end of a 265 s run, one worker 21 s longer than the other. With --no-loadscope-reorder xdist
+# hands them out in collection order, which pytest_collection_modifyitems makes longest first
+# (longest-processing-time-first scheduling). The seconds are each file's tests' durations,
+# warm, two workers (`pytest --durations=0`, 2026-12-21); a file not listed goes after them,
+# most tests first. A stale figure costs balance, never a result: replayed on a second run's
+# durations, this order ended 240.4 s of work at 240.4 s where the default ended it at 250.7 s.
+_FILE_SECONDS = {
+    "test_bad_input.py": 84, "test_campaign.py": 49, "plugins/test_sandbox.py": 47, "evaluation/test_v2.py": 39,
+    "report/test_reports.py": 39, "test_backends.py": 34, "model/test_plant.py": 23,
+    "evaluation/test_evaluate.py": 21, "evaluation/test_backends_agree.py": 19, "report/test_recording.py": 15,
+    "test_api.py": 15, "controllers/test_design_cache.py": 12, "plugins/test_runner.py": 12,
+    "environment/test_dryden.py": 11, "analysis/test_analysis.py": 11, "controllers/test_reference_controllers.py": 11,
+    "controllers/test_cascade.py": 10, "environment/test_composite.py": 9, "plugins/test_fmu.py": 8,
+    "evaluation/test_simulator.py": 6,
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files longest first (see _FILE_SECONDS), each file's tests in their own order."""
+    count: dict[Path, int] = {}
+    for item in items:
+        count[item.path] = count.get(item.path, 0) + 1
+
+    def weight(path: Path):
+        name = path.relative_to(_HERE).as_posix() if path.is_relative_to(_HERE) else path.name
+        return -_FILE_SECONDS.get(name, 0), -count[path], name
+
+    items[:] = sorted(items, key=lambda item: weight(item.path))  # sorted() is stable: a file keeps its order
+
+
 def _tables_dir() -> Path:
     env = os.environ.get("RCAM_TABLES")
     candidates = [Path(env)] if env else []
