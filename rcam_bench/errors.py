@@ -94,8 +94,13 @@ def shown_path(path) -> str:
 def look_up(path, what: str, fix: str, error: type[RcamBenchError] = RcamBenchError) -> tuple[bool, bool]:
     """(is a directory, is a file) of a path given as input; ``error`` naming ``what`` and ``fix`` where
     the system cannot look it up: a name too long raises ENAMETOOLONG from ``is_file``, which had
-    surfaced as a traceback, or as a failure to write the output."""
+    surfaced as a traceback, or as a failure to write the output. A path that is there but is neither
+    (a device, a pipe, a socket: /dev/null had been "not found") raises ``error`` saying so."""
     try:
-        return path.is_dir(), path.is_file()
+        is_dir, is_file = path.is_dir(), path.is_file()
+        special = not (is_dir or is_file) and path.exists()
     except OSError as exc:
         raise error(f"{what} {shown_path(path)!r} cannot be looked up: {exc.strerror or exc}; {fix}") from None
+    if special:
+        raise error(f"{what} {shown_path(path)!r} is not a regular file (a device, a pipe or a socket); {fix}")
+    return is_dir, is_file

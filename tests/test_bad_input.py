@@ -112,6 +112,13 @@ ROWS = [
     ("module-name-relative-isolated", ["evaluate", ".controllers:WingsLevel", *QUICK, "--isolate", "--out", "{tmp}/o"],
      2, "controller module '.controllers' is not a module name"),
     ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
+    # A path that is there but is no file: a device or a pipe had been "not found".
+    ("plugin-is-a-pipe", ["evaluate", "{tmp}/fifo.py", *QUICK, "--out", "{tmp}/o"], 2,
+     "/fifo.py' is not a regular file (a device, a pipe or a socket); give the path of a .py"),
+    ("criteria-is-a-device", ["evaluate", TEMPLATE, *QUICK, "--criteria", "/dev/null", "--out", "{tmp}/o"], 2,
+     "criteria file '/dev/null' is not a regular file (a device, a pipe or a socket); give the path of a .toml file"),
+    ("compare-a-device", ["compare", "/dev/null", "/dev/null", "--out", "{tmp}/c"], 2,
+     "run '/dev/null' is not a regular file (a device, a pipe or a socket); give evaluation folders"),
     ("plugin-symlink-loop", ["evaluate", "{tmp}/loop1.py", *QUICK, "--out", "{tmp}/o"], 2,
      "loop1.py' is a symbolic link to no file (a loop, or its target is missing)"),
     ("plugin-symlink-to-a-file", ["evaluate", "{tmp}/link.py", *QUICK, "--out", "{tmp}/o"], 1,
@@ -182,6 +189,7 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "thesis.tex").write_text("precious")
     (tmp_path / "x.py").mkdir()
+    os.mkfifo(tmp_path / "fifo.py")
     (tmp_path / "loop1.py").symlink_to("loop2.py")  # resolve() had raised RuntimeError, a traceback
     (tmp_path / "loop2.py").symlink_to("loop1.py")
     (tmp_path / "link.py").symlink_to(TEMPLATE)  # a link to a real file is that file (d660142 had refused it)
