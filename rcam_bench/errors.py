@@ -3,11 +3,14 @@
 Every message names what was expected, what arrived and, where one exists,
 the fix. The CLI catches :class:`RcamBenchError`, prints its message on one
 line and exits with code 2. :func:`whole` (counts and seeds), :func:`look_up`
-(input paths) and :func:`shown_path` (long names in messages) serve every
-module that checks such input.
+(input paths), :func:`shown_path` (long names in messages) and
+:func:`digits_text` (integers longer than Python reads) serve every module
+that checks such input.
 """
 
 from __future__ import annotations
+
+import sys
 
 
 class RcamBenchError(Exception):
@@ -83,6 +86,14 @@ def whole(value) -> int | None:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         return None
     return int(value)
+
+
+def digits_text() -> str:
+    """What a JSON or TOML parser's ValueError for a long integer means, for a message: Python reads
+    integers of at most ``sys.get_int_max_str_digits()`` digits (the parser's own error advises
+    raising that limit, which is not the user's to do); a decoding error is not a ValueError of this
+    kind and is caught before it."""
+    return f"a whole number of more than {sys.get_int_max_str_digits()} digits, more than Python reads"
 
 
 def shown_path(path) -> str:

@@ -25,6 +25,8 @@ TEMPLATE = str(ROOT / "controllers" / "template.py")
 QUICK = ["--scenario", "altitude-step", "--no-report", "--no-rerun"]
 DEEP = "[" * 50_000 + "]" * 50_000
 """A --param value nested deeper than Python's JSON parser goes (it had ended in its RecursionError)."""
+LONG = "1" * 5000
+"""An integer of more digits than Python converts (sys.get_int_max_str_digits(), 4300)."""
 
 
 def cli(*args, timeout=180, **kw):
@@ -87,6 +89,16 @@ ROWS = [
      "not valid criteria TOML: it nests deeper than the parser goes"),
     ("compare-nested-too-deep", ["compare", "{tmp}/deep-run", "{tmp}/deep-run", "--out", "{tmp}/c"], 2,
      "results.json' is not valid results JSON: it nests deeper than the parser goes"),
+    # An integer longer than Python reads (4300 digits): the parsers' ValueError had been a traceback.
+    ("criteria-integer-too-long", ["evaluate", TEMPLATE, "--criteria", "{long}", *QUICK, "--out", "{tmp}/o"], 2,
+     "not valid criteria TOML: it holds a whole number of more than 4300 digits"),
+    ("compare-integer-too-long", ["compare", "{tmp}/long-run", "{tmp}/long-run", "--out", "{tmp}/c"], 2,
+     "results.json' is not valid results JSON: it holds a whole number of more than 4300 digits"),
+    ("param-integer-too-long", ["evaluate", TEMPLATE, "--param", "k_phi=" + LONG, *QUICK, "--out", "{tmp}/o"], 2,
+     "--param k_phi: its value is a whole number of more than 4300 digits"),
+    ("param-integer-too-long-isolated", ["evaluate", TEMPLATE, "--param", "k_phi=" + LONG, *QUICK, "--isolate",
+                                         "--out", "{tmp}/o"], 2,
+     "--param k_phi: its value is a whole number of more than 4300 digits"),
     ("param-nested-too-deep", ["evaluate", TEMPLATE, "--param", f"k_phi={DEEP}", *QUICK, "--out", "{tmp}/o"], 2,
      "--param k_phi: its value nests deeper than rcam-bench reads JSON"),
     ("sweep-param-nested-too-deep", ["sweep", TEMPLATE, "--param", f"k_phi=1,{DEEP}", "--scenario", "altitude-step",
@@ -201,6 +213,9 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     }
     files["deep"] = tmp_path / "deep.toml"  # nested past tomllib's recursion (it had ended in its RecursionError)
     files["deep"].write_text('schema = "rcam-bench-criteria/1"\nx = ' + DEEP + "\n")
+    files["long"] = _criteria(tmp_path / "long.toml", {"limit = 10.0": "limit = " + LONG})
+    (tmp_path / "long-run").mkdir()
+    (tmp_path / "long-run" / "results.json").write_text('{"schema": ' + LONG + "}")
     (tmp_path / "deep-run").mkdir()
     (tmp_path / "deep-run" / "results.json").write_text(DEEP)  # and json's
     files["control"] = _criteria(tmp_path / "control.toml",

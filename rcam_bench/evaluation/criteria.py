@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from rcam_bench.controller import EVALUATION_VERSION
-from rcam_bench.errors import RcamBenchError, look_up, shown_path
+from rcam_bench.errors import RcamBenchError, digits_text, look_up, shown_path
 from rcam_bench.evaluation.kinds import FlightKind, Scenario, ScenarioGroup, of_flight
 from rcam_bench.evaluation.metrics import METRICS, STEP_METRICS
 from rcam_bench.evaluation.path import SEGMENTS
@@ -218,6 +218,9 @@ def parse_criteria(text: str, where: str = "criteria") -> CriteriaSet:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CriteriaError(f"{where}: not valid TOML: {exc}") from None
+    except ValueError:  # an integer too long to read had been a traceback
+        raise CriteriaError(f"{where}: not valid criteria TOML: it holds {digits_text()}; "
+                            "write that number with fewer digits (1e300, say)") from None
     except RecursionError:
         raise CriteriaError(f"{where}: not valid criteria TOML: it nests deeper than the parser goes") from None
     if doc.get("schema") != SCHEMA:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME
-from rcam_bench.errors import ControllerError, PluginLoadError, look_up, shown_path
+from rcam_bench.errors import ControllerError, PluginLoadError, digits_text, look_up, shown_path
 from rcam_bench.plugins.sandbox import printable
 
 ENTRY_POINT_GROUP = "rcam_bench.controllers"
@@ -123,6 +123,9 @@ def param_value(text: str, name: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError:
         return text
+    except ValueError:  # an integer too long to read (Python's limit on digits) had been a traceback
+        raise PluginLoadError(f"--param {name}: its value is {digits_text()}; give a number of fewer digits "
+                              "(1e300, say)") from None
     except RecursionError:
         raise PluginLoadError(f"--param {name}: its value nests deeper than rcam-bench reads JSON; give a number, "
                               "true/false, a word, or a list of them") from None

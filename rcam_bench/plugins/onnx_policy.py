@@ -132,7 +132,7 @@ class ONNXPolicy:
             return DEFAULT_FEATURES
         try:
             names = json.loads(text) if text.lstrip().startswith("[") else [p.strip() for p in text.split(",")]
-        except (json.JSONDecodeError, RecursionError):
+        except (ValueError, RecursionError):  # not JSON, an integer too long to read, nesting past the parser
             names = None
         if not isinstance(names, list) or not names or not all(isinstance(x, str) and x for x in names):
             raise PluginLoadError(f"{where}: metadata rcam_bench.inputs is {text[:80]!r}; expected feature names, "

@@ -17,7 +17,7 @@ import matplotlib
 import numpy as np
 
 from rcam_bench.analysis.plots import cmap, png_base64, subplots
-from rcam_bench.errors import RcamBenchError, look_up, shown_path
+from rcam_bench.errors import RcamBenchError, digits_text, look_up, shown_path
 from rcam_bench.evaluation.kinds import Scenario
 from rcam_bench.report.figures import robust_ylim
 from rcam_bench.report.html import _env
@@ -38,6 +38,9 @@ def load_results(items) -> list[dict]:
             data = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
             raise RcamBenchError(f"{str(p)!r} is not valid JSON: {exc}") from None
+        except ValueError:  # an integer too long to read had been a traceback
+            raise RcamBenchError(f"{str(p)!r} is not valid results JSON: it holds {digits_text()}; "
+                                 "give evaluation folders or results.json files that rcam-bench wrote") from None
         except RecursionError:
             raise RcamBenchError(f"{str(p)!r} is not valid results JSON: it nests deeper than the parser "
                                  "goes") from None

@@ -119,6 +119,9 @@ BAD = [
     ("scale-nested-too-deep", [_info("x", ["n", 3])], [_info("u", ["n", 5])],
      dict(FEATS, **{"rcam_bench.input_scale": "[" * 50_000 + "]" * 50_000}),
      "metadata rcam_bench.input_scale is '[[[["),
+    # an integer longer than Python reads (its ValueError, not a JSONDecodeError)
+    ("inputs-integer-too-long", [_info("x", ["n", 3])], [_info("u", ["n", 5])],
+     {"rcam_bench.inputs": "[" + "1" * 5000 + "]"}, "metadata rcam_bench.inputs is '[1111"),
 ]
 
 
