@@ -512,6 +512,16 @@ class ClosedLoop:
         plant, n = self.plant, self.n
         self.bar.close()
         self.ends.end(plant, plant.active.copy(), "time limit", self.steps * self.dt)
+        if plant.records == 0:
+            # Nothing flown (the controller failed at its reset, or a signal came first): the one record
+            # is the initial state, the trim controls held and the references there, not the zeros of an
+            # unwritten record, which had scored an airspeed of 0 m/s and every actuator on a limit.
+            plant.rec_X[0] = plant.X
+            plant.rec_cmd[0] = plant.trim
+            if plant.record_wind:
+                plant.rec_w[0] = plant.wind
+            if not self.const_refs:
+                self.rec_ref[0] = self.refsrc(self.t, self.y)
         k = max(int(plant.end_index.max()) + 1, 1)
         k = min(k, max(plant.records, 1))
         record = FlightRecord(

@@ -12,6 +12,7 @@ import pytest
 from rcam_bench.errors import ControllerError, ControllerTimeout, InvalidControllerOutput, PluginLoadError
 from rcam_bench.evaluation.references import StraightLine
 from rcam_bench.evaluation.simulator import fly
+from rcam_bench.model.signals import OUTPUTS
 from rcam_bench.model.trim import trim
 from rcam_bench.plugins._child import MAX_PACKET
 from rcam_bench.plugins.runner import InProcessRunner, IsolatedRunner, make_runner
@@ -48,6 +49,16 @@ def test_raises_in_step_at_50_s_keeps_the_first_50_s(hostile, point, isolate):
 def test_raises_in_reset(hostile, point, isolate):
     rec = run(hostile("raises"), point, isolate, params={"where": "reset"})
     assert rec.error.phase == "reset" and "controller reset raised ValueError: boom in reset" in str(rec.error)
+    # Nothing flown: the one record is where the aircraft stood, the trim controls held (its zeros had
+    # been scored: an airspeed of 0 m/s, every actuator on a limit), with the references there.
+    assert len(rec.t) == 1 and rec.t[0] == 0.0 and np.all(rec.end_index == 0)
+    np.testing.assert_array_equal(rec.states[0], np.vstack([point.state, point.controls]))
+    np.testing.assert_array_equal(rec.commands[0], point.controls)
+    np.testing.assert_array_equal(rec.increments[0], 0.0)
+    np.testing.assert_allclose(rec.outputs[0, list(OUTPUTS).index("VA")], 80.0, rtol=1e-12)
+    flown = run(hostile("benign"), point, isolate, t_final=0.05)
+    np.testing.assert_array_equal(rec.references[0], flown.references[0])
+    np.testing.assert_array_equal(rec.states[0], flown.states[0])
 
 
 @pytest.mark.parametrize("isolate", MODES)
