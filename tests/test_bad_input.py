@@ -187,6 +187,11 @@ ROWS = [
      "1.83e+151 m/s"),
     ("trim-overflowing-airspeed", ["trim", "--va", "1e200"], 2,
      "VA 1e+200 m/s is beyond what full thrust holds on any flight path (at most 277 m/s even diving vertically"),
+    # An airspeed whose square underflows (below 1e-154 m/s) had been refused as a wind too strong, in a calm.
+    ("trim-vanishing-airspeed", ["trim", "--va", "1e-300"], 2,
+     "lift limit: VA 1e-300 m/s needs CL inf > CLmax 2.75; the stall speed for 120000 kg at this load factor is "
+     "51.8 m/s"),
+    ("modes-vanishing-airspeed", ["modes", "--va", "1e-200"], 2, "lift limit: VA 1e-200 m/s needs CL inf"),
     ("unknown-backend", ["evaluate", str(ROOT / "controllers/template.py"), "--backend", "fortran"], 2,
      "the backend is one of auto, numba, numpy"),
     ("trim-mass-out-of-range", ["trim", "--mass", "200000"], 2, "outside table 2.1's range"),

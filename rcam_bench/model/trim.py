@@ -474,6 +474,13 @@ def _wind_triangle(VA, gamma, track, wind):
     V = ew + np.sqrt(np.maximum(disc, 0.0))
     bad = (disc < 0) | (V <= 0)
     if bad.any():
+        # Where VA**2 underflowed (VA below 1e-154 m/s, in a calm the ground speed is VA, which had
+        # been refused as a wind too strong), the same triangle in units of its largest speed.
+        scale = np.maximum(np.maximum(np.abs(ew), np.sqrt(np.sum(wind * wind, axis=0))), VA)[bad]
+        d = (ew[bad] / scale) ** 2 - np.sum((wind[:, bad] / scale) ** 2, axis=0) + (VA[bad] / scale) ** 2
+        V[bad] = ew[bad] + scale * np.sqrt(np.maximum(d, 0.0))
+        bad[bad] = (d < 0) | (V[bad] <= 0)
+    if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise TrimInfeasibleError(
             f"aircraft {i}: the wind {np.linalg.norm(wind[:, i]):.3g} m/s is too strong for VA {VA[i]:.3g} m/s "
@@ -485,20 +492,22 @@ def _wind_triangle(VA, gamma, track, wind):
 
 
 def _fixed(value: float, digits: int) -> str:
-    """``value`` with ``digits`` decimals, or in three significant digits where that would run to many figures."""
-    return f"{value:.{digits}f}" if abs(value) < 1e6 else f"{value:.3g}"
+    """``value`` with ``digits`` decimals, or in three significant digits where that would run to many
+    figures or show none (an airspeed of 1e-10 m/s had printed as 0.0)."""
+    return f"{value:.{digits}f}" if value == 0 or 10.0**-digits <= abs(value) < 1e6 else f"{value:.3g}"
 
 
 def _check_lift(VA, gamma_a, turn_rate, aircraft):
     """Reject requests whose lift exceeds CLmax before solving."""
     load = np.cos(gamma_a) * np.hypot(1.0, VA * turn_rate / P.G)  # sqrt(1 + x^2) that does not overflow
-    cl_req = aircraft.mass * P.G * load / (0.5 * P.RHO * VA**2 * P.S_WING)
+    with np.errstate(divide="ignore", over="ignore"):  # a vanishing airspeed needs an infinite CL: refused below
+        cl_req = aircraft.mass * P.G * load / (0.5 * P.RHO * VA**2 * P.S_WING)
     bad = cl_req > P.CL_MAX
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         v_stall = stall_speed(aircraft.mass[i], load[i])
         raise TrimInfeasibleError(
-            f"aircraft {i}: lift limit: VA {VA[i]:.1f} m/s needs CL {_fixed(cl_req[i], 2)} > CLmax {P.CL_MAX}; "
+            f"aircraft {i}: lift limit: VA {_fixed(VA[i], 1)} m/s needs CL {_fixed(cl_req[i], 2)} > CLmax {P.CL_MAX}; "
             f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {_fixed(v_stall, 1)} m/s",
             ("CLmax",),
         )
