@@ -300,10 +300,10 @@ def analyze(
     from pathlib import Path
 
     from rcam_bench.analysis import analyze as run_analysis
-    from rcam_bench.evaluation.output import OutputError
+    from rcam_bench.evaluation.output import OutputError, out_folder
 
-    if out:  # checked before the analysis runs
-        target = Path(out)
+    if out is not None:  # checked before the analysis runs
+        target = out_folder(out, "analysis")
         if target.exists() and not target.is_dir():
             raise OutputError(f"--out {out!r} is a file, not a folder; give a folder path (it is created if missing)")
         try:
@@ -440,9 +440,9 @@ def evaluate(
     from rcam_bench.evaluation.output import (
         OutputError,
         OutputFolder,
-        default_out_dir,
         error_lines,
         failed_start_data,
+        out_folder,
         sha256_file,
         summary_lines,
         verdict_lines,
@@ -474,7 +474,6 @@ def evaluate(
         words += ["--isolate-memory", f"{isolate_memory:g}"]
     command_line = " ".join(shlex.quote(w) for w in words)
     stem = Path(controller.split(":")[0]).stem or controller
-    out_dir = Path(out) if out else default_out_dir(stem)
     problem = _monte_carlo_problem(monte_carlo, monte_carlo_aircraft, scenario) or _campaign_problem(
         workers, scheduler, chunk_size, monte_carlo, scenario)
     started = None  # the processes a LocalCluster starts (--workers): one a chunk at most
@@ -498,6 +497,7 @@ def evaluate(
                    f"{started} worker process{'es start' if started != 1 else ' starts'}", err=True)
     n_mc = MONTE_CARLO_N if monte_carlo is None else monte_carlo
     try:
+        out_dir = out_folder(out, stem)
         folder = OutputFolder(out_dir)
     except RcamBenchError as exc:
         typer.echo(f"error: {exc}", err=True)
@@ -571,6 +571,9 @@ def evaluate(
             typer.echo(f"error: cannot write {exc.filename or out_dir}: {exc.strerror or exc}; choose a writable "
                        "--out", err=True)
             raise typer.Exit(2) from None
+        except BaseException:  # anything else (its traceback follows): the placeholder stays, the staging goes
+            folder.discard()
+            raise
     if quiet:  # progress and the table go; the verdict, why a run ended early and each failure stay
         for line in verdict_lines(data):
             typer.echo(line, err=True)
@@ -634,9 +637,9 @@ def sweep(
     from pathlib import Path
 
     from rcam_bench import interrupts
-    from rcam_bench.evaluation.output import default_out_dir, margin_text
+    from rcam_bench.evaluation.output import margin_text, out_folder
     from rcam_bench.model.backend import resolve
-    from rcam_bench.sweep import parse_axes, table_rows, write_sweep
+    from rcam_bench.sweep import parse_axes, sweep_folder, table_rows, write_sweep
     from rcam_bench.sweep import sweep as run_sweep
 
     # --workers and --scheduler spread every point's flights; --chunk-size only the Monte Carlo's.
@@ -649,18 +652,26 @@ def sweep(
         typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(2)
     stem = Path(controller.split(":")[0]).stem or controller
+    folder = None
     try:
         axes = parse_axes(param)
         plant = resolve(backend)
+        folder = sweep_folder(out_folder(out, f"sweep-{stem}"))  # a bad --out refused before any flight
         with interrupts.installed():
             res = run_sweep(controller, axes, scenarios=scenario or None, monte_carlo=monte_carlo, seed=seed,
                             criteria=criteria, isolate=isolate or isolate_strict, strict=isolate_strict,
                             backend=plant, workers=workers, scheduler=scheduler, chunk_size=chunk_size,
                             progress=not quiet)
-            files = write_sweep(res, Path(out) if out else default_out_dir(f"sweep-{stem}"))
+            files = write_sweep(res, folder)
     except RcamBenchError as exc:
+        if folder is not None:
+            folder.discard()
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    except BaseException:
+        if folder is not None:
+            folder.discard()
+        raise
     started, tasks = res.execution.get("workers"), res.execution["tasks"]
     if workers is not None and started is not None and started < workers and not quiet:
         typer.echo(f"--workers {workers}: the sweep had {tasks} task{'s' * (tasks != 1)} (each point's fixed flights "
@@ -698,9 +709,8 @@ def compare(
     force: Annotated[bool, typer.Option("--force", metavar="", help="Show runs of different evaluations side by side, marked, instead of refusing.")] = False,
 ):
     """Leaderboard of several evaluations: ranked by criteria passed, then by smallest margin."""
-    from pathlib import Path
-
-    from rcam_bench.evaluation.output import default_out_dir, margin_text
+    from rcam_bench.errors import shown_path
+    from rcam_bench.evaluation.output import margin_text, out_folder
     from rcam_bench.report.compare import differences, load_results, write_compare
 
     try:
@@ -712,8 +722,17 @@ def compare(
     if why and not force:
         typer.echo(f"error: {why[0]} (--force shows them side by side, unranked)", err=True)
         raise typer.Exit(2)
-    out_dir = Path(out) if out else default_out_dir("compare")
-    path, ranked = write_compare(runs, out_dir, forced=why)
+    try:
+        out_dir = out_folder(out, "compare")
+    except RcamBenchError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    try:
+        path, ranked = write_compare(runs, out_dir, forced=why)
+    except OSError as exc:  # a file where the folder goes, a folder that cannot be made: had been a traceback
+        typer.echo(f"error: --out {shown_path(out_dir)!r} cannot be written as a folder: {exc.strerror or exc}; "
+                   "give a writable folder path (it is created if missing)", err=True)
+        raise typer.Exit(2) from None
     width = max(30, *(len(r["_label"]) for r in ranked))
     typer.echo(f"{'#' if why else 'rank':<5} {'run':<{width}} {'criteria passed':>16} {'smallest margin':>16}")
     for k, r in enumerate(ranked, 1):

@@ -242,11 +242,22 @@ def table_rows(res: SweepResults) -> list[dict]:
     return rows
 
 
-def write_sweep(res: SweepResults, folder: Path) -> dict[str, Path]:
-    """sweep.json, sweep.csv and sweep.png in ``folder`` (replaced whole and atomically)."""
+def sweep_folder(path: Path):
+    """The output folder of a sweep (:class:`~rcam_bench.evaluation.output.OutputFolder`): an earlier
+    sweep's folder (it holds sweep.json) is replaced, a folder of other files refused. Made before
+    the sweep flies, so that a bad --out is refused before any flight."""
+    from rcam_bench.evaluation.output import OutputFolder
+
+    return OutputFolder(Path(path), marker="sweep.json")
+
+
+def write_sweep(res: SweepResults, folder) -> dict[str, Path]:
+    """sweep.json, sweep.csv and sweep.png in ``folder`` (a path, or :func:`sweep_folder`'s folder),
+    replaced whole and atomically."""
     from rcam_bench.evaluation.output import OutputFolder, _clean
 
-    out = OutputFolder(Path(folder))
+    out = folder if isinstance(folder, OutputFolder) else sweep_folder(folder)
+    folder = out.path
     try:
         d = out.staging
         (d / "sweep.json").write_text(json.dumps(_clean(res.to_dict()), indent=2))

@@ -123,6 +123,10 @@ ROWS = [
      "controller module '' is not a module name; give path/to/file.py"),
     ("module-name-relative-isolated", ["evaluate", ".controllers:WingsLevel", *QUICK, "--isolate", "--out", "{tmp}/o"],
      2, "controller module '.controllers' is not a module name"),
+    # An empty --out (an unset shell variable, say) had been taken as none: the files went to reports/ unsaid.
+    ("out-empty", ["evaluate", TEMPLATE, *QUICK, "--out", ""], 2,
+     "--out '' names no folder; give a folder path, or leave --out out for the default folder under reports/"),
+    ("analyze-out-empty", ["analyze", "--out", " "], 2, "--out ' ' names no folder"),
     ("plugin-is-a-directory", ["evaluate", "{tmp}/x.py", *QUICK, "--out", "{tmp}/o"], 2, "is a directory"),
     # A path that is there but is no file: a device or a pipe had been "not found".
     ("plugin-is-a-pipe", ["evaluate", "{tmp}/fifo.py", *QUICK, "--out", "{tmp}/o"], 2,
@@ -279,6 +283,25 @@ def test_a_rerun_replaces_the_whole_folder(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["histories.npz", "junit.xml", "results.json"]
     assert "replaced the earlier run" in run.stderr
     assert not list(tmp_path.glob(".o.*"))  # no staging folder left behind
+
+
+def test_an_error_of_rcam_bench_s_own_keeps_the_placeholder_and_leaves_no_staging_folder(tmp_path, monkeypatch):
+    """Not bad input but a bug (its traceback is the report to us): the folder says the run did not
+    end, and the staging folder beside it goes (it had been left behind, as .o.partial-*)."""
+    from typer.testing import CliRunner
+
+    from rcam_bench.cli import app
+    from rcam_bench.evaluation import evaluate as E
+
+    def broken(*args, **kwargs):
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(E, "evaluate", broken)
+    out = tmp_path / "o"
+    run = CliRunner().invoke(app, ["evaluate", TEMPLATE, *QUICK, "--out", str(out)])
+    assert isinstance(run.exception, ValueError), run.output
+    assert json.loads((out / "results.json").read_text())["summary"]["complete"] is False
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

@@ -156,6 +156,38 @@ def test_a_sweep_says_how_many_worker_processes_its_tasks_started(monkeypatch, t
     assert json.loads((tmp_path / "sweep" / "sweep.json").read_text())["execution"]["workers"] == 2
 
 
+def test_a_sweep_refuses_a_bad_out_before_it_flies_and_replaces_its_own_earlier_folder(monkeypatch, tmp_path):
+    """--out is checked before the first flight (a file, a folder of other files, an empty name had
+    been found after the whole sweep had flown), and a sweep's folder (it holds sweep.json) is
+    replaced by the next sweep into it (it had been refused as a folder of other files)."""
+    from typer.testing import CliRunner
+
+    from rcam_bench import sweep as S
+    from rcam_bench.cli import app
+
+    flown = []
+    real = S.sweep
+    monkeypatch.setattr(S, "sweep", lambda *a, **kw: flown.append(1) or real(*a, **kw))
+    (tmp_path / "afile").write_text("not a folder")
+    (tmp_path / "thesis").mkdir()
+    (tmp_path / "thesis" / "thesis.tex").write_text("precious")
+    args = ["sweep", TEMPLATE, "--param", "k_phi=0.5,1.5", "--scenario", "altitude-step", "--quiet", "--out"]
+    for out, says in ((tmp_path / "afile", "is a file, not a folder"),
+                      (tmp_path / "thesis", "holds other files and no sweep.json"), ("", "names no folder")):
+        run = CliRunner().invoke(app, args + [str(out)])
+        assert run.exit_code == 2 and says in run.output, run.output
+    assert flown == []
+    assert (tmp_path / "thesis" / "thesis.tex").read_text() == "precious"
+    for k_phi in ("0.5,1.5", "1.0,2.0"):
+        args[3] = f"k_phi={k_phi}"
+        run = CliRunner().invoke(app, args + [str(tmp_path / "sweep")])
+        assert run.exit_code in (0, 1), run.output
+    assert flown == [1, 1]
+    assert [p["params"]["k_phi"] for p in json.loads((tmp_path / "sweep" / "sweep.json").read_text())["points"]] \
+        == [1.0, 2.0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "sweep", "thesis"]  # no staging folder left
+
+
 def test_in_process_chunks_equal_one_batch(reference, tmp_path):
     ref, _ = reference
     res = evaluate(TEMPLATE, scenarios=["nominal", "monte-carlo"], monte_carlo=N, seed=3, chunk_size=4)

@@ -105,17 +105,18 @@ class OutputFolder:
     placeholder results.json ("in progress", ``complete: false``) in place
     at the start, so a run that is killed leaves no older verdict behind.
 
-    A folder that exists, is not empty and holds no results.json is not
-    an rcam-bench output folder: it is refused, never replaced.
+    A folder that exists, is not empty and holds no ``marker`` (results.json,
+    or sweep.json for a sweep's folder) is not an rcam-bench output folder:
+    it is refused, never replaced.
     """
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, marker: str = "results.json"):
         self.path = Path(path)
         if self.path.exists() and not self.path.is_dir():
             raise OutputError(f"--out {str(self.path)!r} is a file, not a folder; give a folder path "
                               "(it is created if missing)")
-        if self.path.is_dir() and any(self.path.iterdir()) and not (self.path / "results.json").exists():
-            raise OutputError(f"--out {str(self.path)!r} is a folder that holds other files and no results.json; "
+        if self.path.is_dir() and any(self.path.iterdir()) and not (self.path / marker).exists():
+            raise OutputError(f"--out {str(self.path)!r} is a folder that holds other files and no {marker}; "
                               "rcam-bench replaces its output folder whole: give a new or empty folder")
         parent = self.path.resolve().parent
         try:
@@ -158,6 +159,18 @@ class OutputFolder:
 
 def sha256_file(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def out_folder(out: str | None, name: str) -> Path:
+    """The folder ``--out`` names, or where it is not given the default folder named by ``name``
+    (:func:`default_out_dir`). An empty ``--out`` (an unset shell variable, say) is refused: it had
+    been taken as not given, and the files went to the default folder unsaid."""
+    if out is None:
+        return default_out_dir(name)
+    if not out.strip():
+        raise OutputError(f"--out {out!r} names no folder; give a folder path, or leave --out out for the "
+                          "default folder under reports/")
+    return Path(out)
 
 
 def default_out_dir(name: str, root: str | Path = "reports") -> Path:

@@ -141,3 +141,16 @@ def test_a_run_in_progress_is_listed_and_a_damaged_results_file_refused_in_one_l
         assert res.exit_code == 2, res.output
         assert "does not match the results schema" in res.output and where in res.output, res.output
         assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1
+
+
+def test_an_out_that_cannot_be_a_folder_is_one_line(runs, tmp_path):
+    """A file where the folder goes, a folder that cannot be made, an empty name: one line each, exit 2
+    (the first two had been tracebacks, the third had written to reports/ unsaid)."""
+    (tmp_path / "afile").write_text("not a folder")
+    for out, says in ((tmp_path / "afile", "cannot be written as a folder: File exists"),
+                      (tmp_path / "afile" / "sub", "cannot be written as a folder: Not a directory"),
+                      ("", "--out '' names no folder")):
+        res = runner.invoke(app, ["compare", str(runs["template"]), str(runs["classical"]), "--out", str(out)])
+        assert res.exit_code == 2 and (res.exception is None or isinstance(res.exception, SystemExit)), res.output
+        assert says in res.output and "Traceback" not in res.output, res.output
+    assert (tmp_path / "afile").read_text() == "not a folder"
