@@ -405,7 +405,8 @@ def evaluate(
     isolate_strict: Annotated[bool, typer.Option("--isolate-strict", metavar="", help="As --isolate, but refuse to run (exit 2) where the kernel cannot confine the "
         "controller (no Landlock).")] = False,
     isolate_memory: Annotated[float, typer.Option(
-        "--isolate-memory", help="Address-space limit of the isolated controller [GiB].", min=0.25)] = 4.0,
+        "--isolate-memory", help="Address-space limit of the isolated controller [GiB].", min=0.25,
+        max=1048576.0)] = 4.0,  # 1 PiB: 1e300 GiB had overflowed the limit's integer (a traceback)
     quiet: Annotated[bool, typer.Option("--quiet", metavar="", help="No progress bar, no table.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", metavar="", help="Skip report.html (faster CI gating).")] = False,
     no_rerun: Annotated[bool, typer.Option("--no-rerun", metavar="", help="Skip the rerun recording.")] = False,
