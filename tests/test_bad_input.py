@@ -94,6 +94,8 @@ ROWS = [
      "not valid criteria TOML: it holds a whole number of more than 4300 digits"),
     ("compare-integer-too-long", ["compare", "{tmp}/long-run", "{tmp}/long-run", "--out", "{tmp}/c"], 2,
      "results.json' is not valid results JSON: it holds a whole number of more than 4300 digits"),
+    ("compare-binary-results", ["compare", "{tmp}/binary-run", "{tmp}/binary-run", "--out", "{tmp}/c"], 2,
+     "results.json' is not UTF-8 text (byte 0xff at offset 0): give evaluation folders or results.json files"),
     ("param-integer-too-long", ["evaluate", TEMPLATE, "--param", "k_phi=" + LONG, *QUICK, "--out", "{tmp}/o"], 2,
      "--param k_phi: its value is a whole number of more than 4300 digits"),
     ("param-integer-too-long-isolated", ["evaluate", TEMPLATE, "--param", "k_phi=" + LONG, *QUICK, "--isolate",
@@ -226,6 +228,8 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     files["deep"].write_text('schema = "rcam-bench-criteria/1"\nx = ' + DEEP + "\n")
     files["long"] = _criteria(tmp_path / "long.toml", {"limit = 10.0": "limit = " + LONG})
     (tmp_path / "long-run").mkdir()
+    (tmp_path / "binary-run").mkdir()
+    (tmp_path / "binary-run" / "results.json").write_bytes(b"\xff\xfe\x00 not text")
     (tmp_path / "long-run" / "results.json").write_text('{"schema": ' + LONG + "}")
     (tmp_path / "deep-run").mkdir()
     (tmp_path / "deep-run" / "results.json").write_text(DEEP)  # and json's

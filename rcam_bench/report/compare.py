@@ -38,6 +38,10 @@ def load_results(items) -> list[dict]:
             data = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
             raise RcamBenchError(f"{str(p)!r} is not valid JSON: {exc}") from None
+        except UnicodeDecodeError as exc:  # a binary file (a ValueError too: caught before the next)
+            raise RcamBenchError(f"{str(p)!r} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                                 f"{exc.start}): give evaluation folders or results.json files that rcam-bench "
+                                 "wrote") from None
         except ValueError:  # an integer too long to read had been a traceback
             raise RcamBenchError(f"{str(p)!r} is not valid results JSON: it holds {digits_text()}; "
                                  "give evaluation folders or results.json files that rcam-bench wrote") from None
