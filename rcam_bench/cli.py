@@ -92,6 +92,9 @@ def _parse_wind(text: str) -> tuple[float, float, float]:
     return parts
 
 
+ISOLATE_MEMORY_MAX = 1048576.0
+"""The largest --isolate-memory, 1 PiB [GiB]: a limit the address-space rlimit's integer holds."""
+
 VA_OPT = Annotated[float, typer.Option("--va", help="Airspeed [m/s].")]
 GAMMA_OPT = Annotated[float, typer.Option("--gamma", help="Inertial flight-path angle, positive up [deg].")]
 MASS_OPT = Annotated[float, typer.Option("--mass", help="Mass [kg], table 2.1: 100000 to 150000.")]
@@ -405,8 +408,7 @@ def evaluate(
     isolate_strict: Annotated[bool, typer.Option("--isolate-strict", metavar="", help="As --isolate, but refuse to run (exit 2) where the kernel cannot confine the "
         "controller (no Landlock).")] = False,
     isolate_memory: Annotated[float, typer.Option(
-        "--isolate-memory", help="Address-space limit of the isolated controller [GiB].", min=0.25,
-        max=1048576.0)] = 4.0,  # 1 PiB: 1e300 GiB had overflowed the limit's integer (a traceback)
+        "--isolate-memory", help="Address-space limit of the isolated controller [GiB].", min=0.25)] = 4.0,
     quiet: Annotated[bool, typer.Option("--quiet", metavar="", help="No progress bar, no table.")] = False,
     no_report: Annotated[bool, typer.Option("--no-report", metavar="", help="Skip report.html (faster CI gating).")] = False,
     no_rerun: Annotated[bool, typer.Option("--no-rerun", metavar="", help="Skip the rerun recording.")] = False,
@@ -482,6 +484,9 @@ def evaluate(
         started, problem = _campaign_workers(workers, monte_carlo, monte_carlo_aircraft, chunk_size)
     if seed < 0:
         problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
+    if isolate_memory > ISOLATE_MEMORY_MAX:  # 1e300 GiB had overflowed the limit's integer, a traceback
+        problem = (f"--isolate-memory {isolate_memory:g}: give an address-space limit of 0.25 to "
+                   f"{ISOLATE_MEMORY_MAX:.0f} GiB (1 PiB)")
     if not problem:
         from rcam_bench.errors import ParameterError
         from rcam_bench.model.backend import resolve

@@ -184,7 +184,8 @@ ROWS = [
     ("check-system-exit", ["check", HOSTILE / "system_exit.py", "--param", "where=reset", "--duration", "1"], 1,
      None),
     ("isolate-memory-huge", ["evaluate", TEMPLATE, *QUICK, "--isolate", "--isolate-memory", "1e300", "--out",
-                             "{tmp}/o"], 2, None),  # typer's range error; it had been an OverflowError
+                             "{tmp}/o"], 2, "--isolate-memory 1e+300: give an address-space limit of 0.25 to "
+     "1048576 GiB (1 PiB)"),  # it had been an OverflowError, a traceback
     ("trim-negative-altitude", ["trim", "--altitude", "-100"], 2, None),
     ("trim-huge-airspeed", ["trim", "--va", "1e6"], 2, "thrust limit"),
     ("trim-overflowing-wind", ["trim", "--wind", "1e300,0,0"], 2, "a steady wind of 1e+300 m/s is beyond 340 m/s"),
