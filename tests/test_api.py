@@ -89,3 +89,27 @@ def test_counts_and_seeds_may_be_numpy_integers_but_not_bools(tmp_path):
             rcam_bench.evaluate(template, **{**kw, **bad})
     with pytest.raises(ValueError, match="whole number"):
         ApproachVectorEnv(num_envs=True)
+
+
+def test_arguments_of_the_wrong_kind_get_rcam_bench_s_own_message():
+    """scenarios=123 or [None], criteria=123 and params="k_phi=2" from a script had ended in Python's
+    TypeError or dict()'s ValueError; each is refused, before any flight, naming what to give."""
+    import pytest
+
+    import rcam_bench
+    from rcam_bench.errors import PluginLoadError
+    from rcam_bench.evaluation.criteria import CriteriaError
+    from rcam_bench.evaluation.scenarios import ScenarioError
+
+    template = str(ROOT / "controllers" / "template.py")
+    for kw, error, says in ((dict(scenarios=123), ScenarioError, "scenarios: give scenario names"),
+                            (dict(scenarios=["nominal", None]), ScenarioError, "received \"['nominal', None]\""),
+                            (dict(criteria=123), CriteriaError, "criteria: give a criteria file's path"),
+                            (dict(params="k_phi=2"), PluginLoadError, "params: give the controller's constructor "
+                                                                      "arguments as a dict")):
+        with pytest.raises(error) as caught:
+            rcam_bench.evaluate(template, **kw)
+        assert says in str(caught.value), str(caught.value)
+    # any iterable of names still names scenarios: a set, a generator
+    res = rcam_bench.evaluate(template, scenarios=(s for s in ["altitude-step"]))
+    assert {r["scenario"] for r in res.records} == {"altitude-step"}

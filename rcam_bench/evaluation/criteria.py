@@ -45,6 +45,7 @@ from __future__ import annotations
 import difflib
 import fnmatch
 import hashlib
+import os
 import re
 import tomllib
 from dataclasses import dataclass
@@ -179,6 +180,9 @@ def load_criteria(path: str | Path | None = None) -> CriteriaSet:
     if path is None:
         text, where = default_criteria_text()
     else:
+        if not isinstance(path, (str, os.PathLike)):  # criteria=123 from Python had ended in a TypeError
+            raise CriteriaError(f"criteria: give a criteria file's path, a CriteriaSet or None (the default set), "
+                                f"received {str(path)[:80]!r}")
         p = Path(path)
         is_dir, is_file = look_up(p, "criteria file", "give the path of a .toml file", CriteriaError)
         if is_dir:

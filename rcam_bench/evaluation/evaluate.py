@@ -21,7 +21,7 @@ import numpy as np
 
 from rcam_bench import interrupts
 from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, REF
-from rcam_bench.errors import ControllerError, whole
+from rcam_bench.errors import ControllerError, PluginLoadError, whole
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.kinds import FlightKind, Scenario
@@ -296,6 +296,9 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
               step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers=None, scheduler=None,
               chunk_size=None) -> Results:
     start = time.perf_counter()
+    if params is not None and not isinstance(params, Mapping):  # params="k_phi=2" had been a ValueError of dict()
+        raise PluginLoadError(f"params: give the controller's constructor arguments as a dict, e.g. "
+                              f"{{'k_phi': 1.0}}, received {str(params)[:80]!r}")
     isolate = isolate or strict
     protect_scorer()
     run_tick = now_ticks()

@@ -70,8 +70,16 @@ class AircraftSpec:
 def check_scenarios(names) -> list[Scenario]:
     """The scenarios named, each once, in the order given (ScenarioError for an unknown name). One name
     alone may be given as a string: ``scenarios="nominal"`` from Python had been read letter by letter."""
+    given = names
     if isinstance(names, str):
         names = [names]
+    try:
+        names = list(names)
+    except TypeError:
+        names = None
+    if names is None or not all(isinstance(s, str) for s in names):  # scenarios=123 or [None] had been a TypeError
+        raise ScenarioError(f"scenarios: give scenario names, a list of strings or one string, received "
+                            f"{str(given)[:80]!r}")
     known = tuple(s.value for s in SCENARIOS)
     for s in names:
         if s not in known:
