@@ -122,7 +122,8 @@ def pytest_configure(config):
 # hands them out in collection order, which pytest_collection_modifyitems makes longest first
 # (longest-processing-time-first scheduling). The seconds are each file's tests' durations,
 # warm, two workers (`pytest --durations=0`, 2026-12-21); a file not listed goes after them,
-# most tests first. A stale figure costs balance, never a result: replayed on a second run's
+# most tests first (a new file of more than a few seconds belongs in the table). A stale figure
+# costs balance, never a result: replayed on a second run's
 # durations, this order ended 240.4 s of work at 240.4 s where the default ended it at 250.7 s.
 _FILE_SECONDS = {
     "test_bad_input.py": 84, "test_campaign.py": 49, "plugins/test_sandbox.py": 47, "evaluation/test_v2.py": 39,
