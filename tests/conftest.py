@@ -123,8 +123,8 @@ def pytest_configure(config):
 # (longest-processing-time-first scheduling). The seconds are each file's tests' durations,
 # warm, two workers (`pytest --durations=0`, 2026-12-21); a file not listed goes after them,
 # most tests first (a new file of more than a few seconds belongs in the table). A stale figure
-# costs balance, never a result: replayed on a second run's
-# durations, this order ended 240.4 s of work at 240.4 s where the default ended it at 250.7 s.
+# costs balance, never a result: replayed on a second run's durations, this order ended 240.4 s
+# of work at 240.4 s where the default ended it at 250.7 s.
 _FILE_SECONDS = {
     "test_bad_input.py": 84, "test_campaign.py": 49, "plugins/test_sandbox.py": 47, "evaluation/test_v2.py": 39,
     "report/test_reports.py": 39, "test_backends.py": 34, "model/test_plant.py": 23,
