@@ -569,17 +569,14 @@ def evaluate(
             finally:
                 folder.commit()
         except (OutputError, RecordingError) as exc:
-            folder.discard()
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None
         except OSError as exc:
-            folder.discard()
             typer.echo(f"error: cannot write {exc.filename or out_dir}: {exc.strerror or exc}; choose a writable "
                        "--out", err=True)
             raise typer.Exit(2) from None
-        except BaseException:  # anything else (its traceback follows): the placeholder stays, the staging goes
+        finally:  # however the run ended (a traceback of our own too), no staging folder is left behind
             folder.discard()
-            raise
     if quiet:  # progress and the table go; the verdict, why a run ended early and each failure stay
         for line in verdict_lines(data):
             typer.echo(line, err=True)
@@ -670,14 +667,11 @@ def sweep(
                             progress=not quiet)
             files = write_sweep(res, folder)
     except RcamBenchError as exc:
-        if folder is not None:
-            folder.discard()
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    except BaseException:
+    finally:  # a sweep that failed leaves no staging folder; after write_sweep's commit there is none
         if folder is not None:
             folder.discard()
-        raise
     started, tasks = res.execution.get("workers"), res.execution["tasks"]
     if workers is not None and started is not None and started < workers and not quiet:
         typer.echo(f"--workers {workers}: the sweep had {tasks} task{'s' * (tasks != 1)} (each point's fixed flights "
