@@ -3,9 +3,9 @@
 Every message names what was expected, what arrived and, where one exists,
 the fix. The CLI catches :class:`RcamBenchError`, prints its message on one
 line and exits with code 2. :func:`whole` (counts and seeds), :func:`look_up`
-(input paths), :func:`shown_path` (long names in messages) and
-:func:`digits_text` (integers longer than Python reads) serve every module
-that checks such input.
+(input paths), :func:`shown_path` and :func:`shown_number` (long names and
+numbers of any size in messages) and :func:`digits_text` (integers longer
+than Python reads) serve every module that checks such input.
 """
 
 from __future__ import annotations
@@ -94,6 +94,12 @@ def digits_text() -> str:
     raising that limit, which is not the user's to do); a decoding error is not a ValueError of this
     kind and is caught before it."""
     return f"a whole number of more than {sys.get_int_max_str_digits()} digits, more than Python reads"
+
+
+def shown_number(value: float, digits: int) -> str:
+    """A number as a message shows it: ``digits`` decimals, or three significant digits where those
+    would run to many figures or show none (1e300 had printed its 301 digits, 1e-10 m/s as 0.0)."""
+    return f"{value:.{digits}f}" if value == 0 or 10.0**-digits <= abs(value) < 1e6 else f"{value:.3g}"
 
 
 def shown_path(path) -> str:

@@ -14,7 +14,7 @@ from dataclasses import field as dc_field
 
 import numpy as np
 
-from rcam_bench.errors import ParameterError
+from rcam_bench.errors import ParameterError, shown_number
 
 DEG = np.pi / 180.0
 
@@ -247,10 +247,10 @@ class Aircraft:
             bad = int(np.flatnonzero(mass <= 0)[0])
             raise ParameterError(f"mass of aircraft {bad} is {mass[bad]:g} kg: it must be positive (table 2.1: 100000 to 150000 kg)")
         if check_ranges:
-            _check_range("mass", mass, MASS_RANGE, "kg", "%g")
-            _check_range("xcg", xcg, XCG_RANGE, "c", "%.3f")
-            _check_range("ycg", ycg, YCG_RANGE, "c", "%.3f")
-            _check_range("zcg", zcg, ZCG_RANGE, "c", "%.3f")
+            _check_range("mass", mass, MASS_RANGE, "kg", None)
+            _check_range("xcg", xcg, XCG_RANGE, "c", 3)
+            _check_range("ycg", ycg, YCG_RANGE, "c", 3)
+            _check_range("zcg", zcg, ZCG_RANGE, "c", 3)
         ix, iy, iz, ixz = inertia_per_mass_body()
         return cls(
             mass=mass,
@@ -292,13 +292,16 @@ class Aircraft:
 
 
 
-def _check_range(name, arr, bounds, unit, fmt):
+def _check_range(name, arr, bounds, unit, digits):
+    """ParameterError where an aircraft's value lies outside ``bounds``; shown with ``digits`` decimals
+    (None: %g)."""
     lo, hi = bounds
+    fmt = "%g" if digits is None else f"%.{digits}f"
     tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
     bad = np.flatnonzero((arr < lo - tol) | (arr > hi + tol))
     if bad.size:
         i = int(bad[0])
-        shown = fmt % arr[i] if abs(arr[i]) < 1e6 else f"{arr[i]:g}"  # not 1e300's 301 digits of "%.3f"
+        shown = fmt % arr[i] if digits is None else shown_number(arr[i], digits)
         base = (f"{name} of aircraft {i} is {shown} {unit}, outside table 2.1's range "
                 f"{fmt % lo} to {fmt % hi} {unit}")
         exc = ParameterError(f"{base}; pass check_ranges=False to study it anyway")

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rcam_bench.errors import ParameterError, TrimInfeasibleError
+from rcam_bench.errors import ParameterError, TrimInfeasibleError, shown_number
 from rcam_bench.model import backend
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import kernel, select
@@ -491,12 +491,6 @@ def _wind_triangle(VA, gamma, track, wind):
     return V, np.arcsin(np.clip(-va_e[2] / VA, -1, 1)), np.arctan2(va_e[1], va_e[0])
 
 
-def _fixed(value: float, digits: int) -> str:
-    """``value`` with ``digits`` decimals, or in three significant digits where that would run to many
-    figures or show none (an airspeed of 1e-10 m/s had printed as 0.0)."""
-    return f"{value:.{digits}f}" if value == 0 or 10.0**-digits <= abs(value) < 1e6 else f"{value:.3g}"
-
-
 def _check_lift(VA, gamma_a, turn_rate, aircraft):
     """Reject requests whose lift exceeds CLmax before solving."""
     load = np.cos(gamma_a) * np.hypot(1.0, VA * turn_rate / P.G)  # sqrt(1 + x^2) that does not overflow
@@ -507,8 +501,8 @@ def _check_lift(VA, gamma_a, turn_rate, aircraft):
         i = int(np.flatnonzero(bad)[0])
         v_stall = stall_speed(aircraft.mass[i], load[i])
         raise TrimInfeasibleError(
-            f"aircraft {i}: lift limit: VA {_fixed(VA[i], 1)} m/s needs CL {_fixed(cl_req[i], 2)} > CLmax {P.CL_MAX}; "
-            f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {_fixed(v_stall, 1)} m/s",
+            f"aircraft {i}: lift limit: VA {shown_number(VA[i], 1)} m/s needs CL {shown_number(cl_req[i], 2)} > CLmax {P.CL_MAX}; "
+            f"the stall speed for {aircraft.mass[i]:.0f} kg at this load factor is {shown_number(v_stall, 1)} m/s",
             ("CLmax",),
         )
 
