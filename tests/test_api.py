@@ -5,10 +5,12 @@ CLI writes."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from rcam_bench.cli import app
@@ -113,3 +115,22 @@ def test_arguments_of_the_wrong_kind_get_rcam_bench_s_own_message():
     # any iterable of names still names scenarios: a set, a generator
     res = rcam_bench.evaluate(template, scenarios=(s for s in ["altitude-step"]))
     assert {r["scenario"] for r in res.records} == {"altitude-step"}
+
+
+def test_rcam_bench_turns_numpys_huge_pages_off_unless_told_and_keeps_an_explicit_choice():
+    # numpy reads NUMPY_MADVISE_HUGEPAGE once, at its import: rcam_bench sets it before importing numpy
+    # (rcam_bench/__init__.py says why), and an explicit setting wins.
+    probe = ("import rcam_bench, numpy\n"
+             "from numpy._core import multiarray as m\n"
+             "print(m._get_madvise_hugepage() if hasattr(m, '_get_madvise_hugepage') else 'unknown')\n")
+    seen = {}
+    for setting in (None, "1", "0"):
+        env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+        if setting is not None:
+            env["NUMPY_MADVISE_HUGEPAGE"] = setting
+        proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, env=env)
+        assert proc.returncode == 0, proc.stderr
+        seen[setting] = proc.stdout.strip()
+    if "unknown" in seen.values():
+        pytest.skip("this numpy does not say whether it asks for huge pages")
+    assert seen == {None: "False", "1": "True", "0": "False"}
