@@ -86,7 +86,8 @@ FLYING_BYTES = 10 * 1024**2
 """What a batch keeps of each aircraft it flies until it is scored, its time
 histories: a worker flying chunks of 32 peaked 259 MB above one flying chunks
 of one, 8.3 MB an aircraft, measured (the records alone are 5.1 MB for the
-nominal approach, which the tests check); with room to spare."""
+nominal approach, 7.6 MB with the outputs the compiled loop records as it
+flies, which the tests check); with room to spare."""
 
 
 def local_cluster(workers: int, tasks: int, batch: int) -> tuple[int, str | None]:

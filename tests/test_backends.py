@@ -19,6 +19,7 @@ from rcam_bench.evaluation.simulator import fly, simulate
 from rcam_bench.model import backend
 from rcam_bench.model.equations import dynamics
 from rcam_bench.model.parameters import DEG, Aircraft
+from rcam_bench.model.plant import batch_outputs
 from rcam_bench.model.trim import trim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -204,6 +205,32 @@ def test_one_batch_equals_separate_flights_bit_for_bit(name):
         assert one.end_index[0] + 1 == k
         np.testing.assert_array_equal(one.states[:k, :, 0], batch.states[:k, :, i])
         np.testing.assert_array_equal(one.winds[:k, :, 0], batch.winds[:k, :, i])
+
+
+@pytest.mark.parametrize("record_every, with_environment", [(2, True), (1, True), (2, False)])
+def test_the_outputs_the_compiled_loop_records_are_those_of_its_records_bit_for_bit(record_every, with_environment):
+    """The compiled loop writes each record's outputs as it flies, most of them copied from what it measured for
+    the controller; they are the outputs of the recorded states in the recorded winds, as the records' own
+    computation gives them, for aircraft flying, ended by their time limit, by a divergence or mid-flight."""
+    pytest.importorskip("numba")
+    n = 4
+    point = trim(np.linspace(70.0, 85.0, n), 0.0, mass=np.linspace(100000, 150000, n), altitude=800.0)
+    state = point.state.copy()
+    state[3, 2], state[0, 2] = 80.0 * DEG, 0.6  # aircraft 2 rolls past 90 deg within a second: diverged
+    t_final = np.array([6.0, 4.1, 6.0, 6.0])  # aircraft 1 ends at its time limit, its later records frozen
+    wind = environment(n, np.arange(n) + 11) if with_environment else np.tile([[4.0], [-3.0], [1.0], [0], [0], [0]],
+                                                                              n)
+    rec = fly(point, Hold(), t_final, state=state, wind=wind, delays=np.array([0.0, 0.1, 0.0, 0.03]),
+              engine_failure_time=np.array([[3.0, np.inf, np.inf, np.inf], [np.inf] * 4]),
+              record_every=record_every, backend="numba")
+    assert rec.end_reason[2].startswith("diverged") and rec.end_index[1] < rec.end_index[0]
+    assert rec._outputs is not None  # written while flying, not computed from the records
+    again = batch_outputs(rec.states, rec.winds, rec.aircraft, "numba")
+    np.testing.assert_array_equal(rec.outputs, again)
+    scale = np.maximum(np.abs(again), 1.0)
+    assert np.max(np.abs(batch_outputs(rec.states, rec.winds, rec.aircraft, "numpy") - again) / scale) < 1e-12
+    if with_environment:
+        assert np.any(rec.winds[:, 3:] != 0.0)
 
 
 def test_numba_missing_is_a_clear_error_naming_the_fallback(monkeypatch):

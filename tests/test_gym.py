@@ -168,8 +168,8 @@ def test_a_batch_too_large_to_hold_is_refused_before_it_is_built():
     envs.reset(seed=0)
     loop = envs._batch.loop
     kept = sum(r.nbytes for r in (loop.plant.rec_X, loop.plant.rec_inc, loop.plant.rec_cmd, loop.plant.rec_w,
-                                  loop.plant.rec_fail, loop.rec_ref))
-    assert 2**20 < kept / 2 <= FLYING_BYTES, kept / 2  # 5.1 MB for the nominal approach
+                                  loop.plant.rec_fail, loop.plant.rec_y, loop.rec_ref))
+    assert 2**20 < kept / 2 <= FLYING_BYTES, kept / 2  # 7.6 MB for the nominal approach (5.1 without outputs)
 
 
 def test_bad_arguments_and_a_missing_extra(monkeypatch):

@@ -71,7 +71,7 @@ def wind_column(xa, s, steady0, steady1, steady2, sha, shear_on, W20, turb_on, w
 @kernel
 def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                     turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                    rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, chunks):
+                    rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, measured, y, wnow, chunks):
     """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module).
 
     The aircraft are split into ``chunks`` runs of consecutive aircraft, one
@@ -84,7 +84,14 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
     and writes the shared arrays element by element, and makes views only of
     its own. The delay line ``buf`` (n, L, 5) and the records, ``rec_X`` (n,
     k, 17) and so on (the (k, 17, n) records transposed: :func:`record_array`),
-    are laid out aircraft by aircraft, so an aircraft's memory is contiguous."""
+    are laid out aircraft by aircraft, so an aircraft's memory is contiguous.
+
+    ``rec_y`` (n, k, 21) takes the outputs of each record, at its state in its
+    recorded wind (what :func:`rcam_bench.model.plant.batch_outputs` computes
+    from the records afterwards). A record at the call's first step, of an
+    aircraft still flying, copies the outputs ``y`` the last call measured
+    there (``measured``: a call has run), so at one record per controller
+    sample the outputs cost nothing more."""
     n = X.shape[1]
     L = buf.shape[1]
     per_step = inc.shape[0] > 1
@@ -140,6 +147,13 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                         if record_fail:
                             rec_fail[a, j, 0] = f1
                             rec_fail[a, j, 1] = f2
+                        if st == 0 and measured:  # at the state and in the wind the last call measured
+                            for k in range(21):
+                                rec_y[a, j, k] = y[k, a]
+                        else:
+                            rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
+                            for k in range(21):
+                                rec_y[a, j, k] = ya[k]
                         end_index[a] = j
                     if i >= stop:
                         act = False
@@ -163,6 +177,12 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     if record_fail:
                         rec_fail[a, j, 0] = t >= fail1_t
                         rec_fail[a, j, 1] = t >= fail2_t
+                    # Its outputs in the wind its record holds: none, or the held wind without an environment.
+                    w[0], w[1], w[2] = (0.0, 0.0, 0.0) if record_wind else (st0, st1, st2)
+                    w[3], w[4], w[5] = 0.0, 0.0, 0.0
+                    rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
+                    for k in range(21):
+                        rec_y[a, j, k] = ya[k]
             if act:  # the check of step i0 + m, before the controller reads that state
                 code = diverged(xa)
                 if code != RUNNING:
@@ -184,9 +204,10 @@ advance_columns.parallel = True
 
 def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                  turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                 rec_cmd, rec_w, rec_fail, record_wind, record_fail, y, wnow, chunks):
+                 rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, measured, y, wnow, chunks):
     """:func:`advance_columns` step by step over the whole batch (the numpy backend;
-    ``chunks`` is not used)."""
+    ``chunks``, ``rec_y`` and ``measured`` are not used: the record's outputs are computed from it afterwards,
+    by :func:`rcam_bench.model.plant.batch_outputs`)."""
     rec_X, rec_inc, rec_cmd, rec_w, rec_fail = (r.transpose(1, 2, 0) for r in (rec_X, rec_inc, rec_cmd, rec_w,
                                                                                 rec_fail))
     n = X.shape[1]
@@ -329,17 +350,22 @@ class PlantBatch:
         self.rec_cmd = record_array(k_max, len(CONTROLS), n)
         self.rec_w = record_array(k_max if self.record_wind else 1, len(WINDS), n)
         self.rec_fail = record_array(k_max if record_fail else 1, 2, n, dtype=bool)
+        # The compiled loop writes each record's outputs as it flies (most are the outputs it measured for the
+        # controller anyway); on numpy they are computed from the records afterwards.
+        self.records_outputs = backend_name == "numba"
+        self.rec_y = record_array(k_max if self.records_outputs else 1, len(OUTPUTS), n)
         # What the loops are handed: the records (n, k, channels), C-contiguous for every n and k, so that numba
         # compiles one loop (the (k, channels, n) views are C-, F- or neither-contiguous by n and k, each a
         # compilation of its own, some 10 s each on an empty cache).
         self._by_aircraft = tuple(r.transpose(2, 0, 1) for r in (self.rec_X, self.rec_inc, self.rec_cmd, self.rec_w,
-                                                                  self.rec_fail))
+                                                                  self.rec_fail, self.rec_y))
         self.y = np.zeros((len(OUTPUTS), n))
         self.wind = np.zeros((len(WINDS), n))
         self.backend = backend_name
         self._calm = None
         self._loop = backend.compiled("advance_columns") if backend_name == "numba" else advance_rows
         self._started = False
+        self._measured = False  # whether self.y holds the outputs at X (a call has run)
         self.i = 0
 
     def _start_turbulence(self):
@@ -379,7 +405,9 @@ class PlantBatch:
         self._loop(self.X, self.i, m, inc, self.d_steps, self.buf, self.trim, self.fail_t, self.fail_step,
                    self.steady, self.sh, self.shear_on, self.ts, noise, self.W20, self.turb_on, self.prm, self.dt,
                    self.stop_step, self.active, self.end_step, self.end_code, self.end_index, self.record_every,
-                   *self._by_aircraft, self.record_wind, self.record_fail, self.y, self.wind, min(chunks, self.n))
+                   *self._by_aircraft, self.record_wind, self.record_fail, self._measured, self.y, self.wind,
+                   min(chunks, self.n))
+        self._measured = True
         self.i += m
         return self.y, self.wind
 

@@ -73,7 +73,7 @@ class FlightRecord:
     increments: controller increments as held (before the delay), (k, 5, n). [rad]
     commands: commanded positions reaching the actuators (trim + delayed
         increments), (k, 5, n). [rad]
-    references: (k, 9, n) (``controller.REFERENCES``).
+    references: (k, 10, n) (``controller.REFERENCES``).
     winds: wind inputs, (k, 6, n). [m/s]
     failed: engine-failure flags, (k, 2, n).
     aircraft: the batch's parameters.
@@ -86,7 +86,8 @@ class FlightRecord:
     dt: plant step; record_every: recording interval in plant steps.
     wall_time, controller_time: the flight's wall time and the controller's share. [s]
     interrupted_at: time at which a SIGINT/SIGTERM stopped the flight, or None. [s]
-    outputs: the 21 outputs of table 2.6, (k, 21, n), computed on first use.
+    outputs: the 21 outputs of table 2.6, (k, 21, n), of each record's state in
+        its wind: written as the compiled backend flies, else computed on first use.
     backend: the backend that flew it (and computes the outputs).
     """
 
@@ -532,6 +533,8 @@ class ClosedLoop:
             aircraft=self.trim.aircraft, trim=self.trim, end_index=np.minimum(plant.end_index, k - 1),
             end_reason=self.ends.reason, events=sorted(self.ends.events, key=lambda e: (e.t, e.aircraft)),
             error=self.error, dt=self.dt, record_every=self.record_every, backend=plant.backend,
+            # The compiled loop's outputs of each record it wrote (a never-flown record is written here, above).
+            _outputs=plant.rec_y[:k] if plant.records_outputs and plant.records else None,
         )
         record.wall_time = time.perf_counter() - self.wall0
         record.controller_time = controller_time
