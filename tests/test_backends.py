@@ -209,9 +209,10 @@ def test_one_batch_equals_separate_flights_bit_for_bit(name):
 
 @pytest.mark.parametrize("record_every, with_environment", [(2, True), (1, True), (2, False)])
 def test_the_outputs_the_compiled_loop_records_are_those_of_its_records_bit_for_bit(record_every, with_environment):
-    """The compiled loop writes each record's outputs as it flies, most of them copied from what it measured for
-    the controller; they are the outputs of the recorded states in the recorded winds, as the records' own
-    computation gives them, for aircraft flying, ended by their time limit, by a divergence or mid-flight."""
+    """At a record per controller sample the compiled loop writes each record's outputs as it flies, copied from
+    what it measured for the controller; they are the outputs of the recorded states in the recorded winds, as
+    the records' own computation gives them, for aircraft flying, ended by their time limit or by a divergence.
+    At more records than samples they are computed from the records afterwards."""
     pytest.importorskip("numba")
     n = 4
     point = trim(np.linspace(70.0, 85.0, n), 0.0, mass=np.linspace(100000, 150000, n), altitude=800.0)
@@ -224,7 +225,8 @@ def test_the_outputs_the_compiled_loop_records_are_those_of_its_records_bit_for_
               engine_failure_time=np.array([[3.0, np.inf, np.inf, np.inf], [np.inf] * 4]),
               record_every=record_every, backend="numba")
     assert rec.end_reason[2].startswith("diverged") and rec.end_index[1] < rec.end_index[0]
-    assert rec._outputs is not None  # written while flying, not computed from the records
+    # Written while flying at a record per sample (Hold samples at 0.02 s), else computed from the records.
+    assert (rec._outputs is not None) == (record_every == 2)
     again = batch_outputs(rec.states, rec.winds, rec.aircraft, "numba")
     np.testing.assert_array_equal(rec.outputs, again)
     scale = np.maximum(np.abs(again), 1.0)

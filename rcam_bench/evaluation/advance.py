@@ -71,7 +71,7 @@ def wind_column(xa, s, steady0, steady1, steady2, sha, shear_on, W20, turb_on, w
 @kernel
 def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                     turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                    rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, measured, y, wnow, chunks):
+                    rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, record_outputs, measured, y, wnow, chunks):
     """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module).
 
     The aircraft are split into ``chunks`` runs of consecutive aircraft, one
@@ -86,12 +86,13 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
     k, 17) and so on (the (k, 17, n) records transposed: :func:`record_array`),
     are laid out aircraft by aircraft, so an aircraft's memory is contiguous.
 
-    ``rec_y`` (n, k, 21) takes the outputs of each record, at its state in its
-    recorded wind (what :func:`rcam_bench.model.plant.batch_outputs` computes
-    from the records afterwards). A record at the call's first step, of an
-    aircraft still flying, copies the outputs ``y`` the last call measured
-    there (``measured``: a call has run), so at one record per controller
-    sample the outputs cost nothing more."""
+    With ``record_outputs``, ``rec_y`` (n, k, 21) takes the outputs of each
+    record, at its state in its recorded wind (what
+    :func:`rcam_bench.model.plant.batch_outputs` computes from the records
+    afterwards). A record at the call's first step, of an aircraft still
+    flying, copies the outputs ``y`` the last call measured there
+    (``measured``: a call has run), so at one record per controller sample
+    the outputs cost nothing more."""
     n = X.shape[1]
     L = buf.shape[1]
     per_step = inc.shape[0] > 1
@@ -147,10 +148,10 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                         if record_fail:
                             rec_fail[a, j, 0] = f1
                             rec_fail[a, j, 1] = f2
-                        if st == 0 and measured:  # at the state and in the wind the last call measured
+                        if record_outputs and st == 0 and measured:  # the state and wind the last call measured
                             for k in range(21):
                                 rec_y[a, j, k] = y[k, a]
-                        else:
+                        elif record_outputs:
                             rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
                             for k in range(21):
                                 rec_y[a, j, k] = ya[k]
@@ -177,12 +178,12 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     if record_fail:
                         rec_fail[a, j, 0] = t >= fail1_t
                         rec_fail[a, j, 1] = t >= fail2_t
-                    # Its outputs in the wind its record holds: none, or the held wind without an environment.
-                    w[0], w[1], w[2] = (0.0, 0.0, 0.0) if record_wind else (st0, st1, st2)
-                    w[3], w[4], w[5] = 0.0, 0.0, 0.0
-                    rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
-                    for k in range(21):
-                        rec_y[a, j, k] = ya[k]
+                    if record_outputs:  # in the wind its record holds: none, or the held wind without an environment
+                        w[0], w[1], w[2] = (0.0, 0.0, 0.0) if record_wind else (st0, st1, st2)
+                        w[3], w[4], w[5] = 0.0, 0.0, 0.0
+                        rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
+                        for k in range(21):
+                            rec_y[a, j, k] = ya[k]
             if act:  # the check of step i0 + m, before the controller reads that state
                 code = diverged(xa)
                 if code != RUNNING:
@@ -204,10 +205,10 @@ advance_columns.parallel = True
 
 def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                  turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                 rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, measured, y, wnow, chunks):
+                 rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, record_outputs, measured, y, wnow, chunks):
     """:func:`advance_columns` step by step over the whole batch (the numpy backend;
-    ``chunks``, ``rec_y`` and ``measured`` are not used: the record's outputs are computed from it afterwards,
-    by :func:`rcam_bench.model.plant.batch_outputs`)."""
+    ``chunks``, ``rec_y``, ``record_outputs`` and ``measured`` are not used: the record's outputs are computed
+    from it afterwards, by :func:`rcam_bench.model.plant.batch_outputs`)."""
     rec_X, rec_inc, rec_cmd, rec_w, rec_fail = (r.transpose(1, 2, 0) for r in (rec_X, rec_inc, rec_cmd, rec_w,
                                                                                 rec_fail))
     n = X.shape[1]
@@ -301,10 +302,13 @@ class PlantBatch:
     held_wind: (6, n) wind held throughout when there is no environment.
     record_every: record every this many plant steps.
     backend_name: "numba" or "numpy".
+    record_outputs: whether the compiled loop writes each record's outputs as
+        it flies (:attr:`records_outputs`; free at one record per controller
+        sample, where they are copies of what the controller was measured).
     """
 
     def __init__(self, X, trim_controls, aircraft, dt, steps, stop_step, delay_steps, fail_t, environment, held_wind,
-                 record_every, backend_name, record_fail):
+                 record_every, backend_name, record_fail, record_outputs=False):
         n = X.shape[1]
         self.n, self.dt, self.steps, self.record_every = n, dt, steps, record_every
         self.X = np.ascontiguousarray(X, dtype=float)
@@ -350,9 +354,9 @@ class PlantBatch:
         self.rec_cmd = record_array(k_max, len(CONTROLS), n)
         self.rec_w = record_array(k_max if self.record_wind else 1, len(WINDS), n)
         self.rec_fail = record_array(k_max if record_fail else 1, 2, n, dtype=bool)
-        # The compiled loop writes each record's outputs as it flies (most are the outputs it measured for the
-        # controller anyway); on numpy they are computed from the records afterwards.
-        self.records_outputs = backend_name == "numba"
+        # The compiled loop can write each record's outputs as it flies (at a record per controller sample, the
+        # outputs it measured for the controller); else, and on numpy, they are computed from the records afterwards.
+        self.records_outputs = record_outputs and backend_name == "numba"
         self.rec_y = record_array(k_max if self.records_outputs else 1, len(OUTPUTS), n)
         # What the loops are handed: the records (n, k, channels), C-contiguous for every n and k, so that numba
         # compiles one loop (the (k, channels, n) views are C-, F- or neither-contiguous by n and k, each a
@@ -405,8 +409,8 @@ class PlantBatch:
         self._loop(self.X, self.i, m, inc, self.d_steps, self.buf, self.trim, self.fail_t, self.fail_step,
                    self.steady, self.sh, self.shear_on, self.ts, noise, self.W20, self.turb_on, self.prm, self.dt,
                    self.stop_step, self.active, self.end_step, self.end_code, self.end_index, self.record_every,
-                   *self._by_aircraft, self.record_wind, self.record_fail, self._measured, self.y, self.wind,
-                   min(chunks, self.n))
+                   *self._by_aircraft, self.record_wind, self.record_fail, self.records_outputs, self._measured,
+                   self.y, self.wind, min(chunks, self.n))
         self._measured = True
         self.i += m
         return self.y, self.wind

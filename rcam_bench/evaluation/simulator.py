@@ -366,7 +366,9 @@ class ClosedLoop:
         self.plant = PlantBatch(
             X0, self.trim_controls, trim.aircraft, dt, steps, _stop_steps(t_limit, dt), delay_steps, fail_t,
             environment, self.held_wind, record_every, resolve(backend),
-            record_fail=engine_failure_time is not None or hasattr(self.refsrc, "engine_failures"))
+            record_fail=engine_failure_time is not None or hasattr(self.refsrc, "engine_failures"),
+            # A record per controller sample: its outputs are those the controller was measured, copied as it flies.
+            record_outputs=record_every == self.ratio)
         self.record_every = record_every
         self.const_refs = references is None
         k_max = self.plant.k_max
@@ -482,7 +484,9 @@ class ClosedLoop:
 
     def replay(self, schedule: ScheduleController) -> None:
         """Fly an open-loop schedule to the end, in blocks of plant steps
-        (about a second of work per call)."""
+        (about a second of work per call). Its records' outputs are computed from them afterwards, if asked:
+        within a block there is no measurement to copy them from."""
+        self.plant.records_outputs = False
         while self.i <= self.steps and self.plant.active.any() and not self._interrupted():
             t = self.t
             m = min(max(self.ratio, 2_000_000 // self.n), self.steps + 1 - self.i)
