@@ -71,7 +71,8 @@ def wind_column(xa, s, steady0, steady1, steady2, sha, shear_on, W20, turb_on, w
 @kernel
 def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, sh, shear_on, ts, noise, W20,
                     turb_on, prm, dt, stop_step, active, end_step, end_code, end_index, record_every, rec_X, rec_inc,
-                    rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, record_outputs, measured, y, wnow, chunks):
+                    rec_cmd, rec_w, rec_fail, rec_y, record_wind, record_fail, record_outputs, measured, y, wnow,
+                    chunks):
     """Advance every aircraft by m plant steps from step i0, one aircraft at a time (see the module).
 
     The aircraft are split into ``chunks`` runs of consecutive aircraft, one
