@@ -11,16 +11,16 @@ The library API the CLI wraps::
 import os
 import sys
 from importlib import import_module
+from importlib.metadata import PackageNotFoundError, version
 
 # numpy asks Linux for transparent huge pages for every array of 4 MB or more (madvise), and an evaluation
-# writes some 3 GB of records and signals into fresh arrays. On a virtual machine whose host takes back the
-# guest's free memory (free page reporting), the first touch of each fresh 2 MB page waits for the host: the
-# default evaluation spent 8-15 CPU-s in the kernel with huge pages and 2.3-3.1 CPU-s without, on these 2-core
-# machines. numpy reads the setting when it is imported, so it is set here, before any of the package imports
-# numpy, for this process and those it starts (sandbox, drawing, recording, campaign workers). An explicit
-# NUMPY_MADVISE_HUGEPAGE is kept; a numpy imported before rcam_bench keeps its own setting.
+# writes some 3 GB of records and signals into fresh arrays. On the 2-core virtual machines it was measured on,
+# the first touch of fresh huge pages can wait for the host: 1.6 GB of zeros took 0.17-18 s to touch with them
+# and 0.8-2.3 s without (benchmarks/fresh_memory.py), and the default evaluation spent 8-15 CPU-s in the kernel
+# with them, 2.3-3.1 without. numpy reads the setting when it is imported, so it is set here, before any of the
+# package imports numpy, for this process and those it starts (sandbox, drawing, recording, campaign workers).
+# An explicit NUMPY_MADVISE_HUGEPAGE is kept; a numpy imported before rcam_bench keeps its own setting.
 os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
-from importlib.metadata import PackageNotFoundError, version
 
 GYM_ID = "rcam_bench/Approach-v2"
 

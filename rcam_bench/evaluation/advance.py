@@ -305,7 +305,7 @@ class PlantBatch:
     backend_name: "numba" or "numpy".
     record_outputs: whether the compiled loop writes each record's outputs as
         it flies (:attr:`records_outputs`; free at one record per controller
-        sample, where they are copies of what the controller was measured).
+        sample, where they are copies of the measurements the controller was given).
     """
 
     def __init__(self, X, trim_controls, aircraft, dt, steps, stop_step, delay_steps, fail_t, environment, held_wind,

@@ -367,7 +367,7 @@ class ClosedLoop:
             X0, self.trim_controls, trim.aircraft, dt, steps, _stop_steps(t_limit, dt), delay_steps, fail_t,
             environment, self.held_wind, record_every, resolve(backend),
             record_fail=engine_failure_time is not None or hasattr(self.refsrc, "engine_failures"),
-            # A record per controller sample: its outputs are those the controller was measured, copied as it flies.
+            # A record per controller sample: its outputs are the measurements the controller was given, copied.
             record_outputs=record_every == self.ratio)
         self.record_every = record_every
         self.const_refs = references is None
