@@ -747,6 +747,33 @@ def compare(
     typer.echo(f"leaderboard: {path}")
 
 
+def _click_errors():
+    """The module of click's exceptions as typer raises them (typer >= 0.2x carries its own click)."""
+    try:
+        from typer._click import exceptions
+    except ImportError:  # an older typer, on click itself
+        from click import exceptions
+    return exceptions
+
+
+def usage_error_line(exc, args=()) -> str:
+    """A usage error (an unknown option or command, a value of the wrong type,
+    a missing argument, a callback's BadParameter) as one line that names the
+    command's help, as every other bad input is said. An error of the option
+    parser carries no context: its command is the first of ``args`` (the
+    command line's words) that names one."""
+    message = exc.format_message().strip().rstrip(".")
+    ctx = getattr(exc, "ctx", None)
+    if ctx is not None:
+        where = ctx.command_path
+    else:
+        import typer.main
+
+        commands = typer.main.get_command(app).commands
+        where = " ".join(["rcam-bench", *[a for a in args if a in commands][:1]])
+    return f"error: {' '.join(message.split())}; see '{where} --help'"
+
+
 _EXIT = {"code": 1}
 """The code :func:`_exit_now` exits with: main's, once it has one (an exception out of main exits 1, as Python would)."""
 
@@ -783,9 +810,22 @@ def main() -> None:
     import threading
 
     atexit.register(_exit_now)  # before any other handler, so it runs after all of them
+    errors = _click_errors()
     try:
-        app()
-        code = 0
+        # Not standalone: a usage error comes here, to be said in one line (usage_error_line), where
+        # typer would draw a box of six; an Exit comes back as its code (the commands return nothing).
+        # Named rcam-bench however it was started (python -m rcam_bench.cli too), as the help it names.
+        returned = app(prog_name="rcam-bench", standalone_mode=False)
+        code = returned if isinstance(returned, int) else 0
+    except getattr(errors, "NoArgsIsHelpError", ()) as exc:  # bare `rcam-bench`: its help, as before
+        exc.show()
+        code = exc.exit_code
+    except errors.ClickException as exc:
+        sys.stderr.write(usage_error_line(exc, sys.argv[1:]) + "\n")
+        code = exc.exit_code
+    except typer.Abort:  # (an end of input at a prompt: there is none today)
+        sys.stderr.write("rcam-bench: aborted\n")
+        code = 1
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except KeyboardInterrupt:

@@ -265,6 +265,34 @@ def test_bad_input_row(tmp_path, case, args, code, says):
         assert data["records"] == [] and says in data["errors"][0]["message"] and not data.get("flights")
 
 
+@pytest.mark.parametrize("args, says", [
+    (["evaluate", TEMPLATE, "--bogus"], "No such option: --bogus"),
+    (["evaluate"], "Missing argument 'controller'; see 'rcam-bench evaluate --help'"),
+    (["fly-me"], "No such command 'fly-me'; see 'rcam-bench --help'"),
+    (["trim", "--va", "fast"], "Invalid value for '--va'"),
+    (["evaluate", TEMPLATE, "--monte-carlo", "1e3"], "Invalid value for '--monte-carlo'"),
+    (["trim", "--lateral", "sideways"], "'sideways' is not one of 'zero-sideslip', 'zero-bank', 'zero-rudder'"),
+    (["trim", "--wind", "1,2"], "expected three numbers WX,WY,WZ in m/s (north, east, down), received '1,2'"),
+    (["trim", "--va"], "Option '--va' requires an argument"),
+], ids=["unknown-option", "missing-argument", "unknown-command", "not-a-number", "not-an-integer", "not-a-choice",
+        "callback", "no-value"])
+def test_a_usage_error_is_one_line_naming_the_help_before_anything_runs(tmp_path, args, says):
+    """What typer's parser refuses (it drew a box of six lines) is said as every other bad input is:
+    one line, exit 2, nothing written (no run folder in the working directory)."""
+    run = cli(*args, cwd=tmp_path)
+    assert run.returncode == 2, (run.stdout, run.stderr)
+    lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0], run.stderr
+    assert lines[0].endswith(f"see 'rcam-bench {args[0] + ' ' if args[0] != 'fly-me' else ''}--help'"), lines[0]
+    assert run.stdout == "" and list(tmp_path.iterdir()) == []
+
+
+def test_bare_rcam_bench_shows_its_help():
+    run = cli()
+    assert run.returncode == 2 and "Usage: rcam-bench [OPTIONS] COMMAND" in run.stdout + run.stderr
+    assert "error:" not in run.stderr
+
+
 def test_threads_left_by_the_plugin_do_not_keep_rcam_bench_alive(tmp_path):
     run = cli("evaluate", HOSTILE / "threads_left.py", *QUICK, "--out", tmp_path / "o", timeout=120)
     assert run.returncode == 1  # it flies (badly) and fails; and the process ended

@@ -11,7 +11,8 @@ import textwrap
 def _run(body: str, tmp_path) -> subprocess.CompletedProcess:
     """Run ``body`` as the command of rcam-bench's main(), in a process of its own."""
     script = tmp_path / "command.py"
-    script.write_text("import atexit, sys, weakref\nfrom rcam_bench import cli\n\ndef command():\n"
+    script.write_text("import atexit, sys, weakref\nfrom rcam_bench import cli\n\n"
+                      "def command(**how):  # main() calls app(prog_name=..., standalone_mode=False)\n"
                       + textwrap.indent(textwrap.dedent(body).strip() + "\n", "    ")
                       + "\ncli.app = command\nsys.argv = ['rcam-bench']\ncli.main()\n")
     return subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
