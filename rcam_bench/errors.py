@@ -108,6 +108,12 @@ def shown_path(path) -> str:
     return text if len(text) <= 300 else f"{text[:200]}...{text[-60:]}"
 
 
+def shown_text(value) -> str:
+    """A value given on the command line as a message quotes it (its repr), shortened as :func:`shown_path`
+    shortens a path: a --param of thousands of characters had been echoed whole."""
+    return shown_path(repr(value))
+
+
 def look_up(path, what: str, fix: str, error: type[RcamBenchError] = RcamBenchError) -> tuple[bool, bool]:
     """(is a directory, is a file) of a path given as input; ``error`` naming ``what`` and ``fix`` where
     the system cannot look it up: a name too long raises ENAMETOOLONG from ``is_file``, which had

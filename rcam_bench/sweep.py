@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rcam_bench.errors import RcamBenchError, whole
+from rcam_bench.errors import RcamBenchError, shown_text, whole
 from rcam_bench.plugins.loader import param_value
 
 MAX_POINTS = 10000
@@ -43,7 +43,7 @@ def parse_axis(pair: str) -> tuple[str, list]:
     name, sep, text = pair.partition("=")
     name = name.strip()
     if not sep or not name or not text.strip():
-        raise SweepError(f"--param {pair!r}: expected name=start:stop:count, name=a,b,c or name=value, "
+        raise SweepError(f"--param {shown_text(pair)}: expected name=start:stop:count, name=a,b,c or name=value, "
                          "e.g. --param gain=0.5:2.0:16")
     if ":" in text and not text.lstrip().startswith(("[", "{", '"')):
         parts = text.split(":")
@@ -52,10 +52,11 @@ def parse_axis(pair: str) -> tuple[str, list]:
             if len(parts) != 3 or count < 1 or not (math.isfinite(start) and math.isfinite(stop)):
                 raise ValueError
         except (ValueError, IndexError):
-            raise SweepError(f"--param {pair!r}: a range is start:stop:count with finite numbers and a whole "
+            raise SweepError(f"--param {shown_text(pair)}: a range is start:stop:count with finite numbers and a whole "
                              "count >= 1, e.g. gain=0.5:2.0:16") from None
         if count > MAX_POINTS:  # before numpy draws them: 10^9 values had ended in the kernel's OOM killer
-            raise SweepError(f"--param {pair!r}: {count} values, more than a whole grid may have "
+            many = str(count) if count < 10**9 else f"about 10^{len(str(count)) - 1}"  # not its thousands of digits
+            raise SweepError(f"--param {shown_text(pair)}: {many} values, more than a whole grid may have "
                              f"({MAX_POINTS} points): use fewer values")
         values = np.linspace(start, stop, count)
         if count > 1 and all(float(v).is_integer() for v in values) and all(
@@ -65,7 +66,7 @@ def parse_axis(pair: str) -> tuple[str, list]:
     if "," in text and not text.lstrip().startswith(("[", "{")):
         items = [t.strip() for t in text.split(",")]
         if any(not t for t in items):
-            raise SweepError(f"--param {pair!r}: an empty value in the list; give name=a,b,c")
+            raise SweepError(f"--param {shown_text(pair)}: an empty value in the list; give name=a,b,c")
         return name, [param_value(t, name) for t in items]
     return name, [param_value(text.strip(), name)]
 

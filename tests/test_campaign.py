@@ -424,6 +424,20 @@ def test_bad_sweep_axes_say_what_is_expected(text, why):
         parse_axes([text])
 
 
+@pytest.mark.parametrize("text, why", [
+    ("gain=1:2:" + "9" * 3000, r"about 10\^2999 values, more than a whole grid"),
+    ("gain=1:" + "x" * 3000 + ":3", "a range is start:stop:count"), ("gain" + "9" * 3000, "expected name="),
+    ("gain=" + "1," * 2000 + ",", "an empty value")])
+def test_a_long_sweep_axis_is_quoted_shortened(text, why):
+    """A --param of thousands of characters had been echoed whole, its count's digits after it."""
+    from rcam_bench.sweep import SweepError, parse_axes
+
+    with pytest.raises(SweepError, match=why) as caught:
+        parse_axes([text])
+    message = str(caught.value)
+    assert len(message) < 450 and text[:150] in message and text[-50:] in message, message
+
+
 def test_sweep_axes():
     from rcam_bench.sweep import SweepError, parse_axes
 

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from rcam_bench.controller import DEFAULT_SAMPLE_TIME
-from rcam_bench.errors import ControllerError, PluginLoadError, digits_text, look_up, shown_path
+from rcam_bench.errors import ControllerError, PluginLoadError, digits_text, look_up, shown_path, shown_text
 from rcam_bench.plugins.sandbox import printable
 
 ENTRY_POINT_GROUP = "rcam_bench.controllers"
@@ -107,10 +107,11 @@ def parse_params(pairs) -> dict[str, Any]:
     for pair in pairs or ():
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():
-            raise PluginLoadError(f"--param {pair!r}: expected key=value, e.g. --param gain=0.5")
+            raise PluginLoadError(f"--param {shown_text(pair)}: expected key=value, e.g. --param gain=0.5")
         key = key.strip()
         if key in given:
-            raise PluginLoadError(f"--param {key} is given twice ({given[key]!r} and {value!r}); give it once")
+            raise PluginLoadError(f"--param {shown_path(key)} is given twice ({shown_text(given[key])} and "
+                                  f"{shown_text(value)}); give it once")
         given[key] = value
         params[key] = param_value(value, key)
     return params
@@ -140,18 +141,18 @@ def _value_problem(sig, params: dict, name: str) -> str | None:
         default = None if param is None else param.default
         if isinstance(default, bool):
             if not isinstance(value, (bool, np.bool_)):
-                return (f"--param {key}={value!r}: controller {name!r} defaults {key} to {json.dumps(default)}, "
-                        f"a true/false; give --param {key}=true or --param {key}=false")
+                return (f"--param {key}={shown_text(value)}: controller {name!r} defaults {key} to "
+                        f"{json.dumps(default)}, a true/false; give --param {key}=true or --param {key}=false")
         elif isinstance(default, (int, float)):
             if not isinstance(value, numbers.Real) or isinstance(value, (bool, np.bool_)):  # numpy's numbers too
-                return (f"--param {key}={value!r}: controller {name!r} defaults {key} to {default!r}, a number "
-                        f"(values are read as JSON: 0.5, 1e-3, true, [1, 2]; anything else is a word); "
+                return (f"--param {key}={shown_text(value)}: controller {name!r} defaults {key} to {default!r}, "
+                        f"a number (values are read as JSON: 0.5, 1e-3, true, [1, 2]; anything else is a word); "
                         f"give a number, e.g. --param {key}={default!r}")
             if value != value:
                 return f"--param {key}=NaN: {key} must be a number (its default is {default!r}); give a number"
             if math.isinf(value) and not math.isinf(default):  # 1e999 reads as infinity
-                return (f"--param {key}={value!r}: {key} must be a finite number (its default is {default!r}); "
-                        f"give a finite number")
+                return (f"--param {key}={shown_text(value)}: {key} must be a finite number (its default is "
+                        f"{default!r}); give a finite number")
     return None
 
 

@@ -158,6 +158,15 @@ def test_parse_params():
         parse_params(["k=1", "j=0", " k =2"])
 
 
+def test_a_long_param_is_quoted_shortened():
+    """A --param of thousands of characters had been echoed whole in the one error line."""
+    long = "7" * 3000
+    for pairs in ([f"x{long}"], [f"k=a{long}", "k=1"], [f"{long}=1", f"{long}=2"]):
+        with pytest.raises(PluginLoadError) as caught:
+            parse_params(pairs)
+        assert len(str(caught.value)) < 700 and "7" * 150 in str(caught.value) and "..." in str(caught.value)
+
+
 def _flag_controller(tmp_path):
     path = tmp_path / "flags.py"
     path.write_text(
