@@ -88,7 +88,8 @@ def _parse_wind(text: str) -> tuple[float, float, float]:
     except ValueError:
         parts = ()
     if len(parts) != 3 or not all(math.isfinite(v) for v in parts):
-        raise typer.BadParameter(f"expected three numbers WX,WY,WZ in m/s (north, east, down), received {text!r}")
+        raise typer.BadParameter(f"expected three numbers WX,WY,WZ in m/s (north, east, down), received {text!r}",
+                                 param_hint="'--wind'")  # raised in the command, where no option is known
     return parts
 
 

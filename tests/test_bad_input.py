@@ -272,7 +272,8 @@ def test_bad_input_row(tmp_path, case, args, code, says):
     (["trim", "--va", "fast"], "Invalid value for '--va'"),
     (["evaluate", TEMPLATE, "--monte-carlo", "1e3"], "Invalid value for '--monte-carlo'"),
     (["trim", "--lateral", "sideways"], "'sideways' is not one of 'zero-sideslip', 'zero-bank', 'zero-rudder'"),
-    (["trim", "--wind", "1,2"], "expected three numbers WX,WY,WZ in m/s (north, east, down), received '1,2'"),
+    (["trim", "--wind", "1,2"],
+     "Invalid value for '--wind': expected three numbers WX,WY,WZ in m/s (north, east, down), received '1,2'"),
     (["trim", "--va"], "Option '--va' requires an argument"),
 ], ids=["unknown-option", "missing-argument", "unknown-command", "not-a-number", "not-an-integer", "not-a-choice",
         "callback", "no-value"])
