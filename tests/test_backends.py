@@ -398,6 +398,36 @@ def test_cli_without_numba_exits_2_in_one_line_and_auto_falls_back(tmp_path):
     assert ok.returncode == 0, ok.stderr
 
 
+@pytest.mark.parametrize("layer", ["bogus", "tbb"])
+def test_a_threading_layer_numba_cannot_start_is_one_line_naming_the_fix_before_anything_flies(tmp_path, layer):
+    """NUMBA_THREADING_LAYER naming a layer numba does not know, or one that does not load (tbb without TBB,
+    as here), had ended the first flight in numba's traceback. It is bad input, said when the backend is
+    chosen (auto too: numba asked to run as it cannot is not a reason to fall back quietly); the numpy
+    backend runs with it set."""
+    pytest.importorskip("numba")
+    if layer == "tbb":
+        try:
+            import tbb  # noqa: F401
+            pytest.skip("TBB is installed: the layer loads")
+        except ImportError:
+            pass
+    env = {**os.environ, "NUMBA_THREADING_LAYER": layer}
+    env.pop("RCAM_BENCH_BACKEND", None)
+    cmd = [sys.executable, "-m", "rcam_bench.cli"]
+    for args in (["trim", "--va", "75"], ["evaluate", str(ROOT / "controllers/template.py"), "--backend", "numba",
+                                          "--scenario", "altitude-step", "--no-report", "--no-rerun", "--out",
+                                          str(tmp_path / "out")]):
+        bad = subprocess.run(cmd + args, capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
+        lines = bad.stderr.strip().splitlines()
+        assert bad.returncode == 2 and len(lines) == 1, bad.stderr[-2000:]
+        assert f"NUMBA_THREADING_LAYER={layer!r}: numba cannot start its threads" in lines[0], lines[0]
+        assert "--backend numpy" in lines[0] and "Traceback" not in bad.stderr
+        assert not (tmp_path / "out").exists()
+    ok = subprocess.run(cmd + ["trim", "--va", "75"], capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                        env={**env, "RCAM_BENCH_BACKEND": "numpy"})
+    assert ok.returncode == 0 and "VA" in ok.stdout, ok.stderr[-2000:]
+
+
 def test_the_compiled_plant_loop_is_one_compilation_for_every_batch_size_and_wind():
     """numba compiles a kernel anew for each array layout it is handed (10-15 s
     for the plant loop on an empty cache): one aircraft or many, with or

@@ -157,7 +157,7 @@ take_column.inline = put_column.inline = True
 
 _COMPILED: dict[str, object] = {}
 _PRIMITIVES: dict[str, object] = {}
-_STATE = {"cache_dir": None, "failure": None, "override": None}
+_STATE = {"cache_dir": None, "failure": None, "override": None, "misconfigured": False}
 
 
 def kernel(func):
@@ -205,13 +205,17 @@ def resolve(name: str | None, source: str = "--backend") -> str:
         return default_backend()
     name = str(name).strip().lower()
     if name == "auto":
+        if not _numba_usable() and _STATE.get("misconfigured"):  # numba asked to run as it cannot: not a fallback
+            raise ParameterError(f"{_STATE['failure']}, or use the numpy backend (the reference, slower: --backend "
+                                 "numpy, or RCAM_BENCH_BACKEND=numpy)")
         return "numba" if _numba_usable() else "numpy"
     if name not in BACKENDS:
         raise ParameterError(f"{source} {name!r}: the backend is one of auto, numba, numpy")
     if name == "numba" and not _numba_usable():
+        fix = "" if _STATE["misconfigured"] else " or install numba (pip install 'numba>=0.60')"
         raise ParameterError(
-            f"{source} numba: {_STATE['failure']}; use --backend numpy (the reference backend, slower) "
-            "or install numba (pip install 'numba>=0.60')"
+            f"{source} numba: {_STATE['failure']}{', or' if _STATE['misconfigured'] else ';'} use --backend numpy "
+            f"(the reference backend, slower){fix}"
         )
     return name
 
@@ -223,8 +227,27 @@ def _numba_usable() -> bool:
         except Exception as exc:  # ImportError, or a numba that cannot load its LLVM
             _STATE["failure"] = f"numba cannot be imported ({type(exc).__name__}: {exc})"
         else:
-            _STATE["failure"] = ""
+            _STATE["failure"] = _threads_problem()
+            _STATE["misconfigured"] = _STATE["failure"] != ""
     return _STATE["failure"] == ""
+
+
+def _threads_problem() -> str:
+    """Why numba cannot start its threads in the threading layer $NUMBA_THREADING_LAYER names, with the fix,
+    or "". A layer unknown to numba, or one that does not load here (tbb without TBB), had ended the first
+    flight in numba's ValueError. Unset, numba takes a layer that loads, and nothing is started here."""
+    layer = os.environ.get("NUMBA_THREADING_LAYER", "").strip()
+    if not layer:
+        return ""
+    import numba
+
+    try:
+        numba.get_num_threads()  # starts the layer's threads, as the first parallel loop would
+    except Exception as exc:  # noqa: BLE001 - numba's ValueError, or what the layer's library raises
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return (f"NUMBA_THREADING_LAYER={layer!r}: numba cannot start its threads ({type(exc).__name__}: {first}); "
+                "unset it (numba then takes a layer that loads) or name one that loads here")
+    return ""
 
 
 class _Checked:
