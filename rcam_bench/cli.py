@@ -16,10 +16,17 @@ from typing import Annotated
 import typer
 from typer.core import TyperCommand, TyperGroup
 
-from rcam_bench.errors import RcamBenchError
-from rcam_bench.evaluation.kinds import Scenario
-from rcam_bench.model import parameters as P
-from rcam_bench.model.signals import ANGLE_OUTPUTS, CONTROLS, OUTPUTS, STATES
+from rcam_bench.errors import RcamBenchError, numpy_setting_problem
+
+if (_PROBLEM := numpy_setting_problem()) is not None:  # before numpy's import, which raises on it (a traceback)
+    import sys
+
+    sys.stderr.write(f"error: {_PROBLEM}\n")
+    raise SystemExit(2)
+
+from rcam_bench.evaluation.kinds import Scenario  # noqa: E402 - numpy, once its setting is readable
+from rcam_bench.model import parameters as P  # noqa: E402
+from rcam_bench.model.signals import ANGLE_OUTPUTS, CONTROLS, OUTPUTS, STATES  # noqa: E402
 
 
 def _trim(*args, **kwargs):

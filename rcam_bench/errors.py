@@ -13,6 +13,21 @@ from __future__ import annotations
 import sys
 
 
+def numpy_setting_problem() -> str | None:
+    """Why numpy cannot be imported with this environment's NUMPY_MADVISE_HUGEPAGE (rcam_bench sets it
+    unless it is set; numpy reads it as a whole number at its import, and raised its ValueError there), with
+    the fix, or None. For the command line to say before it imports numpy."""
+    import os
+
+    value = os.environ.get("NUMPY_MADVISE_HUGEPAGE")
+    try:
+        int(value) if value is not None else None
+    except ValueError:
+        return (f"NUMPY_MADVISE_HUGEPAGE={shown_path(repr(value))}: numpy reads it as 0 or 1 (huge pages off, on; "
+                "rcam-bench sets 0 where it is unset); give 0 or 1, or unset it")
+    return None
+
+
 class RcamBenchError(Exception):
     """Base class of every error rcam-bench raises on bad input.
 

@@ -288,6 +288,17 @@ def test_a_usage_error_is_one_line_naming_the_help_before_anything_runs(tmp_path
     assert run.stdout == "" and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("value", ["x", ""])
+def test_an_unreadable_numpy_huge_page_setting_is_one_line_before_numpy_is_imported(value):
+    """rcam-bench sets NUMPY_MADVISE_HUGEPAGE (README, Speed) unless it is set; numpy reads it at its
+    import as a whole number, and a word had ended there in numpy's ValueError traceback."""
+    run = cli("trim", "--va", "75", env={**os.environ, "NUMPY_MADVISE_HUGEPAGE": value})
+    lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
+    assert run.returncode == 2 and len(lines) == 1 and "Traceback" not in run.stderr, run.stderr[-2000:]
+    assert lines[0].startswith(f"error: NUMPY_MADVISE_HUGEPAGE={value!r}:") and "give 0 or 1, or unset it" in lines[0]
+    assert cli("trim", "--va", "75", env={**os.environ, "NUMPY_MADVISE_HUGEPAGE": " 1 "}).returncode == 0
+
+
 def test_bare_rcam_bench_shows_its_help():
     run = cli()
     assert run.returncode == 2 and "Usage: rcam-bench [OPTIONS] COMMAND" in run.stdout + run.stderr
