@@ -818,6 +818,10 @@ def main() -> None:
     import threading
 
     atexit.register(_exit_now)  # before any other handler, so it runs after all of them
+    # The figures are drawn off screen, on Agg, whatever backend a user's MPLBACKEND names (the sandbox
+    # gives an isolated controller the same): a name matplotlib does not know had ended the report in
+    # its ValueError at import, after the flight.
+    os.environ["MPLBACKEND"] = "Agg"
     errors = _click_errors()
     try:
         # Not standalone: a usage error comes here, to be said in one line (usage_error_line), where

@@ -299,6 +299,17 @@ def test_an_unreadable_numpy_huge_page_setting_is_one_line_before_numpy_is_impor
     assert cli("trim", "--va", "75", env={**os.environ, "NUMPY_MADVISE_HUGEPAGE": " 1 "}).returncode == 0
 
 
+def test_a_user_s_matplotlib_backend_does_not_reach_the_report(tmp_path):
+    """The report draws on Agg: MPLBACKEND naming a backend matplotlib does not know had ended it in a
+    traceback after the flight (exit 1 for the crash, not for the verdict)."""
+    out = tmp_path / "o"
+    run = cli("evaluate", TEMPLATE, "--scenario", "altitude-step", "--no-rerun", "--no-analysis", "--out", out,
+              env={**os.environ, "MPLBACKEND": "bogus"})
+    assert "Traceback" not in run.stderr, run.stderr[-2000:]
+    verdict = json.loads((out / "results.json").read_text())["summary"]
+    assert run.returncode == (0 if verdict["passed"] else 1) and (out / "report.html").stat().st_size > 10_000
+
+
 def test_bare_rcam_bench_shows_its_help():
     run = cli()
     assert run.returncode == 2 and "Usage: rcam-bench [OPTIONS] COMMAND" in run.stdout + run.stderr
