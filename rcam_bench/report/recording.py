@@ -16,6 +16,7 @@ aircraft's values, and ``--monte-carlo-aircraft K`` re-flies any one).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -120,7 +121,18 @@ def write_payload(p: dict, path: Path) -> Path:
     import rerun as rr
     import rerun.blueprint as rrb
 
-    rec = rr.RecordingStream("rcam-bench", recording_id=p["recording_id"])
+    # rerun disables every stream made while RERUN is off (0, false), a file's too, and its calls then do
+    # nothing: a user's RERUN=off had left the run without its recording, an error after the flight. The
+    # recording is a file of the run, left out by --no-rerun; the setting is put back once the stream is made.
+    before = os.environ.get("RERUN")
+    os.environ["RERUN"] = "on"
+    try:
+        rec = rr.RecordingStream("rcam-bench", recording_id=p["recording_id"])
+    finally:
+        if before is None:
+            os.environ.pop("RERUN", None)
+        else:
+            os.environ["RERUN"] = before
     rec.save(str(path))
     rec.log("reference", rr.LineStrips3D([p["reference"]], colors=[[120, 120, 120]]), static=True)
     for one in p["aircraft"]:

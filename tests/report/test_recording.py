@@ -49,6 +49,22 @@ def test_the_recorder_writes_what_this_process_writes_out_of_reach_of_ctrl_c_and
     assert "/engine-failure/0/series/e_lat rows=" in str(apart.summary())
 
 
+@pytest.mark.parametrize("setting", ["off", "0", "FALSE"])
+def test_a_user_s_rerun_off_does_not_empty_the_recording(scored, tmp_path, monkeypatch, setting):
+    """rerun disables every stream made while RERUN is off, a file's too: the run had ended, after its flight,
+    in "the recording could not be written (... Recording disabled ...)". The recording is written whole, and
+    the user's setting is theirs again afterwards."""
+    from rerun.chunk import RrdReader
+
+    res, data, _ = scored
+    write_recording(res, data, tmp_path / "usual.rrd")
+    monkeypatch.setenv("RERUN", setting)
+    write_recording(res, data, tmp_path / "off.rrd")
+    assert os.environ["RERUN"] == setting
+    usual, off = (RrdReader(str(tmp_path / name)).store() for name in ("usual.rrd", "off.rrd"))
+    assert str(off.summary()) == str(usual.summary()) and "/engine-failure/0/series/e_lat rows=" in str(off.summary())
+
+
 def test_a_recording_that_cannot_be_written_is_one_line_here_and_apart(scored, tmp_path):
     res, data, _ = scored
     target = tmp_path / "missing" / "recording.rrd"
