@@ -3,9 +3,10 @@
 Every message names what was expected, what arrived and, where one exists,
 the fix. The CLI catches :class:`RcamBenchError`, prints its message on one
 line and exits with code 2. :func:`whole` (counts and seeds), :func:`look_up`
-(input paths), :func:`shown_path` and :func:`shown_number` (long names and
-numbers of any size in messages) and :func:`digits_text` (integers longer
-than Python reads) serve every module that checks such input.
+(input paths), :func:`shown_path`, :func:`shown_text` and :func:`shown_number` (long names,
+values and numbers of any size in messages) and :func:`digits_text` (integers
+longer than Python reads) serve every module that checks such input;
+:func:`numpy_setting_problem` is the command line's check before numpy loads.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ def numpy_setting_problem() -> str | None:
 
     value = os.environ.get("NUMPY_MADVISE_HUGEPAGE")
     try:
-        int(value) if value is not None else None
+        if value is not None:
+            int(value)  # as numpy reads it
     except ValueError:
         return (f"NUMPY_MADVISE_HUGEPAGE={shown_path(repr(value))}: numpy reads it as 0 or 1 (huge pages off, on; "
                 "rcam-bench sets 0 where it is unset); give 0 or 1, or unset it")
