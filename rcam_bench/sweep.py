@@ -30,6 +30,8 @@ from rcam_bench.errors import RcamBenchError, shown_text, whole
 from rcam_bench.plugins.loader import param_value
 
 MAX_POINTS = 10000
+SWEEP_FILES = frozenset({"sweep.json", "sweep.csv", "sweep.png"})
+"""The files a sweep writes into its output folder (:func:`write_sweep`)."""
 
 
 class SweepError(RcamBenchError):
@@ -249,7 +251,7 @@ def sweep_folder(path: Path):
     the sweep flies, so that a bad --out is refused before any flight."""
     from rcam_bench.evaluation.output import OutputFolder
 
-    return OutputFolder(Path(path), marker="sweep.json")
+    return OutputFolder(Path(path), marker="sweep.json", names=SWEEP_FILES)
 
 
 def write_sweep(res: SweepResults, folder) -> dict[str, Path]:

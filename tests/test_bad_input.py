@@ -343,6 +343,34 @@ def test_a_rerun_replaces_the_whole_folder(tmp_path):
     assert not list(tmp_path.glob(".o.*"))  # no staging folder left behind
 
 
+def test_an_earlier_run_s_folder_holding_the_user_s_own_files_is_refused_not_replaced(tmp_path):
+    """An earlier run's folder (it holds results.json) is replaced whole; with a file of the user's in it too
+    (notes beside a run, a .git), it had gone with the run, unsaid. Refused before anything flies; the
+    user's file and the earlier run stay as they were."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "results.json").write_text("an earlier run")
+    (out / ".DS_Store").write_text("Finder's")  # not the user's work: a run folder with it is replaced as before
+    (out / "thesis notes.txt").write_text("precious")
+    (out / ".git").mkdir()
+    run = cli("evaluate", TEMPLATE, *QUICK, "--out", out)
+    assert run.returncode == 2, run.stderr[-2000:]
+    assert one_error_line(run) == (f"error: --out {str(out)!r} holds an earlier run and 2 other files ('.git', "
+                                   "'thesis notes.txt'); rcam-bench replaces its output folder whole: move them out, "
+                                   "or give a new or empty folder")
+    assert (out / "thesis notes.txt").read_text() == "precious"
+    assert (out / "results.json").read_text() == "an earlier run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # no staging folder
+    from rcam_bench.evaluation.output import OutputError
+    from rcam_bench.sweep import sweep_folder
+
+    (tmp_path / "s").mkdir()
+    for name in ("sweep.json", "sweep.csv", "results.json"):  # a run's file is not a sweep's
+        (tmp_path / "s" / name).write_text("{}")
+    with pytest.raises(OutputError, match=r"holds an earlier run and 1 other file \('results.json'\)"):
+        sweep_folder(tmp_path / "s")
+
+
 def test_an_error_of_rcam_bench_s_own_keeps_the_placeholder_and_leaves_no_staging_folder(tmp_path, monkeypatch):
     """Not bad input but a bug (its traceback is the report to us): the folder says the run did not
     end, and the staging folder beside it goes (it had been left behind, as .o.partial-*)."""

@@ -64,7 +64,7 @@ from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
 from rcam_bench.controller import EVALUATION_VERSION
-from rcam_bench.errors import RcamBenchError
+from rcam_bench.errors import RcamBenchError, shown_text
 from rcam_bench.evaluation.evaluate import MC_FILE, RESULTS_SCHEMA, Results
 from rcam_bench.plugins.landlock import load_libc
 
@@ -95,6 +95,14 @@ def _new_folder(parent: Path, prefix: str) -> Path:
     return path
 
 
+RUN_FILES = frozenset({"results.json", "junit.xml", "histories.npz", MC_FILE, "report.html", "analysis.html",
+                       "recording.rrd"})
+"""The files ``rcam-bench evaluate`` (and :meth:`Results.write`) writes into its output folder."""
+
+_FINDER = ".DS_Store"
+"""macOS Finder's view settings, which it writes into a folder it shows: not the user's work."""
+
+
 class OutputFolder:
     """The output folder of one run, replaced whole and atomically.
 
@@ -107,10 +115,12 @@ class OutputFolder:
 
     A folder that exists, is not empty and holds no ``marker`` (results.json,
     or sweep.json for a sweep's folder) is not an rcam-bench output folder:
-    it is refused, never replaced.
+    it is refused, never replaced. Nor is one that holds the marker beside
+    anything but the files such a run writes (``names``): a user's notes
+    put in an earlier run's folder had gone with it, unsaid.
     """
 
-    def __init__(self, path: Path, marker: str = "results.json"):
+    def __init__(self, path: Path, marker: str = "results.json", names: frozenset = RUN_FILES):
         self.path = Path(path)
         if self.path.exists() and not self.path.is_dir():
             raise OutputError(f"--out {str(self.path)!r} is a file, not a folder; give a folder path "
@@ -118,6 +128,13 @@ class OutputFolder:
         if self.path.is_dir() and any(self.path.iterdir()) and not (self.path / marker).exists():
             raise OutputError(f"--out {str(self.path)!r} is a folder that holds other files and no {marker}; "
                               "rcam-bench replaces its output folder whole: give a new or empty folder")
+        if self.path.is_dir():
+            foreign = sorted(p.name for p in self.path.iterdir() if p.name not in names and p.name != _FINDER)
+            if foreign:
+                shown = ", ".join(shown_text(name) for name in foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+                raise OutputError(f"--out {str(self.path)!r} holds an earlier run and {len(foreign)} other "
+                                  f"file{'s' if len(foreign) > 1 else ''} ({shown}); rcam-bench replaces its output "
+                                  "folder whole: move them out, or give a new or empty folder")
         parent = self.path.resolve().parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
