@@ -25,7 +25,7 @@ def numpy_setting_problem() -> str | None:
         if value is not None:
             int(value)  # as numpy reads it
     except ValueError:
-        return (f"NUMPY_MADVISE_HUGEPAGE={shown_path(repr(value))}: numpy reads it as 0 or 1 (huge pages off, on; "
+        return (f"NUMPY_MADVISE_HUGEPAGE={shown_text(value)}: numpy reads it as 0 or 1 (huge pages off, on; "
                 "rcam-bench sets 0 where it is unset); give 0 or 1, or unset it")
     return None
 

@@ -125,11 +125,12 @@ class OutputFolder:
         if self.path.exists() and not self.path.is_dir():
             raise OutputError(f"--out {str(self.path)!r} is a file, not a folder; give a folder path "
                               "(it is created if missing)")
-        if self.path.is_dir() and any(self.path.iterdir()) and not (self.path / marker).exists():
+        entries = [p.name for p in self.path.iterdir()] if self.path.is_dir() else []
+        if entries and marker not in entries:
             raise OutputError(f"--out {str(self.path)!r} is a folder that holds other files and no {marker}; "
                               "rcam-bench replaces its output folder whole: give a new or empty folder")
-        if self.path.is_dir():
-            foreign = sorted(p.name for p in self.path.iterdir() if p.name not in names and p.name != _FINDER)
+        if entries:
+            foreign = sorted(name for name in entries if name not in names and name != _FINDER)
             if foreign:
                 shown = ", ".join(shown_text(name) for name in foreign[:3]) + (", ..." if len(foreign) > 3 else "")
                 raise OutputError(f"--out {str(self.path)!r} holds an earlier run and {len(foreign)} other "

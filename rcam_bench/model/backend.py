@@ -205,18 +205,17 @@ def resolve(name: str | None, source: str = "--backend") -> str:
         return default_backend()
     name = str(name).strip().lower()
     if name == "auto":
-        if not _numba_usable() and _STATE.get("misconfigured"):  # numba asked to run as it cannot: not a fallback
+        if not _numba_usable() and _STATE["misconfigured"]:  # numba asked to run as it cannot: not a fallback
             raise ParameterError(f"{_STATE['failure']}, or use the numpy backend (the reference, slower: --backend "
                                  "numpy, or RCAM_BENCH_BACKEND=numpy)")
         return "numba" if _numba_usable() else "numpy"
     if name not in BACKENDS:
         raise ParameterError(f"{source} {name!r}: the backend is one of auto, numba, numpy")
     if name == "numba" and not _numba_usable():
-        fix = "" if _STATE["misconfigured"] else " or install numba (pip install 'numba>=0.60')"
-        raise ParameterError(
-            f"{source} numba: {_STATE['failure']}{', or' if _STATE['misconfigured'] else ';'} use --backend numpy "
-            f"(the reference backend, slower){fix}"
-        )
+        fallback = "use --backend numpy (the reference backend, slower)"
+        fix = f", or {fallback}" if _STATE["misconfigured"] else \
+            f"; {fallback} or install numba (pip install 'numba>=0.60')"
+        raise ParameterError(f"{source} numba: {_STATE['failure']}{fix}")
     return name
 
 
