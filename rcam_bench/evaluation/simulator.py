@@ -26,6 +26,7 @@ replays given increments.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from dataclasses import dataclass, field
@@ -598,7 +599,8 @@ def fly(
     loop = ClosedLoop(trim, runner.sample_time, t_final, state=state, dt=dt, references=references, wind=wind,
                       delays=delays, engine_failure_time=engine_failure_time, gains=gains,
                       record_every=record_every, progress=progress, label=label, backend=backend)
-    with np.errstate(all="ignore"):
+    timing = getattr(runner, "timing", contextlib.nullcontext)  # a runner's time limits, held over the flight
+    with np.errstate(all="ignore"), timing():
         info = loop.start()
         try:
             runner.reset(loop.n, info)

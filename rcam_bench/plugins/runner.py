@@ -20,6 +20,7 @@ threads there is none).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import fcntl
 import json
@@ -87,6 +88,9 @@ RUN_TIMEOUT = 1800.0
 """Default limit on the controller's total time in a run. [s]"""
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def validate_increments(value, n: int, t: float) -> np.ndarray:
     """The increments as float64 (5, n), or :class:`InvalidControllerOutput`.
 
@@ -117,7 +121,7 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
             f"rows {', '.join(INCREMENTS)}, one column per aircraft",
             "step", t,
         )
-    if not np.issubdtype(kind, np.floating):
+    if kind is not _FLOAT64 and not np.issubdtype(kind, np.floating):
         raise InvalidControllerOutput(
             f"step returned an array of dtype {kind} at t = {t:.2f} s; expected a floating-point dtype "
             "(float64), increments in radians",
@@ -127,30 +131,65 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
 
 
 class _Alarm:
-    """SIGALRM-based time limit for a call on the main thread."""
+    """SIGALRM-based time limits for calls on the main thread.
 
-    def __init__(self, seconds: float | None, what: str, t: float | None, limit_text: str):
-        self.seconds, self.what, self.t, self.limit_text = seconds, what, t, limit_text
-        self.armed = bool(seconds) and threading.current_thread() is threading.main_thread()
+    A call arms the interval timer with its limit; the handler raises
+    :class:`ControllerTimeout` if the timer fires while a call is in
+    progress. Alone, a call installs the handler and restores the previous
+    one after (four system calls). Within :meth:`held` (a flight), the
+    handler stays installed from the first call to the end: a call only
+    re-arms the timer (one system call), a timer left running when a call
+    returned in time fires into a handler that ignores it, and the end of
+    the flight disarms it and restores the previous handler. At 50 Hz for
+    the length of a flight, those system calls were about a twentieth of
+    the nominal scenario's wall time.
+    """
+
+    def __init__(self):
+        self.call = None  # (what, t, limit text) of the call in progress
+        self.held = False
+        self._old = None
 
     def _fire(self, signum, frame):
+        call = self.call
+        if call is None:
+            return  # a call that returned in time, in a flight: the next call re-arms
+        what, t, limit_text = call
         raise ControllerTimeout(
-            f"controller {self.what} exceeded {self.limit_text}"
-            + (f" at t = {self.t:.2f} s" if self.t is not None else ""),
-            self.what, self.t,
-        )
+            f"controller {what} exceeded {limit_text}" + (f" at t = {t:.2f} s" if t is not None else ""), what, t)
 
-    def __enter__(self):
-        if self.armed:
+    def arm(self, seconds: float, what: str, t: float | None, limit_text: str) -> bool:
+        """Arm the timer for a call; whether it was (only on the main thread)."""
+        if threading.current_thread() is not threading.main_thread():
+            return False
+        if not self.held:
             self._old = signal.signal(signal.SIGALRM, self._fire)
-            signal.setitimer(signal.ITIMER_REAL, self.seconds)
-        return self
+        self.call = (what, t, limit_text)
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+        return True
 
-    def __exit__(self, *exc):
-        if self.armed:
+    def disarm(self) -> None:
+        """After a call: alone, stop the timer and restore the previous handler."""
+        self.call = None
+        if not self.held:
             signal.setitimer(signal.ITIMER_REAL, 0.0)
             signal.signal(signal.SIGALRM, self._old)
-        return False
+
+    @contextlib.contextmanager
+    def holding(self):
+        """Keep the handler installed over many calls (see the class)."""
+        if self.held or threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        self._old = signal.signal(signal.SIGALRM, self._fire)
+        self.held = True
+        try:
+            yield
+        finally:
+            self.call = None
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            self.held = False
+            signal.signal(signal.SIGALRM, self._old)
 
 
 class _Budget:
@@ -177,6 +216,7 @@ class InProcessRunner(_Budget):
         super().__init__(step_timeout, run_timeout, reset_timeout)
         self.controller = controller
         self.identity = identity
+        self._alarm = _Alarm()
 
     @classmethod
     def for_object(cls, controller, **kw) -> InProcessRunner:
@@ -210,9 +250,10 @@ class InProcessRunner(_Budget):
             if not limit or left < limit:
                 limit, limit_text = left, whole
         start = time.perf_counter()
+        armed = False
         try:
-            with _Alarm(limit, what, t, limit_text):
-                return func(*args)
+            armed = bool(limit) and self._alarm.arm(limit, what, t, limit_text)
+            return func(*args)
         except ControllerError:
             raise
         except BaseException as exc:  # SystemExit, KeyboardInterrupt, GeneratorExit raised by the plugin too
@@ -223,8 +264,15 @@ class InProcessRunner(_Budget):
                 f"controller {what} raised {type(exc).__name__}: {exc}{when}", what, t, _plugin_traceback(exc)
             ) from None
         finally:
+            if armed:
+                self._alarm.disarm()
             self.elapsed += time.perf_counter() - start
             self.calls += 1
+
+    def timing(self):
+        """A context for a flight's calls: their time limit costs one system
+        call a step instead of four (see :class:`_Alarm`)."""
+        return self._alarm.holding()
 
     def reset(self, n: int, info: ControllerInfo) -> None:
         self.n = n

@@ -116,6 +116,54 @@ def test_hung_step_is_ended_by_the_step_limit(hostile, point, isolate):
     assert rec.t[-1] == pytest.approx(0.5, abs=0.011)
 
 
+class _SlowReferences(StraightLine):
+    """A straight line whose every sample takes ``pause`` seconds: the plant's side of the loop, between steps."""
+
+    def __init__(self, pause):
+        super().__init__()
+        self.pause = pause
+
+    def __call__(self, t, outputs):
+        time.sleep(self.pause)
+        return super().__call__(t, outputs)
+
+
+def test_a_step_limit_running_out_between_steps_ends_nothing_and_the_user_s_alarm_is_restored(point):
+    """Over a flight the step limit's handler stays installed and a step that returned leaves its timer
+    running (one system call a step): the timer then fires between steps, into the simulator's own
+    work, and must end nothing. After the flight the caller's SIGALRM handler is back and no timer runs."""
+    import signal
+
+    class Quick:
+        sample_time = 0.02
+
+        def reset(self, n, info):
+            self.n = n
+
+        def step(self, t, m, r):
+            return np.zeros((5, self.n))
+
+    def users(signum, frame):
+        raise AssertionError("the user's handler ran")
+
+    previous = signal.signal(signal.SIGALRM, users)
+    try:
+        runner = InProcessRunner.for_object(Quick(), step_timeout=0.1)
+        start = time.perf_counter()
+        rec = fly(point, runner, 0.08, references=_SlowReferences(0.15))  # 5 samples, each 50 ms past the limit
+        assert time.perf_counter() - start > 0.6
+        assert rec.error is None and rec.end_reason == ["time limit"] * 2
+        assert rec.t[-1] == pytest.approx(0.08)
+        assert signal.getsignal(signal.SIGALRM) is users
+        assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+        # Alone (no flight), a call installs the handler and restores the user's after it.
+        runner.reset(1, None)
+        runner.step(0.0, np.zeros((15, 1)), np.zeros((10, 1)))
+        assert signal.getsignal(signal.SIGALRM) is users and signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+
+
 def test_whole_run_limit(hostile, point):
     runner = InProcessRunner.load(hostile("sleeps"), {"at": 0.2}, step_timeout=None, run_timeout=0.3)
     rec = fly(point, runner, 2.0)
