@@ -135,26 +135,33 @@ class _Alarm:
 
     A call arms the interval timer with its limit; the handler raises
     :class:`ControllerTimeout` if the timer fires while a call is in
-    progress. Alone, a call installs the handler and restores the previous
-    one after (four system calls). Within :meth:`held` (a flight), the
-    handler stays installed from the first call to the end: a call only
-    re-arms the timer (one system call), a timer left running when a call
-    returned in time fires into a handler that ignores it, and the end of
-    the flight disarms it and restores the previous handler. At 50 Hz for
-    the length of a flight, those system calls were about a twentieth of
-    the nominal scenario's wall time.
+    progress, at or past its deadline. Alone, a call installs the handler
+    and restores the previous one after (four system calls). Within
+    :meth:`holding` (a flight), the handler stays installed from the first
+    call to the end: a call only re-arms the timer (one system call), a
+    timer left running when a call returned in time fires into a handler
+    that ignores it (between calls, or before the deadline of the call that
+    re-armed it), and the end of the flight disarms it and restores the
+    previous handler. The interval timer is one per process, and every call
+    re-armed and cleared it before too, so a caller's own alarm never
+    outlived a flight. At 50 Hz for the length of a flight, those system
+    calls were about a twentieth of the nominal scenario's wall time.
     """
 
     def __init__(self):
-        self.call = None  # (what, t, limit text) of the call in progress
+        self.call = None  # (what, t, limit text, deadline) of the call in progress
         self.held = False
         self._old = None
 
     def _fire(self, signum, frame):
         call = self.call
         if call is None:
-            return  # a call that returned in time, in a flight: the next call re-arms
-        what, t, limit_text = call
+            return  # the timer of a call that returned in time, in a flight
+        left = call[3] - time.monotonic()
+        if left > 0.0:  # the last call's, fired as this one armed: this call's timer runs on (set again)
+            signal.setitimer(signal.ITIMER_REAL, left)
+            return
+        what, t, limit_text, _ = call
         raise ControllerTimeout(
             f"controller {what} exceeded {limit_text}" + (f" at t = {t:.2f} s" if t is not None else ""), what, t)
 
@@ -164,8 +171,10 @@ class _Alarm:
             return False
         if not self.held:
             self._old = signal.signal(signal.SIGALRM, self._fire)
-        self.call = (what, t, limit_text)
+        # The deadline before the timer starts: the timer cannot fire before it.
+        deadline = time.monotonic() + seconds
         signal.setitimer(signal.ITIMER_REAL, seconds)
+        self.call = (what, t, limit_text, deadline)
         return True
 
     def disarm(self) -> None:

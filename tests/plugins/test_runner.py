@@ -164,6 +164,33 @@ def test_a_step_limit_running_out_between_steps_ends_nothing_and_the_user_s_alar
         signal.signal(signal.SIGALRM, previous)
 
 
+def test_an_alarm_before_a_step_s_deadline_ends_nothing_and_a_late_step_still_times_out(point):
+    """A SIGALRM that reaches a step before its deadline (the previous step's timer, fired as this one
+    armed) is not this step's timeout: the step runs on under its own timer. A later step that hangs
+    is still ended at its limit."""
+    import signal
+
+    class Early:
+        sample_time = 0.02
+
+        def reset(self, n, info):
+            self.n = n
+
+        def step(self, t, m, r):
+            if t < 0.05:
+                signal.raise_signal(signal.SIGALRM)  # within the call, long before its 0.5 s
+            elif t >= 0.1:
+                time.sleep(3.0)
+            return np.zeros((5, self.n))
+
+    start = time.perf_counter()
+    rec = fly(point, InProcessRunner.for_object(Early(), step_timeout=0.5), 1.0, references=StraightLine())
+    assert time.perf_counter() - start < 2.5
+    assert isinstance(rec.error, ControllerTimeout)
+    assert "controller step exceeded its time limit of 0.5 s at t = 0.10 s" in str(rec.error)
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+
+
 def test_whole_run_limit(hostile, point):
     runner = InProcessRunner.load(hostile("sleeps"), {"at": 0.2}, step_timeout=None, run_timeout=0.3)
     rec = fly(point, runner, 2.0)
