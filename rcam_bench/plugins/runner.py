@@ -130,75 +130,132 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
     return fresh
 
 
-class _Alarm:
-    """SIGALRM-based time limits for calls on the main thread.
+class _Call:
+    """A call in progress under a time limit (see :class:`_Alarm`)."""
 
-    A call arms the interval timer with its limit; the handler raises
-    :class:`ControllerTimeout` if the timer fires while a call is in
-    progress, at or past its deadline. Alone, a call installs the handler
-    and restores the previous one after (four system calls). Within
-    :meth:`holding` (a flight), the handler stays installed from the first
-    call to the end: a call only re-arms the timer (one system call), a
-    timer left running when a call returned in time fires into a handler
-    that ignores it (between calls, or before the deadline of the call that
-    re-armed it), and the end of the flight disarms it and restores the
-    previous handler. The interval timer is one per process, and every call
-    re-armed and cleared it before too, so a caller's own alarm never
-    outlived a flight. At 50 Hz for the length of a flight, those system
-    calls were about a twentieth of the nominal scenario's wall time.
+    __slots__ = ("what", "t", "limit_text", "deadline", "fired", "returned")
+
+    def __init__(self, what: str, t: float | None, limit_text: str, deadline: float):
+        self.what, self.t, self.limit_text, self.deadline = what, t, limit_text, deadline
+        self.fired = False  # its timeout was raised
+        self.returned = False  # the controller's code has returned: no timeout is raised in it any more
+
+    def timeout(self) -> ControllerTimeout:
+        when = f" at t = {self.t:.2f} s" if self.t is not None else ""
+        return ControllerTimeout(f"controller {self.what} exceeded {self.limit_text}{when}", self.what, self.t)
+
+
+class _Alarm:
+    """SIGALRM-based time limits for the calls in progress on the main
+    thread: one for the process, as the interval timer is.
+
+    A call arms the timer with its limit; when the timer fires at or past
+    a call's deadline, the handler raises :class:`ControllerTimeout` in it.
+    Calls nest (a controller whose reset flies the model, a flight in a
+    flight): the timer is set for the earliest deadline of the calls in
+    progress, and a call that ends sets it again for what the calls around
+    it have left. A call whose timeout fired ends in its ControllerTimeout
+    even where the controller caught the exception (or an inner flight
+    ended on it): the handler raises again every second until the call
+    returns, and the call's return raises it.
+
+    Alone, a call installs the handler and restores the previous one after.
+    Within :meth:`holding` (a flight), the handler stays installed from the
+    first call to the end: a call only arms the timer (one system call
+    instead of four), a timer left running when a call returned in time
+    fires into a handler that ignores it, and the end of the flight
+    disarms it and restores the previous handler. At 50 Hz for the length
+    of a flight, those system calls were about a twentieth of the nominal
+    scenario's wall time. Every call re-armed and cleared the interval
+    timer before too, so a caller's own alarm never outlived a flight.
     """
 
+    REPEAT = 1.0
+    """Seconds between raisings of a fired call's timeout until the call returns. [s]"""
+
     def __init__(self):
-        self.call = None  # (what, t, limit text, deadline) of the call in progress
-        self.held = False
-        self._old = None
+        self.calls: list[_Call] = []
+        self.holds = 0
+        self._installed = False
+        self._old = None  # the handler before ours, while ours is installed
+
+    def _set(self, now: float) -> None:
+        """The timer for the earliest deadline of the calls in progress."""
+        signal.setitimer(signal.ITIMER_REAL, max(min(c.deadline for c in self.calls) - now, 1e-6))
 
     def _fire(self, signum, frame):
-        call = self.call
-        if call is None:
+        # A call that has returned may still be listed: the handler runs at the first check for signals
+        # after the timer fired, which can be the entry of disarm(); its caller marked it returned first.
+        self.calls = [c for c in self.calls if not c.returned]
+        if not self.calls:
             return  # the timer of a call that returned in time, in a flight
-        left = call[3] - time.monotonic()
-        if left > 0.0:  # the last call's, fired as this one armed: this call's timer runs on (set again)
-            signal.setitimer(signal.ITIMER_REAL, left)
+        now = time.monotonic()
+        due = [c for c in self.calls if c.deadline <= now]
+        if not due:  # a timer of an ended call, fired as this one armed: set again for this one
+            self._set(now)
             return
-        what, t, limit_text, _ = call
-        raise ControllerTimeout(
-            f"controller {what} exceeded {limit_text}" + (f" at t = {t:.2f} s" if t is not None else ""), what, t)
+        call = due[0]  # the outermost: its caller's limit is the one that matters
+        call.fired = True
+        call.deadline = now + self.REPEAT
+        self._set(now)
+        raise call.timeout()
 
-    def arm(self, seconds: float, what: str, t: float | None, limit_text: str) -> bool:
-        """Arm the timer for a call; whether it was (only on the main thread)."""
+    def arm(self, seconds: float, what: str, t: float | None, limit_text: str) -> _Call | None:
+        """Arm the timer for a call; the call's token, or None off the main thread."""
         if threading.current_thread() is not threading.main_thread():
-            return False
-        if not self.held:
+            return None
+        if not self._installed:
             self._old = signal.signal(signal.SIGALRM, self._fire)
+            self._installed = True
         # The deadline before the timer starts: the timer cannot fire before it.
-        deadline = time.monotonic() + seconds
-        signal.setitimer(signal.ITIMER_REAL, seconds)
-        self.call = (what, t, limit_text, deadline)
-        return True
+        now = time.monotonic()
+        call = _Call(what, t, limit_text, now + seconds)
+        if not self.calls or call.deadline < min(c.deadline for c in self.calls):
+            signal.setitimer(signal.ITIMER_REAL, seconds)
+        self.calls.append(call)
+        return call
 
-    def disarm(self) -> None:
-        """After a call: alone, stop the timer and restore the previous handler."""
-        self.call = None
-        if not self.held:
+    def disarm(self, call: _Call | None) -> bool:
+        """After a call: whether its timeout fired. The calls around it keep
+        their timer; alone, the timer stops and the previous handler is back."""
+        if call is None:
+            return False
+        calls = self.calls
+        if len(calls) == 1 and calls[0] is call:  # a flight's step: the one call
+            self.calls = []
+        else:
+            self.calls = [c for c in calls if c is not call and not c.returned]
+        if self.calls:
+            self._set(time.monotonic())
+        elif not self.holds:
+            self._restore()
+        return call.fired
+
+    def _restore(self) -> None:
+        if self._installed:
             signal.setitimer(signal.ITIMER_REAL, 0.0)
-            signal.signal(signal.SIGALRM, self._old)
+            # None: a handler not installed from Python, which Python cannot put back
+            signal.signal(signal.SIGALRM, signal.SIG_DFL if self._old is None else self._old)
+            self._installed, self._old = False, None
 
     @contextlib.contextmanager
     def holding(self):
-        """Keep the handler installed over many calls (see the class)."""
-        if self.held or threading.current_thread() is not threading.main_thread():
-            yield
+        """Keep the handler, once a call has installed it, over many calls
+        (see the class); a runner without limits installs none."""
+        if threading.current_thread() is not threading.main_thread():
+            yield  # no alarm there (arm() says so)
             return
-        self._old = signal.signal(signal.SIGALRM, self._fire)
-        self.held = True
+        self.holds += 1
         try:
             yield
         finally:
-            self.call = None
-            signal.setitimer(signal.ITIMER_REAL, 0.0)
-            self.held = False
-            signal.signal(signal.SIGALRM, self._old)
+            self.holds -= 1
+            self.calls = [c for c in self.calls if not c.returned]
+            if not self.holds and not self.calls:
+                self._restore()
+
+
+_ALARM = _Alarm()
 
 
 class _Budget:
@@ -225,7 +282,6 @@ class InProcessRunner(_Budget):
         super().__init__(step_timeout, run_timeout, reset_timeout)
         self.controller = controller
         self.identity = identity
-        self._alarm = _Alarm()
 
     @classmethod
     def for_object(cls, controller, **kw) -> InProcessRunner:
@@ -259,29 +315,35 @@ class InProcessRunner(_Budget):
             if not limit or left < limit:
                 limit, limit_text = left, whole
         start = time.perf_counter()
-        armed = False
+        token = _ALARM.arm(limit, what, t, limit_text) if limit else None
+        error = None
         try:
-            armed = bool(limit) and self._alarm.arm(limit, what, t, limit_text)
-            return func(*args)
-        except ControllerError:
-            raise
+            result = func(*args)
         except BaseException as exc:  # SystemExit, KeyboardInterrupt, GeneratorExit raised by the plugin too
-            if isinstance(exc, KeyboardInterrupt) and interrupts.requested():
-                raise  # a real Ctrl-C (rcam-bench's own handler ran): the run is being interrupted
-            when = f" at t = {t:.2f} s" if t is not None else ""
-            raise ControllerError(
-                f"controller {what} raised {type(exc).__name__}: {exc}{when}", what, t, _plugin_traceback(exc)
-            ) from None
+            error = exc
         finally:
-            if armed:
-                self._alarm.disarm()
+            if token is not None:
+                token.returned = True  # before disarm() is entered (a signal is handled at a call's entry)
+            fired = _ALARM.disarm(token)
             self.elapsed += time.perf_counter() - start
             self.calls += 1
+        if fired:  # the limit passed, whatever the controller made of its exception
+            raise token.timeout() from None
+        if error is None:
+            return result
+        if isinstance(error, ControllerError):
+            raise error
+        if isinstance(error, KeyboardInterrupt) and interrupts.requested():
+            raise error  # a real Ctrl-C (rcam-bench's own handler ran): the run is being interrupted
+        when = f" at t = {t:.2f} s" if t is not None else ""
+        raise ControllerError(
+            f"controller {what} raised {type(error).__name__}: {error}{when}", what, t, _plugin_traceback(error)
+        ) from None
 
     def timing(self):
         """A context for a flight's calls: their time limit costs one system
         call a step instead of four (see :class:`_Alarm`)."""
-        return self._alarm.holding()
+        return _ALARM.holding()
 
     def reset(self, n: int, info: ControllerInfo) -> None:
         self.n = n

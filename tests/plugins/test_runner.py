@@ -191,6 +191,59 @@ def test_an_alarm_before_a_step_s_deadline_ends_nothing_and_a_late_step_still_ti
     assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
 
 
+def test_a_reset_that_flies_the_model_itself_is_still_ended_at_its_limit(point):
+    """A controller may fly the model in its reset (``rcam_bench.simulate``, a flight of its own with no
+    limits): that inner flight must not take over the SIGALRM handler that times the reset."""
+    import signal
+
+    from rcam_bench.evaluation.simulator import simulate
+
+    class Tuning:
+        sample_time = 0.02
+
+        def reset(self, n, info):
+            tune = trim(np.full(64, 80.0), 0.0)
+            # About 2 s here, against 0.3 s allowed. The compiled plant runs about a second of work a call,
+            # which no signal interrupts: the timeout is raised when such a call returns.
+            simulate(tune.state, tune.controls, tune.aircraft, 400.0)
+
+        def step(self, t, m, r):
+            return np.zeros((5, m.n))
+
+    start = time.perf_counter()
+    rec = fly(point, InProcessRunner.for_object(Tuning(), reset_timeout=0.3), 1.0, references=StraightLine())
+    assert time.perf_counter() - start < 30
+    assert isinstance(rec.error, ControllerTimeout)
+    assert "controller reset exceeded its time limit of 0.3 s" in str(rec.error)
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+
+
+def test_a_step_that_catches_its_own_timeout_still_times_out(point):
+    """The timeout is the runner's verdict, not an exception the controller may take: a step that
+    catches it (a bare except around its work) still ends the flight at its limit."""
+
+    class Swallows:
+        sample_time = 0.02
+
+        def reset(self, n, info):
+            self.n = n
+
+        def step(self, t, m, r):
+            if t >= 0.1:
+                try:
+                    time.sleep(3.0)
+                except BaseException:  # noqa: BLE001 - what the test is about
+                    pass
+            return np.zeros((5, self.n))
+
+    start = time.perf_counter()
+    rec = fly(point, InProcessRunner.for_object(Swallows(), step_timeout=0.5), 1.0, references=StraightLine())
+    assert time.perf_counter() - start < 2.5
+    assert isinstance(rec.error, ControllerTimeout)
+    assert "controller step exceeded its time limit of 0.5 s at t = 0.10 s" in str(rec.error)
+    assert rec.t[-1] == pytest.approx(0.1, abs=0.011)
+
+
 def test_whole_run_limit(hostile, point):
     runner = InProcessRunner.load(hostile("sleeps"), {"at": 0.2}, step_timeout=None, run_timeout=0.3)
     rec = fly(point, runner, 2.0)
