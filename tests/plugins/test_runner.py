@@ -116,6 +116,31 @@ def test_hung_step_is_ended_by_the_step_limit(hostile, point, isolate):
     assert rec.t[-1] == pytest.approx(0.5, abs=0.011)
 
 
+class _Holds:
+    """Holds the trim (zero increments) at 50 Hz; a test's subclass adds what its step does first."""
+
+    sample_time = 0.02
+
+    def reset(self, n, info):
+        self.n = n
+
+    def step(self, t, m, r):
+        return np.zeros((5, self.n))
+
+
+def _timed_out(point, controller, text, wall, **limits):
+    """``controller`` flown 1 s in process under ``limits``: it ends in the ControllerTimeout that says
+    ``text``, within ``wall`` seconds, and leaves no timer running."""
+    import signal
+
+    start = time.perf_counter()
+    rec = fly(point, InProcessRunner.for_object(controller, **limits), 1.0, references=StraightLine())
+    assert time.perf_counter() - start < wall
+    assert isinstance(rec.error, ControllerTimeout) and text in str(rec.error), rec.error
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    return rec
+
+
 class _SlowReferences(StraightLine):
     """A straight line whose every sample takes ``pause`` seconds: the plant's side of the loop, between steps."""
 
@@ -134,21 +159,12 @@ def test_a_step_limit_running_out_between_steps_ends_nothing_and_the_user_s_alar
     work, and must end nothing. After the flight the caller's SIGALRM handler is back and no timer runs."""
     import signal
 
-    class Quick:
-        sample_time = 0.02
-
-        def reset(self, n, info):
-            self.n = n
-
-        def step(self, t, m, r):
-            return np.zeros((5, self.n))
-
     def users(signum, frame):
         raise AssertionError("the user's handler ran")
 
     previous = signal.signal(signal.SIGALRM, users)
     try:
-        runner = InProcessRunner.for_object(Quick(), step_timeout=0.1)
+        runner = InProcessRunner.for_object(_Holds(), step_timeout=0.1)
         start = time.perf_counter()
         rec = fly(point, runner, 0.08, references=_SlowReferences(0.15))  # 5 samples, each 50 ms past the limit
         assert time.perf_counter() - start > 0.6
@@ -170,77 +186,48 @@ def test_an_alarm_before_a_step_s_deadline_ends_nothing_and_a_late_step_still_ti
     is still ended at its limit."""
     import signal
 
-    class Early:
-        sample_time = 0.02
-
-        def reset(self, n, info):
-            self.n = n
-
+    class Early(_Holds):
         def step(self, t, m, r):
             if t < 0.05:
                 signal.raise_signal(signal.SIGALRM)  # within the call, long before its 0.5 s
             elif t >= 0.1:
                 time.sleep(3.0)
-            return np.zeros((5, self.n))
+            return super().step(t, m, r)
 
-    start = time.perf_counter()
-    rec = fly(point, InProcessRunner.for_object(Early(), step_timeout=0.5), 1.0, references=StraightLine())
-    assert time.perf_counter() - start < 2.5
-    assert isinstance(rec.error, ControllerTimeout)
-    assert "controller step exceeded its time limit of 0.5 s at t = 0.10 s" in str(rec.error)
-    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    _timed_out(point, Early(), "controller step exceeded its time limit of 0.5 s at t = 0.10 s", 2.5, step_timeout=0.5)
 
 
 def test_a_reset_that_flies_the_model_itself_is_still_ended_at_its_limit(point):
     """A controller may fly the model in its reset (``rcam_bench.simulate``, a flight of its own with no
     limits): that inner flight must not take over the SIGALRM handler that times the reset."""
-    import signal
-
     from rcam_bench.evaluation.simulator import simulate
 
-    class Tuning:
-        sample_time = 0.02
-
+    class Tuning(_Holds):
         def reset(self, n, info):
+            super().reset(n, info)
             tune = trim(np.full(64, 80.0), 0.0)
             # About 2 s here, against 0.3 s allowed. The compiled plant runs about a second of work a call,
             # which no signal interrupts: the timeout is raised when such a call returns.
             simulate(tune.state, tune.controls, tune.aircraft, 400.0)
 
-        def step(self, t, m, r):
-            return np.zeros((5, m.n))
-
-    start = time.perf_counter()
-    rec = fly(point, InProcessRunner.for_object(Tuning(), reset_timeout=0.3), 1.0, references=StraightLine())
-    assert time.perf_counter() - start < 30
-    assert isinstance(rec.error, ControllerTimeout)
-    assert "controller reset exceeded its time limit of 0.3 s" in str(rec.error)
-    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    _timed_out(point, Tuning(), "controller reset exceeded its time limit of 0.3 s", 30, reset_timeout=0.3)
 
 
 def test_a_step_that_catches_its_own_timeout_still_times_out(point):
     """The timeout is the runner's verdict, not an exception the controller may take: a step that
     catches it (a bare except around its work) still ends the flight at its limit."""
 
-    class Swallows:
-        sample_time = 0.02
-
-        def reset(self, n, info):
-            self.n = n
-
+    class Swallows(_Holds):
         def step(self, t, m, r):
             if t >= 0.1:
                 try:
                     time.sleep(3.0)
                 except BaseException:  # noqa: BLE001 - what the test is about
                     pass
-            return np.zeros((5, self.n))
+            return super().step(t, m, r)
 
-    start = time.perf_counter()
-    rec = fly(point, InProcessRunner.for_object(Swallows(), step_timeout=0.5), 1.0, references=StraightLine())
-    assert time.perf_counter() - start < 2.5
-    assert isinstance(rec.error, ControllerTimeout)
-    assert "controller step exceeded its time limit of 0.5 s at t = 0.10 s" in str(rec.error)
+    rec = _timed_out(point, Swallows(), "controller step exceeded its time limit of 0.5 s at t = 0.10 s", 2.5,
+                     step_timeout=0.5)
     assert rec.t[-1] == pytest.approx(0.1, abs=0.011)
 
 
