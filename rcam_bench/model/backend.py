@@ -231,6 +231,12 @@ def _numba_usable() -> bool:
     return _STATE["failure"] == ""
 
 
+def _said(exc: BaseException) -> str:
+    """An exception in a message: its type and the first line of what it says (numba's run to pages)."""
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text.splitlines()[0] if text else ''}"
+
+
 def _threads_problem() -> str:
     """Why numba cannot start its threads in the threading layer $NUMBA_THREADING_LAYER names, with the fix,
     or "". A layer unknown to numba, or one that does not load here (tbb without TBB), had ended the first
@@ -243,8 +249,7 @@ def _threads_problem() -> str:
     try:
         numba.get_num_threads()  # starts the layer's threads, as the first parallel loop would
     except Exception as exc:  # noqa: BLE001 - numba's ValueError, or what the layer's library raises
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        return (f"NUMBA_THREADING_LAYER={layer!r}: numba cannot start its threads ({type(exc).__name__}: {first}); "
+        return (f"NUMBA_THREADING_LAYER={layer!r}: numba cannot start its threads ({_said(exc)}); "
                 "unset it (numba then takes a layer that loads) or name one that loads here")
     return ""
 
@@ -264,9 +269,8 @@ class _Checked:
         try:
             return self.dispatcher(*args)
         except _numba_errors() as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             raise ParameterError(
-                f"numba cannot compile the kernel {self.name} ({type(exc).__name__}: {first}); use --backend numpy "
+                f"numba cannot compile the kernel {self.name} ({_said(exc)}); use --backend numpy "
                 "(the reference backend, slower) or set RCAM_BENCH_BACKEND=numpy") from exc
         except Exception as exc:
             if not _raised_by_numba_s_cache(exc):
@@ -295,7 +299,7 @@ def _drop_unreadable_cache(name: str, exc: BaseException) -> None:
     someone found the folder, is not shown. A second failure, the cache
     still unreadable, is a :class:`ParameterError` naming the folder."""
     base = _STATE["cache_dir"]
-    what = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
+    what = _said(exc)
     if base is None or _STATE.get("cache_dropped"):
         raise ParameterError(
             f"the compiled kernels' cache cannot be read or written ({what}, kernel {name}); remove the folder "

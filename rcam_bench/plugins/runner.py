@@ -91,19 +91,24 @@ RUN_TIMEOUT = 1800.0
 _FLOAT64 = np.dtype(np.float64)
 
 
+def _expected(n: int) -> str:
+    """What a step returns, in words (for a message only: not composed at every step)."""
+    return f"a float array of shape (5, {n}): rows {', '.join(INCREMENTS)}, one column per aircraft"
+
+
 def validate_increments(value, n: int, t: float) -> np.ndarray:
     """The increments as float64 (5, n), or :class:`InvalidControllerOutput`.
 
     Non-finite values pass: they end only the aircraft concerned, which is
     the simulator's business.
     """
-    expected = f"a float array of shape (5, {n}): rows {', '.join(INCREMENTS)}, one column per aircraft"
     if value is None:
-        raise InvalidControllerOutput(f"step returned None at t = {t:.2f} s; expected {expected}", "step", t)
+        raise InvalidControllerOutput(f"step returned None at t = {t:.2f} s; expected {_expected(n)}", "step", t)
     if not isinstance(value, np.ndarray):
         kind = type(value).__name__
         raise InvalidControllerOutput(
-            f"step returned a {kind} at t = {t:.2f} s; expected {expected} (convert with np.asarray(x, dtype=float))",
+            f"step returned a {kind} at t = {t:.2f} s; expected {_expected(n)} "
+            "(convert with np.asarray(x, dtype=float))",
             "step", t,
         )
     # A fresh float64 array of the plugin's data, checked from here on: an
@@ -114,7 +119,7 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
     except Exception as exc:  # a subclass whose conversion raises
         raise InvalidControllerOutput(
             f"step returned an array that cannot be converted to float64 at t = {t:.2f} s "
-            f"({type(exc).__name__}: {exc}); expected {expected}", "step", t) from None
+            f"({type(exc).__name__}: {exc}); expected {_expected(n)}", "step", t) from None
     if type(fresh) is not np.ndarray or fresh.shape != (len(INCREMENTS), n):
         raise InvalidControllerOutput(
             f"step returned an array of shape {fresh.shape} at t = {t:.2f} s; expected shape (5, {n}): "
@@ -133,16 +138,26 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
 class _Call:
     """A call in progress under a time limit (see :class:`_Alarm`)."""
 
-    __slots__ = ("what", "t", "limit_text", "deadline", "fired", "returned")
+    __slots__ = ("what", "t", "limit", "seconds", "deadline", "fired", "returned")
 
-    def __init__(self, what: str, t: float | None, limit_text: str, deadline: float):
-        self.what, self.t, self.limit_text, self.deadline = what, t, limit_text, deadline
+    def __init__(self, what: str, t: float | None, limit: str, seconds: float, deadline: float):
+        self.what, self.t, self.limit, self.seconds, self.deadline = what, t, limit, seconds, deadline
         self.fired = False  # its timeout was raised
         self.returned = False  # the controller's code has returned: no timeout is raised in it any more
 
     def timeout(self) -> ControllerTimeout:
-        when = f" at t = {self.t:.2f} s" if self.t is not None else ""
-        return ControllerTimeout(f"controller {self.what} exceeded {self.limit_text}{when}", self.what, self.t)
+        return _timeout(self.what, self.t, self.limit, self.seconds)
+
+
+_CALL_LIMIT = "its time limit of {:g} s"
+_RUN_LIMIT = "the whole-run limit of {:g} s of controller time"
+
+
+def _timeout(what: str, t: float | None, limit: str, seconds: float, after: str = "") -> ControllerTimeout:
+    """The timeout of a call ``what`` at ``t``, past ``limit`` (one of the two above) of ``seconds``,
+    ``after`` said last; its words are composed here, when it is raised, not at every call."""
+    when = f" at t = {t:.2f} s" if t is not None else ""
+    return ControllerTimeout(f"controller {what} exceeded {limit.format(seconds)}{when}{after}", what, t)
 
 
 class _Alarm:
@@ -200,8 +215,9 @@ class _Alarm:
         self._set(now)
         raise call.timeout()
 
-    def arm(self, seconds: float, what: str, t: float | None, limit_text: str) -> _Call | None:
-        """Arm the timer for a call; the call's token, or None off the main thread."""
+    def arm(self, seconds: float, what: str, t: float | None, limit: str, stated: float) -> _Call | None:
+        """Arm the timer for a call of ``seconds``, its limit stated as ``limit`` of ``stated`` seconds
+        (see :func:`_timeout`); the call's token, or None off the main thread."""
         if threading.current_thread() is not threading.main_thread():
             return None
         if not self._installed:
@@ -209,7 +225,7 @@ class _Alarm:
             self._installed = True
         # The deadline before the timer starts: the timer cannot fire before it.
         now = time.monotonic()
-        call = _Call(what, t, limit_text, now + seconds)
+        call = _Call(what, t, limit, stated, now + seconds)
         if not self.calls or call.deadline < min(c.deadline for c in self.calls):
             signal.setitimer(signal.ITIMER_REAL, seconds)
         self.calls.append(call)
@@ -306,16 +322,16 @@ class InProcessRunner(_Budget):
 
     def _call(self, what, t, func, *args):
         limit = self.call_limit(what)
-        limit_text = f"its time limit of {limit:g} s" if limit else ""
+        words, stated = _CALL_LIMIT, limit
         if self.run_timeout is not None:
             left = self.run_timeout - self.elapsed
-            whole = f"the whole-run limit of {self.run_timeout:g} s of controller time"
             if left <= 0:
+                whole = _RUN_LIMIT.format(self.run_timeout)
                 raise ControllerTimeout(f"controller {what} exceeded {whole}", what, t)
             if not limit or left < limit:
-                limit, limit_text = left, whole
+                limit, words, stated = left, _RUN_LIMIT, self.run_timeout
         start = time.perf_counter()
-        token = _ALARM.arm(limit, what, t, limit_text) if limit else None
+        token = _ALARM.arm(limit, what, t, words, stated) if limit else None
         error = None
         try:
             result = func(*args)
@@ -596,11 +612,8 @@ class IsolatedRunner(_Budget):
         if not ready:
             self._kill()
             whole = self.run_timeout is not None and self.elapsed >= self.run_timeout - 1e-6
-            limit_text = (f"the whole-run limit of {self.run_timeout:g} s of controller time" if whole
-                          else f"its time limit of {timeout:g} s")
-            raise ControllerTimeout(
-                f"controller {what} exceeded {limit_text}" + (f" at t = {t:.2f} s" if t is not None else "")
-                + " (isolated process killed)", what, t)
+            limit, seconds = (_RUN_LIMIT, self.run_timeout) if whole else (_CALL_LIMIT, timeout)
+            raise _timeout(what, t, limit, seconds, " (isolated process killed)")
         if self._proc.poll() is not None and not select.select([self._conn], [], [], 0.0)[0]:
             raise self._died(what, t)
         try:
