@@ -53,6 +53,8 @@ time, mass, cg, delay) is told.
 
 from __future__ import annotations
 
+import math
+import numbers
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -143,6 +145,29 @@ def contract_unit(name: str) -> str:
 
 
 DEFAULT_SAMPLE_TIME = 0.02
+
+
+@dataclass(frozen=True)
+class Unnumbered:
+    """A sample time claimed by an isolated plugin that is no number, as its
+    ``repr`` there (``text``): its messages show it as the in-process ones do."""
+
+    text: str
+
+    def __repr__(self) -> str:
+        return self.text
+
+
+def claimed_sample_time(value):
+    """A controller's ``sample_time`` as the number it claims: a float for any
+    real number but a bool (numpy's scalars too; an int too large for a float
+    as inf), anything else as it is, for the message that refuses it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        return value
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
 
 
 @dataclass(frozen=True)

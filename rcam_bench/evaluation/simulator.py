@@ -34,7 +34,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rcam_bench import interrupts
-from rcam_bench.controller import EVALUATION_VERSION, INCREMENTS, MEASUREMENTS, REFERENCES, ControllerInfo
+from rcam_bench.controller import (
+    EVALUATION_VERSION,
+    INCREMENTS,
+    MEASUREMENTS,
+    REFERENCES,
+    ControllerInfo,
+    claimed_sample_time,
+)
 from rcam_bench.errors import ControllerError, StateError
 from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch, record_array
 from rcam_bench.model import parameters as P
@@ -285,13 +292,19 @@ class _Ends:
 
 
 def sample_time_problem(ts, dt: float = PLANT_DT) -> str | None:
-    """Why ``ts`` cannot be a controller's sample time (a positive, finite
-    multiple of the plant step), or None."""
-    number = isinstance(ts, (int, float)) and not isinstance(ts, bool) and bool(np.isfinite(ts))
-    if number and ts > 0 and abs(ts / dt - round(ts / dt)) < 1e-9:
-        return None
-    return (f"controller sample_time {ts!r} s is not a positive multiple of the plant step {dt:g} s "
-            "(0.02 s, 50 Hz, is the default)")
+    """Why ``ts`` cannot be a controller's sample time (a finite multiple of
+    the plant step, at least one step), or None."""
+    value = claimed_sample_time(ts)
+    fix = f"a positive multiple of the plant step {dt:g} s (0.02 s, 50 Hz, is the default)"
+    if not isinstance(value, float):
+        return f"controller sample_time {value!r} is not a number of seconds; give {fix}"
+    if np.isfinite(value) and value > 0:
+        ratio = value / dt  # inf for a value near the largest float
+        if ratio >= 2.0**53:
+            return f"controller sample_time {value!r} s is more plant steps than a flight can count; give {fix}"
+        if round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-9:
+            return None
+    return f"controller sample_time {value!r} s is not {fix}"
 
 
 def _stop_steps(t_limit, dt):
@@ -341,10 +354,10 @@ class ClosedLoop:
             raise StateError(f"t_final must be positive, received {t_final}")
         if not np.all(t_limit / dt < 2.0**53):  # inf, or more steps than an index holds
             raise StateError(f"t_final must be a finite time in seconds, received {t_final}")
-        ts = sample_time
-        problem = sample_time_problem(ts, dt)
+        problem = sample_time_problem(sample_time, dt)
         if problem:
             raise StateError(problem)
+        ts = claimed_sample_time(sample_time)
         self.sample_time, self.ratio = ts, round(ts / dt)
         delay_steps = np.zeros(n, dtype=int)
         if delays is not None:

@@ -40,15 +40,16 @@ def _error(sock, kind: str, message: str, detail: str, phase: str) -> None:
 
 
 def _claimed_time(ts):
-    """A sample time as JSON can carry it: JSON has no inf or nan, so a
-    non-finite one travels as its name, for the scorer's message."""
-    if not isinstance(ts, (int, float)) or isinstance(ts, bool):
-        return None
+    """A sample time as JSON can carry it (the loader's float, or what is no
+    number as it is): JSON has no inf or nan, so a non-finite one travels as
+    its name, and what is no number as ``{"repr": ...}``, for the scorer's message."""
+    if isinstance(ts, float):
+        return ts if math.isfinite(ts) else str(ts)
     try:
-        value = float(ts)
-    except OverflowError:
-        return "inf"
-    return value if math.isfinite(value) else str(value)
+        text = repr(ts)
+    except Exception:  # the plugin's own object: its repr may fail
+        text = f"<a {type(ts).__name__}>"
+    return {"repr": text[:80]}
 
 
 def main(fd: int) -> None:

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from rcam_bench.controller import DEFAULT_SAMPLE_TIME
+from rcam_bench.controller import DEFAULT_SAMPLE_TIME, claimed_sample_time
 from rcam_bench.errors import ControllerError, PluginLoadError, digits_text, look_up, shown_path, shown_text
 from rcam_bench.plugins.sandbox import printable
 
@@ -469,20 +469,10 @@ def load_controller(spec: str, params: dict | None = None):
         sha256=_sha256(src) if src else None,
         qualname=claimed_text(f"{cls.__module__}:{cls.__qualname__}", QUALNAME_CHARS),
         params=params,
-        sample_time=_as_float(sample_time),
+        sample_time=claimed_sample_time(sample_time),
         doc=claimed_text(doc.split("\n\n")[0], DOC_CHARS, lines=True),
     )
     return controller, identity
-
-
-def _as_float(value):
-    """A number as float (an int too large for one as inf); anything else as it is."""
-    if not isinstance(value, (int, float)):
-        return value
-    try:
-        return float(value)
-    except OverflowError:
-        return float("inf")
 
 
 def _load_model_file(spec: str, path: Path, attr: str | None, params: dict):

@@ -42,7 +42,16 @@ from pathlib import Path
 import numpy as np
 
 from rcam_bench import interrupts
-from rcam_bench.controller import DEFAULT_SAMPLE_TIME, INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
+from rcam_bench.controller import (
+    DEFAULT_SAMPLE_TIME,
+    INCREMENTS,
+    MEASUREMENTS,
+    REFERENCES,
+    Channels,
+    ControllerInfo,
+    Unnumbered,
+    claimed_sample_time,
+)
 from rcam_bench.errors import (
     ControllerError,
     ControllerTimeout,
@@ -307,7 +316,7 @@ class InProcessRunner(_Budget):
             spec="<object>", name=str(getattr(controller, "name", type(controller).__name__)),
             version=None if version is None else str(version), source=None, sha256=None,
             qualname=f"{type(controller).__module__}:{type(controller).__qualname__}",
-            sample_time=float(getattr(controller, "sample_time", DEFAULT_SAMPLE_TIME)),
+            sample_time=claimed_sample_time(getattr(controller, "sample_time", DEFAULT_SAMPLE_TIME)),
         )
         return cls(controller, ident, **kw)
 
@@ -426,6 +435,18 @@ def _orphaned(path: Path) -> bool:
         return False
 
 
+def _claimed_time(ts):
+    """The sample time an isolated child claimed (see ``_child._claimed_time``): a
+    float, or what it claimed that is no number as :class:`Unnumbered` (its repr, made
+    printable), for the message that refuses it."""
+    if isinstance(ts, (int, float)) and not isinstance(ts, bool):
+        return float(ts)
+    if ts in ("inf", "-inf", "nan"):
+        return float(ts)
+    text = ts.get("repr") if isinstance(ts, dict) else None
+    return Unnumbered(claimed_text(text, QUALNAME_CHARS) or "?") if isinstance(text, str) else float("nan")
+
+
 class IsolatedRunner(_Budget):
     """Runs the controller named by ``spec`` in its own confined process.
 
@@ -504,8 +525,7 @@ class IsolatedRunner(_Budget):
             version=claimed_text(claim.get("version"), VERSION_CHARS) if claim.get("version") is not None else None,
             source=source, sha256=sha256, qualname=claimed_text(claim.get("qualname"), QUALNAME_CHARS),
             params=dict(params or {}),
-            sample_time=float(ts) if (isinstance(ts, (int, float)) and not isinstance(ts, bool))
-            or ts in ("inf", "-inf", "nan") else float("nan"),
+            sample_time=_claimed_time(ts),
             doc=claimed_text(claim.get("doc"), DOC_CHARS, lines=True),
             claimed=("name", "version", "qualname", "sample_time", "doc"),
         )

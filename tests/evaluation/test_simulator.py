@@ -170,10 +170,21 @@ def test_recorded_channels(batch):
         rec["VAref"]
 
 
+_MULTIPLE = "s is not a positive multiple of the plant step 0.01 s"
+
+
 @pytest.mark.parametrize("isolate", [False, True])
-@pytest.mark.parametrize("ts, shown", [("float('inf')", "inf"), ("10**400", "inf"), ("float('nan')", "nan"),
-                                       ("0.015", "0.015")])
-def test_an_impossible_sample_time_is_one_line_before_any_flight(tmp_path, ts, shown, isolate):
+@pytest.mark.parametrize("ts, said", [
+    ("float('inf')", f"inf {_MULTIPLE}"), ("10**400", f"inf {_MULTIPLE}"), ("float('nan')", f"nan {_MULTIPLE}"),
+    ("0.015", f"0.015 {_MULTIPLE}"),
+    # Rounds to no plant step at all: a flight that never advanced (it hung at t = 0).
+    ("1e-300", f"1e-300 {_MULTIPLE}"), ("0.004", f"0.004 {_MULTIPLE}"),
+    ("1e300", "1e+300 s is more plant steps than a flight can count"),
+    # A bool is no number of seconds (True had flown as 1 s); numpy's numbers are numbers.
+    ("True", "True is not a number of seconds"), ("'0.02'", "'0.02' is not a number of seconds"),
+    ("np.float32(0.02)", f"0.019999999552965164 {_MULTIPLE}"),
+])
+def test_an_impossible_sample_time_is_one_line_before_any_flight(tmp_path, ts, said, isolate):
     from typer.testing import CliRunner
 
     from rcam_bench.cli import app
@@ -186,10 +197,21 @@ def test_an_impossible_sample_time_is_one_line_before_any_flight(tmp_path, ts, s
     res = CliRunner().invoke(app, ["evaluate", str(path), "--scenario", "nominal", "--no-report", "--no-rerun",
                                    "--out", str(tmp_path / "o"), *args])
     assert res.exit_code == 2, res.output
-    assert f"error: controller sample_time {shown} s is not a positive multiple of the plant step 0.01 s" \
-        in res.output.splitlines()[0]
+    assert res.output.splitlines()[0].startswith(f"error: controller sample_time {said}"), res.output
     res = CliRunner().invoke(app, ["check", str(path), *args])
-    assert res.exit_code == 1 and f"PROBLEM: controller sample_time {shown} s is not a positive multiple" in res.output
+    assert res.exit_code == 1 and f"PROBLEM: controller sample_time {said}" in res.output
+
+
+def test_a_numpy_sample_time_flies_as_its_float(batch):
+    """np.int64(1) and np.float64(0.04) are sample times like 1.0 and 0.04 s; at 0.04 s the
+    controller is asked every fourth plant step."""
+    from rcam_bench.controller import claimed_sample_time
+    from rcam_bench.evaluation.simulator import ClosedLoop, sample_time_problem
+
+    assert claimed_sample_time(np.int64(1)) == 1.0 and type(claimed_sample_time(np.int64(1))) is float
+    assert sample_time_problem(np.float64(0.04)) is None and sample_time_problem(np.int64(1)) is None
+    assert ClosedLoop(batch, np.int64(1), 2.0).ratio == 100
+    assert ClosedLoop(batch, np.float64(0.04), 2.0).ratio == 4
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
