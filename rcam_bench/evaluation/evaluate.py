@@ -25,7 +25,7 @@ from rcam_bench.errors import ControllerError, PluginLoadError, whole
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import POPULATION, CriteriaSet, Criterion, load_criteria
 from rcam_bench.evaluation.kinds import FlightKind, Scenario
-from rcam_bench.evaluation.metrics import METRICS, PEAKS, STEP_METRICS, Samples
+from rcam_bench.evaluation.metrics import METRICS, NO_VALUE, PEAKS, STEP_METRICS, Samples
 from rcam_bench.evaluation.path import SEGMENTS, ApproachPath, PathReferences, coordinated_bank
 from rcam_bench.evaluation.references import Stacked, StraightLine
 from rcam_bench.evaluation.simulator import FlightRecord, fly
@@ -580,7 +580,8 @@ def criterion_value(c: Criterion, view: AircraftView) -> tuple[float | None, str
     if c.signal not in samples.signals and c.metric != "gate_abs":
         return None, f"signal {c.signal} not recorded", True
     if view.done:
-        return METRICS[c.metric](samples, c.signal), "", True
+        value = METRICS[c.metric](samples, c.signal)
+        return value, "" if value is not None else NO_VALUE.get(c.metric, "no samples in its window"), True
     ended = f"the flight ended at t = {view.end_t:.1f} s: {view.reason}"
     if c.metric == "gate_abs" or c.metric in STEP_METRICS or samples.t.size == 0:
         return None, f"not reached ({ended})", False

@@ -143,6 +143,14 @@ METRICS: dict[str, Callable] = {
 
 STEP_METRICS = frozenset({"rise_time", "settling_time", "overshoot"})
 
+NO_VALUE = {
+    "rise_time": "the response never went from 10 % to 90 % of the step",
+    "settling_time": "the response had not stayed within 5 % of the step when its record ended",
+    "overshoot": "no response after the step was recorded",
+    "gate_abs": "the gate was not reached",
+}
+"""Why a metric has no value on a flight flown to its end (else: no samples in the window)."""
+
 
 # --- where a value was reached ---------------------------------------------------
 

@@ -59,6 +59,13 @@ def test_template_runs_the_whole_evaluation_and_fails(template_run):
     assert data["evaluation_version"] == "rcam-bench-v2" and data["monte_carlo"]["N"] == 8
     assert data["seeds"]["turbulence"] == 1
     assert data["command_line"].startswith(f"rcam-bench evaluate {REPO / 'controllers/template.py'}")
+    # A record without a value says why, even where the flight was flown to its end (a step the
+    # template never follows: its note had ended in "altitude-step at t = 10 s: " and nothing).
+    for r in data["records"]:
+        if r["value"] is None:
+            assert r["note"] and not r["note"].rstrip().endswith(":"), r
+    rise = next(r for r in data["records"] if r["criterion"] == "step.altitude.rise")
+    assert rise["note"] == "altitude-step at t = 10 s: the response never went from 10 % to 90 % of the step"
 
 
 def test_the_quiet_lines_give_each_failure_its_value_limit_and_unit(template_run):
