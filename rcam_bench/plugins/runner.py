@@ -121,24 +121,28 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
             "step", t,
         )
     # A fresh float64 array of the plugin's data, checked from here on: an
-    # ndarray subclass may report any shape or dtype it likes.
+    # ndarray subclass may report any shape or dtype it likes. The dtype is
+    # checked before the conversion, which would warn of a complex array's
+    # imaginary part on the terminal.
     try:
-        kind = np.asarray(value).dtype
-        fresh = np.array(np.asarray(value), dtype=np.float64, copy=True, subok=False)
+        base = np.asarray(value)
+        kind = base.dtype
+        if kind is _FLOAT64 or np.issubdtype(kind, np.floating):
+            fresh = np.array(base, dtype=np.float64, copy=True, subok=False)
     except Exception as exc:  # a subclass whose conversion raises
         raise InvalidControllerOutput(
             f"step returned an array that cannot be converted to float64 at t = {t:.2f} s "
             f"({type(exc).__name__}: {exc}); expected {_expected(n)}", "step", t) from None
-    if type(fresh) is not np.ndarray or fresh.shape != (len(INCREMENTS), n):
-        raise InvalidControllerOutput(
-            f"step returned an array of shape {fresh.shape} at t = {t:.2f} s; expected shape (5, {n}): "
-            f"rows {', '.join(INCREMENTS)}, one column per aircraft",
-            "step", t,
-        )
     if kind is not _FLOAT64 and not np.issubdtype(kind, np.floating):
         raise InvalidControllerOutput(
             f"step returned an array of dtype {kind} at t = {t:.2f} s; expected a floating-point dtype "
             "(float64), increments in radians",
+            "step", t,
+        )
+    if type(fresh) is not np.ndarray or fresh.shape != (len(INCREMENTS), n):
+        raise InvalidControllerOutput(
+            f"step returned an array of shape {fresh.shape} at t = {t:.2f} s; expected shape (5, {n}): "
+            f"rows {', '.join(INCREMENTS)}, one column per aircraft",
             "step", t,
         )
     return fresh

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -82,11 +83,15 @@ def test_load_failures_in_both_modes(hostile, isolate, stem, message):
 @pytest.mark.parametrize("kind, message", [
     ("shape", r"step returned an array of shape \(2, 5\) at t = 1.00 s; expected shape \(5, 2\): rows dA, dT, dR, TH1, TH2"),
     ("dtype", r"step returned an array of dtype int64 at t = 1.00 s; expected a floating-point dtype"),
+    # Refused before any conversion: numpy's ComplexWarning (made an error here) is never raised.
+    ("complex", r"step returned an array of dtype complex128 at t = 1.00 s; expected a floating-point dtype"),
     ("list", r"step returned a list at t = 1.00 s; expected a float array of shape \(5, 2\)"),
     ("none", r"step returned None at t = 1.00 s; expected a float array of shape \(5, 2\)"),
 ])
 def test_malformed_output_ends_the_run_with_a_specific_message(hostile, point, isolate, kind, message):
-    rec = run(hostile("bad_output"), point, isolate, params={"kind": kind, "at": 1.0})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", np.exceptions.ComplexWarning)
+        rec = run(hostile("bad_output"), point, isolate, params={"kind": kind, "at": 1.0})
     assert isinstance(rec.error, InvalidControllerOutput)
     import re
 

@@ -25,6 +25,8 @@ class BadOutput:
             return np.zeros((self.n, 5))
         if self.kind == "dtype":
             return np.zeros((5, self.n), dtype=int)
+        if self.kind == "complex":
+            return np.zeros((5, self.n), dtype=complex)
         if self.kind == "list":
             return good.tolist()
         if self.kind == "none":
