@@ -460,7 +460,7 @@ def evaluate(
         write_failed_start,
         write_results,
     )
-    from rcam_bench.evaluation.scenarios import MONTE_CARLO_N
+    from rcam_bench.evaluation.scenarios import MONTE_CARLO_N, seed_problem
     from rcam_bench.plugins import landlock
     from rcam_bench.plugins.loader import parse_params
     from rcam_bench.plugins.sandbox import GIB, Limits
@@ -490,8 +490,8 @@ def evaluate(
     started = None  # the processes a LocalCluster starts (--workers): one a chunk at most
     if not problem and workers is not None:
         started, problem = _campaign_workers(workers, monte_carlo, monte_carlo_aircraft, chunk_size)
-    if seed < 0:
-        problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
+    if seed_problem(seed):
+        problem = seed_problem(seed)
     if isolate_memory > ISOLATE_MEMORY_MAX:  # 1e300 GiB had overflowed the limit's integer, a traceback
         problem = (f"--isolate-memory {isolate_memory:g}: give an address-space limit of 0.25 to "
                    f"{ISOLATE_MEMORY_MAX:.0f} GiB (1 PiB)")
@@ -649,6 +649,7 @@ def sweep(
 
     from rcam_bench import interrupts
     from rcam_bench.evaluation.output import margin_text, out_folder
+    from rcam_bench.evaluation.scenarios import seed_problem
     from rcam_bench.model.backend import resolve
     from rcam_bench.sweep import parse_axes, sweep_folder, table_rows, write_sweep
     from rcam_bench.sweep import sweep as run_sweep
@@ -657,8 +658,8 @@ def sweep(
     problem = (_monte_carlo_problem(monte_carlo, None, scenario)
                or _campaign_problem(workers, scheduler, None, None, None)
                or _campaign_problem(None, None, chunk_size, monte_carlo, scenario))
-    if seed < 0:
-        problem = f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0"
+    if seed_problem(seed):
+        problem = seed_problem(seed)
     if problem:
         typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(2)

@@ -44,6 +44,8 @@ partial ``reset_mask`` is refused).
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from rcam_bench import GYM_ID, register_gym_env
@@ -114,12 +116,24 @@ class _Limits:
         return -dt * cost - penalty * violations, violations
 
 
+def _options(options) -> dict:
+    """reset()'s options: a dict, or None for none."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options: expected a dict (e.g. {{'aircraft': 0}}) or None, received a "
+                         f"{type(options).__name__}")
+    return options
+
+
 class _Batch:
     """n aircraft of a scenario in one ClosedLoop: what both environments step."""
 
     def __init__(self, scenario: str, monte_carlo: int, seed: int, criteria, t_final, safety_penalty: float,
                  backend):
         (self.scenario,) = S.check_scenarios([scenario])
+        if S.seed_problem(seed, "seed"):
+            raise S.ScenarioError(S.seed_problem(seed, "seed"))
         self.kind = self.scenario.flight
         self.path = ApproachPath()
         if self.kind is FlightKind.PATH:
@@ -130,6 +144,10 @@ class _Batch:
             self.specs = S.margin_specs()
         if t_final is not None and not t_final > 0:
             raise S.ScenarioError(f"t_final {t_final!r}: expected a positive time limit [s] (or None)")
+        if isinstance(safety_penalty, bool) or not isinstance(safety_penalty, numbers.Real) \
+                or not (np.isfinite(safety_penalty) and safety_penalty >= 0):
+            raise ValueError(f"safety_penalty {safety_penalty!r}: expected a finite number >= 0 (the reward lost "
+                             "per safety limit a sample breaks)")
         self.t_final, self.penalty, self.backend = t_final, float(safety_penalty), backend
         self.limits = _Limits(self.scenario, criteria)
         self.loop = None
@@ -163,11 +181,16 @@ class _Batch:
             raise RuntimeError("every aircraft of the batch has ended: call reset() before step()")
         n = loop.n
         try:
-            a = np.asarray(actions, dtype=float).reshape(n, len(INCREMENTS))
-        except (TypeError, ValueError):
-            shape = np.shape(actions) if not isinstance(actions, str) else "a string"
+            a = None if isinstance(actions, str) else np.asarray(actions)
+        except ValueError:  # a ragged sequence
+            a = None
+        if a is None or a.dtype.kind not in "fiu" or a.shape not in ((n, len(INCREMENTS)), (n * len(INCREMENTS),)):
+            # Complex, bool, object or text: no increments in radians (a complex one had lost its imaginary part).
+            received = "a string" if isinstance(actions, str) else "a ragged sequence" if a is None else \
+                f"{a.shape}" + ("" if a.dtype.kind in "fiu" else f" of dtype {a.dtype}")
             raise ValueError(f"action: expected {'5' if n == 1 else f'{n} x 5'} increments dA, dT, dR, TH1, TH2 "
-                             f"[rad] (shape {(5,) if n == 1 else (n, 5)}), received {shape}") from None
+                             f"[rad] (shape {(5,) if n == 1 else (n, 5)}), received {received}")
+        a = a.astype(float).reshape(n, len(INCREMENTS))
         flying = ~self.reported
         with np.errstate(all="ignore"):
             loop.hold(loop.t, a.T.copy())
@@ -247,7 +270,7 @@ class ApproachEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        options = options or {}
+        options = _options(options)
         i = options.get("aircraft", self.aircraft)
         if i is None:
             i = int(self.np_random.integers(len(self._batch.specs)))
@@ -307,7 +330,7 @@ class ApproachVectorEnv(VectorEnv):
 
     def reset(self, *, seed=None, options: dict | None = None):
         super().reset(seed=seed)
-        options = options or {}
+        options = _options(options)
         mask = options.get("reset_mask")
         if mask is not None and not np.all(mask) and not self._batch.over:
             raise ValueError("reset_mask: the batch flies together; reset every sub-environment at once "

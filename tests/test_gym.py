@@ -172,9 +172,45 @@ def test_a_batch_too_large_to_hold_is_refused_before_it_is_built():
     assert 2**20 < kept / 2 <= FLYING_BYTES, kept / 2  # 7.6 MB for the nominal approach (5.1 without outputs)
 
 
+@pytest.mark.parametrize("action, received", [
+    (np.zeros(5, dtype=complex), r"\(5,\) of dtype complex128"),  # had flown, its imaginary part dropped
+    (np.zeros(5, dtype=bool), r"\(5,\) of dtype bool"),
+    (np.array([0.0, 0.0, 0.0, 0.0, None]), r"\(5,\) of dtype object"),
+    ([0.0, [0.0, 1.0], 0.0, 0.0, 0.0], "a ragged sequence"),
+    ("zeros", "a string"),
+    (np.zeros(4), r"\(4,\)"),
+])
+def test_an_action_that_is_not_five_real_increments_is_refused_by_name(action, received):
+    env = G.ApproachEnv()
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's ComplexWarning included: refused before any cast
+        with pytest.raises(ValueError, match=r"action: expected 5 increments dA, dT, dR, TH1, TH2 \[rad\] "
+                                             rf"\(shape \(5,\)\), received {received}$"):
+            env.step(action)
+    assert env.step([0.0] * 5)[0].shape == env.observation_space.shape  # the episode goes on
+
+
+def test_a_vector_action_in_the_batch_s_transpose_is_refused():
+    """(5, n) reshaped to (n, 5) would have scrambled the aircraft's increments silently."""
+    env = G.ApproachVectorEnv(num_envs=3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"expected 3 x 5 increments .* received \(5, 3\)$"):
+        env.step(np.zeros((5, 3)))
+    assert env.step(np.zeros(15))[0].shape == (3, env.single_observation_space.shape[0])
+
+
 def test_bad_arguments_and_a_missing_extra(monkeypatch):
     with pytest.raises(S.ScenarioError, match="unknown scenario 'nominl'; did you mean 'nominal'"):
         G.ApproachEnv(scenario="nominl")
+    for seed in ("x", -1, 1.5, True):
+        with pytest.raises(S.ScenarioError, match=rf"seed {seed!r}: the Monte-Carlo seed must be a whole number"):
+            G.ApproachEnv(scenario="monte-carlo", seed=seed)
+    for penalty in (float("nan"), -1.0, "1"):
+        with pytest.raises(ValueError, match=rf"safety_penalty {penalty!r}: expected a finite number >= 0"):
+            G.ApproachEnv(safety_penalty=penalty)
+    with pytest.raises(ValueError, match="options: expected a dict .* received a str"):
+        G.ApproachEnv().reset(options="aircraft=0")
     with pytest.raises(ValueError, match="scenario corners has aircraft 0 to 15"):
         G.ApproachEnv(scenario="corners").reset(options={"aircraft": 16})
     monkeypatch.setitem(sys.modules, "gymnasium", None)

@@ -360,8 +360,8 @@ def wanted_scenarios(crit: CriteriaSet, scenarios, monte_carlo, seed, monte_carl
     if whole(monte_carlo) is None or monte_carlo < 0:
         raise S.ScenarioError(f"--monte-carlo {monte_carlo}: the number of Monte-Carlo aircraft must be a whole "
                               "number >= 0 (0 leaves the scenario out)")
-    if whole(seed) is None or seed < 0:
-        raise S.ScenarioError(f"--seed {seed}: the Monte-Carlo seed must be a whole number >= 0")
+    if S.seed_problem(seed):
+        raise S.ScenarioError(S.seed_problem(seed))
     if scenarios:
         wanted = S.check_scenarios(scenarios)
     else:

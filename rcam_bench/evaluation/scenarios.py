@@ -14,7 +14,7 @@ import numpy as np
 
 from rcam_bench.controller import INCREMENTS
 from rcam_bench.environment import DrydenTurbulence, Environment, Windshear
-from rcam_bench.errors import RcamBenchError
+from rcam_bench.errors import RcamBenchError, whole
 from rcam_bench.evaluation.criteria import SCENARIOS
 from rcam_bench.evaluation.kinds import Scenario
 from rcam_bench.evaluation.path import ApproachPath
@@ -39,6 +39,13 @@ MARGIN_OFFSET = 5.0
 
 class ScenarioError(RcamBenchError):
     """An unknown scenario or a bad Monte-Carlo request."""
+
+
+def seed_problem(seed, name: str = "--seed") -> str | None:
+    """Why ``seed`` cannot seed the Monte Carlo's draws (a whole number >= 0), or None."""
+    if whole(seed) is None or seed < 0:
+        return f"{name} {seed!r}: the Monte-Carlo seed must be a whole number >= 0"
+    return None
 
 
 @dataclass
