@@ -230,6 +230,9 @@ def trim(
             raise ParameterError(f"trim: {k} must be finite, received {v}")
     if np.any(c["VA"] <= 0):
         raise ParameterError(f"trim: VA must be a positive airspeed in m/s, received {c['VA']}")
+    # A track is an angle: one beyond +-180 deg is its equivalent inside (a track of 1e308 deg had trimmed with
+    # sines and cosines of an argument with no digits left below 2 pi: a crab angle of 84 deg in calm air).
+    c["track"] = np.where(np.abs(c["track"]) > np.pi, _wrap(c["track"]), c["track"])
     speed = np.hypot(np.hypot(wind[0], wind[1]), wind[2])  # hypot: no overflow on the way
     if np.any(speed > WIND_MAX):
         raise ParameterError(f"trim: a steady wind of {np.max(speed):.3g} m/s is beyond {WIND_MAX:g} m/s (the speed "

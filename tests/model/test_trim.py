@@ -64,6 +64,24 @@ def test_wind_trim_is_exact_wind_triangle():
     assert np.abs(_accelerations(point)[:9]).max() < 1e-9
 
 
+@pytest.mark.parametrize("track_deg, same_as", [(370.0, 10.0), (-190.0, 170.0), (1e308, None)])
+def test_a_track_beyond_half_a_turn_trims_as_its_angle_inside(track_deg, same_as):
+    """A track is an angle: 370 deg is 10 deg (crab, ground speed and the equations' residual alike). A
+    track of 1e308 deg had been trimmed on sines of an argument with no digits left below 2 pi: a crab
+    angle of 84 deg in calm air."""
+    wind = np.array([-10.61, -10.61, 0.0])
+    point = trim(80.0, -6.0 * DEG, track=track_deg * DEG, wind_e=wind)
+    assert np.abs(_accelerations(point)[:9]).max() < 1e-9
+    assert -np.pi <= point.state[5, 0] <= np.pi
+    if same_as is not None:
+        inside = trim(80.0, -6.0 * DEG, track=same_as * DEG, wind_e=wind)
+        assert point.crab_angle[0] == pytest.approx(inside.crab_angle[0], abs=1e-12)
+        assert point.ground_speed[0] == pytest.approx(inside.ground_speed[0], rel=1e-12)
+        assert point.output("chi")[0] == pytest.approx(inside.output("chi")[0], abs=1e-12)
+    calm = trim(80.0, 0.0, track=track_deg * DEG)
+    assert calm.crab_angle[0] == pytest.approx(0.0, abs=1e-12)
+
+
 def test_wind_trim_with_vertical_wind_flies_steeper_in_the_air():
     up = trim(70.0, 0.0, wind_e=(0.0, 0.0, -2.0))  # 2 m/s updraft
     assert up.output("gamma")[0] == pytest.approx(0.0, abs=1e-12)
