@@ -76,10 +76,12 @@ class ControllerIdentity:
     ``sha256`` are then computed by the scorer from the file it was given."""
 
     def to_dict(self) -> dict:
+        # A claimed sample time that is no number is refused before any flight; as JSON it is null.
+        ts = claimed_sample_time(self.sample_time)
         return {
             "spec": self.spec, "name": self.name, "version": self.version, "source": self.source,
             "sha256": self.sha256, "qualname": self.qualname, "params": self.params,
-            "sample_time": self.sample_time, "doc": self.doc, "claimed": list(self.claimed),
+            "sample_time": ts if isinstance(ts, float) else None, "doc": self.doc, "claimed": list(self.claimed),
         }
 
 
