@@ -36,8 +36,10 @@ A population criterion scores the Monte-Carlo aircraft as a population
 file for another version is refused.
 
 Limits are in the criterion's unit; values are reported in it too (degrees
-for angles, percent for fractions), SI inside. Every rejection names the
-file, the line and the reason.
+for angles, percent for fractions), SI inside. The unit must measure what
+is scored (:data:`MEASURED_IN`): m for a length, deg for an angle, g (or -)
+for a load factor, s for a rise or settling time, % or - for a fraction.
+Every rejection names the file, the line and the reason.
 """
 
 from __future__ import annotations
@@ -77,6 +79,11 @@ PASS_FAIL_METRICS = frozenset({"completed"})
 """Metrics whose value is only pass or fail: they have no margin to rank by."""
 UNITS = {"m": 1.0, "m/s": 1.0, "deg": 180.0 / np.pi, "g": 1.0, "s": 1.0, "%": 100.0, "-": 1.0}
 """Unit -> factor from the SI value to the value in that unit."""
+MEASURED_IN = {"m": ("m",), "m/s": ("m/s",), "rad": ("deg",), "s": ("s",), "-": ("-", "%", "g")}
+"""The criterion units that measure a signal of each SI unit (a load factor, SI "-", is in g)."""
+_METRIC_UNITS = {"rise_time": ("s",), "settling_time": ("s",), "overshoot": ("%", "-"), "fraction": ("%", "-"),
+                 "completed": ("-",), POPULATION: ("-", "%")}
+"""The units of a metric whose value is not in its signal's unit (a time, a fraction)."""
 WINDOWS = ("all", "before-failure", "after-failure")
 BOUNDS = ("upper", "lower")
 _REQUIRED = ("id", "description", "metric", "signal", "scenarios", "limit", "unit", "provenance")
@@ -351,6 +358,12 @@ def _criterion(entry: dict, where: str, line: int, keys: dict) -> Criterion:
         fits = [name for name, sig in SIGNALS.items() if sig.kind in readable]
         raise CriteriaError(f"{here('signal')}: metric {entry['metric']!r} cannot read signal {entry['signal']!r} "
                             f"(a {kind} signal); it reads {', '.join(fits[:6])}{', ...' if len(fits) > 6 else ''}")
+    units = _METRIC_UNITS.get(entry["metric"]) or MEASURED_IN[SIGNALS[entry["signal"]].unit]
+    if entry["unit"] not in units:  # a length in deg had been scored as 57.3 "deg" per metre
+        what = f"metric {entry['metric']!r}" if entry["metric"] in _METRIC_UNITS else \
+            f"signal {entry['signal']!r} (SI unit {SIGNALS[entry['signal']].unit})"
+        raise CriteriaError(f"{here('unit')}: unit {entry['unit']!r} cannot measure {what}; give "
+                            f"{' or '.join(repr(u) for u in units)}")
     members, confidence = (), None
     if entry["metric"] == POPULATION:
         members = entry.get("members")

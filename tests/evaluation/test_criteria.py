@@ -38,7 +38,8 @@ def test_margins_and_units():
     assert c.margin(7.5) == pytest.approx(0.25) and c.passed(10.0) and not c.passed(10.01)
     low = parse_criteria(GOOD.replace('limit = 10.0', 'limit = 1.23\nbound = "lower"')).criteria[0]
     assert low.margin(1.5) == pytest.approx((1.5 - 1.23) / 1.23) and not low.passed(1.2)
-    deg = parse_criteria(GOOD.replace('unit = "m"', 'unit = "deg"')).criteria[0]
+    bank = GOOD.replace('unit = "m"', 'unit = "deg"').replace('signal = "e_lat"', 'signal = "phi"')
+    deg = parse_criteria(bank).criteria[0]
     assert deg.to_unit(0.5235987755982988) == pytest.approx(30.0)
 
 
@@ -64,6 +65,11 @@ def test_user_file_from_disk(tmp_path):
     (("metric = \"max_abs\"", "metric = \"rise_time\""), r"metric 'rise_time' applies to the manoeuvres only"),
     (("description = \"max |e_lat|\"", "description = \"\""), r"description must be a non-empty string"),
     (("scenarios = [\"deterministic\"]", "scenarios = []"), r"scenarios must be a non-empty list"),
+    # A unit that does not measure the signal (a length in deg had been scored as 57.3 "deg" a metre).
+    (("unit = \"m\"", "unit = \"deg\""), r"x.toml', line \d+ \(criterion 'a'\): unit 'deg' cannot measure signal "
+                                        r"'e_lat' \(SI unit m\); give 'm'$"),
+    (("unit = \"m\"", "unit = \"g\""), r"unit 'g' cannot measure signal 'e_lat' \(SI unit m\); give 'm'$"),
+    (("metric = \"max_abs\"", "metric = \"fraction\""), r"unit 'm' cannot measure metric 'fraction'; give '%' or '-'$"),
 ])
 def test_every_rejection_names_the_line_and_the_reason(change, message):
     old, new = change
