@@ -426,11 +426,12 @@ def margin_text(margin) -> str:
 
 def value_text(value, limit, digits: int = 4) -> str:
     """A criterion's value as people read it: ``digits`` significant digits,
-    and 0 where it is rounding noise against its limit (under 1e-9 of it:
-    the 1e-30 deg of bank of an aircraft flown wings level)."""
+    and 0 where it is rounding noise against its limit (under 1e-9 of it, and
+    of 1: the 1e-30 deg of bank of an aircraft flown wings level; a limit of
+    1e308 m had shown a 500 m error as 0)."""
     if value is None:
         return "-"
-    if abs(value) < 1e-9 * (abs(limit) if limit else 1.0):
+    if abs(value) < 1e-9 * (min(abs(limit), 1.0) if limit else 1.0):
         value = 0.0
     return f"{value:.{digits}g}"
 

@@ -68,6 +68,15 @@ def test_template_runs_the_whole_evaluation_and_fails(template_run):
     assert rise["note"] == "altitude-step at t = 10 s: the response never went from 10 % to 90 % of the step"
 
 
+def test_a_value_is_shown_to_four_digits_and_rounding_noise_as_zero():
+    from rcam_bench.evaluation.output import value_text
+
+    assert value_text(0.14571, 0.15) == "0.1457" and value_text(11.2749, 20.0) == "11.27"
+    assert value_text(1e-30, 30.0) == "0" and value_text(-3e-12, 0.05) == "0"  # a wings-level bank, a zero nz
+    assert value_text(499.5946, 1e308) == "499.6"  # had been shown as 0 against a huge limit
+    assert value_text(None, 1.0) == "-"
+
+
 def test_the_quiet_lines_give_each_failure_its_value_limit_and_unit(template_run):
     """What --quiet prints of a failing record: value and limit in its unit; a ratio with no unit (its
     '-' read as a minus sign); a record with no value says so."""
