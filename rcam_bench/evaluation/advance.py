@@ -173,15 +173,21 @@ def advance_columns(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady
                     for k in range(5):
                         rec_inc[a, j, k] = 0.0
                         rec_cmd[a, j, k] = trim[k, a]
+                    # After its end an aircraft is recorded in no wind (or the held wind without an environment);
+                    # one that ended before its first step (its controller's first increments not finite) has its
+                    # only record at t = 0, in the wind it was measured in there.
+                    if i == 0:
+                        wind_column(xa, s, st0, st1, st2, sha, shear, W20a, turb, w)
+                    else:
+                        w[0], w[1], w[2] = (0.0, 0.0, 0.0) if record_wind else (st0, st1, st2)
+                        w[3], w[4], w[5] = 0.0, 0.0, 0.0
                     if record_wind:
                         for k in range(6):
-                            rec_w[a, j, k] = 0.0
+                            rec_w[a, j, k] = w[k]
                     if record_fail:
                         rec_fail[a, j, 0] = t >= fail1_t
                         rec_fail[a, j, 1] = t >= fail2_t
-                    if record_outputs:  # in the wind its record holds: none, or the held wind without an environment
-                        w[0], w[1], w[2] = (0.0, 0.0, 0.0) if record_wind else (st0, st1, st2)
-                        w[3], w[4], w[5] = 0.0, 0.0, 0.0
+                    if record_outputs:  # in the wind its record holds
                         rates(xa, clipped_positions(xa), w, pa, work[0], ya, True)
                         for k in range(21):
                             rec_y[a, j, k] = ya[k]
@@ -257,8 +263,8 @@ def advance_rows(X, i0, m, inc, d_steps, buf, trim, fail_t, fail_step, steady, s
             rec_X[j] = X
             rec_inc[j] = np.where(active, inc[kk], 0.0)
             rec_cmd[j] = np.where(active, cmd, trim)
-            if record_wind:
-                rec_w[j] = np.where(active, w, 0.0)
+            if record_wind:  # an aircraft ended before its first step: at t = 0, in its wind (advance_columns)
+                rec_w[j] = np.where(active | (i == 0), w, 0.0)
             if record_fail:
                 rec_fail[j] = f
             end_index[active] = j

@@ -279,3 +279,27 @@ def test_compare_refuses_mixed_versions(tmp_path):
     out = CliRunner().invoke(app, ["compare", str(a), str(b), "--out", str(tmp_path / "cmp")])
     assert out.exit_code == 2
     assert "cannot rank runs of different evaluation versions" in out.output
+
+
+class _NotFiniteFirst:
+    """Ends every aircraft at its first sample: non-finite increments at t = 0."""
+
+    def reset(self, n, info):
+        self.n = n
+
+    def step(self, t, m, r):
+        return np.full((5, self.n), np.nan)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_an_aircraft_ended_at_its_first_sample_is_scored_on_its_trim_in_its_wind(backend):
+    """Its one record is the trimmed state in the crosswind it was trimmed for, as the controller measured it.
+    It had been recorded in calm air: the crosswind aircraft scored dVA -11.3 m/s and a sideslip of 7.6 deg
+    at t = 0."""
+    res = rcam_bench.evaluate(_NotFiniteFirst(), scenarios=["crosswind"], backend=backend)
+    rec = {r["criterion"]: r for r in res.records}
+    assert all(not r["passed"] for r in res.records if r["criterion"] == "safety.completes")
+    assert rec["track.dVA"]["value"] == pytest.approx(0.0, abs=1e-9)
+    assert rec["comfort.beta"]["value"] == pytest.approx(0.0, abs=1e-9)
+    assert rec["track.e_lat.straight"]["value"] == pytest.approx(0.0, abs=1e-9)
+    assert rec["track.dVA"]["where"]["t"] == 0.0
