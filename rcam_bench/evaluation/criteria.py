@@ -82,8 +82,9 @@ UNITS = {"m": 1.0, "m/s": 1.0, "deg": 180.0 / np.pi, "g": 1.0, "s": 1.0, "%": 10
 MEASURED_IN = {"m": ("m",), "m/s": ("m/s",), "rad": ("deg",), "s": ("s",), "-": ("-", "%", "g")}
 """The criterion units that measure a signal of each SI unit (a load factor, SI "-", is in g)."""
 _METRIC_UNITS = {"rise_time": ("s",), "settling_time": ("s",), "overshoot": ("%", "-"), "fraction": ("%", "-"),
-                 "completed": ("-",), POPULATION: ("-", "%")}
-"""The units of a metric whose value is not in its signal's unit (a time, a fraction)."""
+                 "completed": ("-",), POPULATION: ("-",)}
+"""The units of a metric whose value is not in its signal's unit (a time, a fraction). A population's
+bound is scored as the fraction it is, so its limit is one too ("%" would compare 0.99 with 99)."""
 WINDOWS = ("all", "before-failure", "after-failure")
 BOUNDS = ("upper", "lower")
 _REQUIRED = ("id", "description", "metric", "signal", "scenarios", "limit", "unit", "provenance")

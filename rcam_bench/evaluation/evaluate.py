@@ -730,6 +730,20 @@ def clopper_pearson_lower(passed: int, n: int, confidence: float) -> float:
                                                                           method="exact").low)
 
 
+def aircraft_needed(limit: float, confidence: float, n: int) -> int | None:
+    """The fewest aircraft whose bound (:func:`clopper_pearson_lower`), with none failing, reaches
+    ``limit``, when ``n`` aircraft cannot (else None). With none failing the bound is
+    (1 - confidence)^(1/N), which first reaches the limit at about ln(1 - confidence) / ln(limit)."""
+    if not 0.0 < limit < 1.0 or clopper_pearson_lower(n, n, confidence) >= limit:
+        return None
+    guess = max(1, int(np.ceil(np.log1p(-confidence) / np.log(limit))))
+    while guess > 1 and clopper_pearson_lower(guess - 1, guess - 1, confidence) >= limit:
+        guess -= 1
+    while clopper_pearson_lower(guess, guess, confidence) < limit:
+        guess += 1
+    return guess
+
+
 def _worst_side(c: Criterion, values: np.ndarray, q: float) -> float:
     """The q-th percentile on the criterion's worst side (for a lower bound,
     the value that q % of the aircraft are above)."""
@@ -847,6 +861,11 @@ def population(crit: CriteriaSet, aircraft: list[dict], wheres: dict) -> tuple[l
         if first is not None:
             why = f"; first failing aircraft {first['label']} ({', '.join(_failed_members(crit, p, first))})"
             where = _where_of(wheres, ("first", p.id), first["index"])
+        needed = aircraft_needed(p.limit, p.confidence, n)
+        if needed is not None:  # a quick campaign of a few aircraft fails this record whatever they fly
+            why += (f"; {n} aircraft cannot pass: with none failing the bound is "
+                    f"{clopper_pearson_lower(n, n, p.confidence):.5f}, and {p.limit:g} needs {needed} aircraft or "
+                    "more (--monte-carlo)")
         note = (f"N = {n}, {len(failed)} failed, fraction {k / n if n else 0:.4f}, one-sided "
                 f"{p.confidence:.0%} Clopper-Pearson lower bound {bound:.5f}{why}")
         pop_section[p.id] = {"N": n, "passed": k, "failures": len(failed), "fraction": k / n if n else None,

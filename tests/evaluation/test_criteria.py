@@ -70,6 +70,7 @@ def test_user_file_from_disk(tmp_path):
                                         r"'e_lat' \(SI unit m\); give 'm'$"),
     (("unit = \"m\"", "unit = \"g\""), r"unit 'g' cannot measure signal 'e_lat' \(SI unit m\); give 'm'$"),
     (("metric = \"max_abs\"", "metric = \"fraction\""), r"unit 'm' cannot measure metric 'fraction'; give '%' or '-'$"),
+
 ])
 def test_every_rejection_names_the_line_and_the_reason(change, message):
     old, new = change

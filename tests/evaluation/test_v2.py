@@ -120,9 +120,30 @@ def test_a_reference_controller_reproduces_a_monte_carlo_aircraft_alone_bit_for_
     np.testing.assert_array_equal(ra.states[:k, :, 4], rc.states[:k, :, 0])
 
 
+_SAFETY = ('[[criterion]]\nid = "safety.phi"\ndescription = "d"\nmetric = "max_abs"\nsignal = "phi"\n'
+           'scenarios = ["monte-carlo"]\nlimit = 35.0\nunit = "deg"\nprovenance = "p"\n')
+
+
+def test_the_fewest_aircraft_a_population_limit_needs_is_the_exact_bound_s():
+    """With no aircraft failing, the one-sided Clopper-Pearson bound is (1 - confidence)^(1/N): 0.99 at 90 %
+    needs N = 230 (0.1^(1/230) = 0.990039, 0.1^(1/229) = 0.989995)."""
+    from rcam_bench.evaluation.evaluate import aircraft_needed, clopper_pearson_lower
+
+    assert aircraft_needed(0.99, 0.90, 6) == 230 and aircraft_needed(0.99, 0.90, 229) == 230
+    assert aircraft_needed(0.99, 0.90, 230) is None and aircraft_needed(0.99, 0.90, 300) is None
+    assert clopper_pearson_lower(230, 230, 0.90) == pytest.approx(0.1 ** (1 / 230), rel=1e-12)
+    assert clopper_pearson_lower(229, 229, 0.90) == pytest.approx(0.1 ** (1 / 229), rel=1e-12)
+    assert 0.1 ** (1 / 230) >= 0.99 > 0.1 ** (1 / 229)
+    n95 = aircraft_needed(0.95, 0.90, 10)
+    assert 0.1 ** (1 / n95) >= 0.95 > 0.1 ** (1 / (n95 - 1)) and n95 == 45
+
+
 def test_population_records_and_percentiles():
     res = rcam_bench.evaluate(TEMPLATE, monte_carlo=6, scenarios=["monte-carlo"])
     recs = {r["criterion"]: r for r in res.records}
+    # Six aircraft cannot pass 0.99 at 90 % whatever they fly: the note says how many could.
+    assert recs["mc.safety"]["note"].endswith("; 6 aircraft cannot pass: with none failing the bound is 0.68129, "
+                                              "and 0.99 needs 230 aircraft or more (--monte-carlo)")
     assert set(recs) == {"mc.safety", "mc.tracking"}  # the members give no records of their own
     mc = res.monte_carlo
     assert mc["N"] == 6 and mc["populations"]["mc.safety"]["failures"] == 6
@@ -260,6 +281,10 @@ def test_population_criterion_needs_members_that_exist():
         parse_criteria(base + crit, "c.toml")
     with pytest.raises(CriteriaError, match="confidence must be a number between 0 and 1"):
         parse_criteria(base + crit.replace("confidence = 0.9", "confidence = 90"), "c.toml")
+    # Its bound is a fraction, scored against the limit as it is: 99 "%" would have been compared with 0.99.
+    with pytest.raises(CriteriaError, match=r"unit '%' cannot measure metric 'population'; give '-'$"):
+        parse_criteria(base + crit.replace('unit = "-"', 'unit = "%"').replace('"nothing.*"', '"safety.*"')
+                       + _SAFETY, "c.toml")
 
 
 def test_compare_refuses_mixed_versions(tmp_path):
