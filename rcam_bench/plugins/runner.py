@@ -127,13 +127,13 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
     try:
         base = np.asarray(value)
         kind = base.dtype
-        if kind is _FLOAT64 or np.issubdtype(kind, np.floating):
-            fresh = np.array(base, dtype=np.float64, copy=True, subok=False)
+        floating = kind is _FLOAT64 or np.issubdtype(kind, np.floating)
+        fresh = np.array(base, dtype=np.float64, copy=True, subok=False) if floating else None
     except Exception as exc:  # a subclass whose conversion raises
         raise InvalidControllerOutput(
             f"step returned an array that cannot be converted to float64 at t = {t:.2f} s "
             f"({type(exc).__name__}: {exc}); expected {_expected(n)}", "step", t) from None
-    if kind is not _FLOAT64 and not np.issubdtype(kind, np.floating):
+    if not floating:
         raise InvalidControllerOutput(
             f"step returned an array of dtype {kind} at t = {t:.2f} s; expected a floating-point dtype "
             "(float64), increments in radians",
@@ -443,10 +443,11 @@ def _claimed_time(ts):
     """The sample time an isolated child claimed (see ``_child._claimed_time``): a
     float, or what it claimed that is no number as :class:`Unnumbered` (its repr, made
     printable), for the message that refuses it."""
-    if isinstance(ts, (int, float)) and not isinstance(ts, bool):
-        return float(ts)
     if ts in ("inf", "-inf", "nan"):
         return float(ts)
+    value = claimed_sample_time(ts)  # JSON's numbers (a bool is none)
+    if isinstance(value, float):
+        return value
     text = ts.get("repr") if isinstance(ts, dict) else None
     return Unnumbered(claimed_text(text, QUALNAME_CHARS) or "?") if isinstance(text, str) else float("nan")
 
