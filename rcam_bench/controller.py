@@ -187,6 +187,10 @@ class ControllerInfo:
         (:class:`rcam_bench.flightplan.BatchPlan`; ``flight_plan[i]`` is
         aircraft i's :class:`~rcam_bench.flightplan.FlightPlan`), or None
         for a flight without a path.
+
+    ``trim_controls`` and ``flight_plan`` are the controller's own copies, in
+    process as under ``--isolate``: what it writes into them changes neither
+    the flight nor the references it is scored against.
     """
 
     n: int

@@ -27,6 +27,7 @@ Segment kinds:
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass
 from functools import cached_property
@@ -367,3 +368,17 @@ class BatchPlan:
     def from_dict(cls, d: dict) -> BatchPlan:
         plans = [FlightPlan.from_dict(p) for p in d["plans"]]
         return cls([plans[int(i)] for i in d["index"]])
+
+    def to_json(self) -> bytes:
+        """The plans as JSON, as they travel to an isolated controller (its :meth:`from_json`)."""
+        return json.dumps(self.to_dict()).encode()
+
+    @classmethod
+    def from_json(cls, data: bytes) -> BatchPlan:
+        return cls.from_dict(json.loads(data))
+
+    def replica(self) -> BatchPlan:
+        """A copy that shares nothing with this one, made as an isolated
+        controller's is (through JSON): what a controller in process does to
+        its ``info.flight_plan`` cannot reach the references it is scored on."""
+        return BatchPlan.from_json(self.to_json())

@@ -132,8 +132,8 @@ def main(fd: int) -> None:
             meas, refs, out, trim_controls = views
             try:
                 where = msg.get("flight_plan")
-                plan = None if where is None else BatchPlan.from_dict(
-                    json.loads(bytes(buf[where["offset"]:where["offset"] + where["bytes"]])))
+                plan = None if where is None else BatchPlan.from_json(
+                    bytes(buf[where["offset"]:where["offset"] + where["bytes"]]))
                 controller.reset(n, ControllerInfo(n=n, sample_time=msg["sample_time"],
                                                    trim_controls=trim_controls.copy(),
                                                    evaluation_version=msg["evaluation_version"],

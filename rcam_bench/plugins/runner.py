@@ -680,7 +680,7 @@ class IsolatedRunner(_Budget):
         rows = (len(MEASUREMENTS), len(REFERENCES), len(INCREMENTS), len(INCREMENTS))
         # The flight plan travels in the memfd after the arrays: a packet has a
         # size limit that thousands of aircraft' plans exceed.
-        plan = b"" if info.flight_plan is None else json.dumps(info.flight_plan.to_dict()).encode()
+        plan = b"" if info.flight_plan is None else info.flight_plan.to_json()
         size = 8 * sum(rows) * n + len(plan)
         fd = os.memfd_create("rcam-bench-io", os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
         try:

@@ -388,3 +388,46 @@ def test_what_a_controller_says_of_itself_is_recorded_alike_in_process_and_isola
     assert {k: mine[k] for k in ("name", "version", "doc")} == {k: boxed[k] for k in ("name", "version", "doc")}
     assert len(mine["name"]) == NAME_CHARS and set(mine["name"]) == {"x", "?", "[", "2", "J"}  # no escape kept
     assert mine["version"] == "" and len(mine["doc"]) == DOC_CHARS
+
+
+WRITES_ITS_FLIGHT_PLAN = """
+import numpy as np
+
+class WritesItsPlan:
+    def reset(self, n, info):
+        self.n = n
+        plan = info.flight_plan[0]
+        plan._table.columns[4] += 50.0  # every segment 50 m higher, in the table the references are read from
+        object.__setattr__(plan.segments[-1], "radius", 1.0)
+        info.trim_controls[:] = 0.0
+
+    def step(self, t, m, r):
+        return np.zeros((5, self.n))
+"""
+
+
+@pytest.mark.parametrize("isolate", MODES)
+def test_what_a_controller_writes_into_its_reset_info_reaches_neither_the_flight_nor_the_score(tmp_path, point,
+                                                                                               isolate):
+    """In process as isolated, the flight plan and trim a controller is told are its own copies: a controller that
+    raised the path by 50 m in them had been scored against the raised path in process only."""
+    from rcam_bench.evaluation.path import ApproachPath, PathReferences
+
+    writer, benign = tmp_path / "writes_its_plan.py", tmp_path / "holds_trim.py"
+    writer.write_text(WRITES_ITS_FLIGHT_PLAN)
+    benign.write_text("import numpy as np\n\nclass HoldsTrim:\n    def reset(self, n, info):\n        self.n = n\n\n"
+                      "    def step(self, t, m, r):\n        return np.zeros((5, self.n))\n")
+    recs = []
+    for spec in (writer, benign):
+        path = ApproachPath()
+        before = path.plan._table.columns.copy()
+        runner = make_runner(str(spec), isolate=isolate)
+        try:
+            recs.append(fly(point, runner, 2.0, references=PathReferences(path)))
+        finally:
+            runner.close()
+        np.testing.assert_array_equal(path.plan._table.columns, before)
+    wrote, held = recs
+    assert wrote.error is None and held.error is None
+    np.testing.assert_array_equal(wrote.references, held.references)
+    np.testing.assert_array_equal(wrote.states, held.states)
