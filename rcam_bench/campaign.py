@@ -311,9 +311,13 @@ def _fly(job: Job, flights, path, params) -> dict:
 
 def _same_controller(job: Job, identity, name: str) -> list[dict]:
     if identity is not None and job.sha256 and identity.get("sha256") not in (None, job.sha256):
-        return [{"flight": name, "phase": "load", "t": None, "detail": "",
-                 "message": f"the controller on worker {_worker_name()} has SHA-256 {identity['sha256']}, "
-                            f"the client's {job.sha256}: install the same controller on every worker"}]
+        worker = _worker_name()
+        message = (f"the controller file changed during the run: {identity.get('source')} has SHA-256 "
+                   f"{identity['sha256']}, the run started with {job.sha256}; keep the file unchanged while it "
+                   "runs") if worker == "in-process" else (
+                   f"the controller on worker {worker} has SHA-256 {identity['sha256']}, the client's "
+                   f"{job.sha256}: install the same controller on every worker")
+        return [{"flight": name, "phase": "load", "t": None, "detail": "", "message": message}]
     return []
 
 
@@ -446,6 +450,9 @@ class Campaign:
             raise S.ScenarioError("a campaign on dask.distributed needs a controller spec (a file or module:Class) "
                                   "that the workers can load, not a controller object")
         self.controller, self.params, self.isolate, self.strict = controller, params, isolate, strict
+        from rcam_bench.plugins.loader import pinned
+
+        self._pinned = pinned(controller)  # before any of the controller's code runs here
         self.limits, self.step_timeout, self.backend, self.criteria = limits, step_timeout, backend, criteria
         self.n, self.seed, self.workers, self.scheduler = n, seed, workers, scheduler
         self.specs = S.monte_carlo_batch(n, seed, only=only)  # first: it refuses an N too large to hold
@@ -482,11 +489,14 @@ class Campaign:
             raise
         return []
 
-    def finish(self, progress: bool = False) -> CampaignValues:
+    def finish(self, progress: bool = False, sha256: str | None = None) -> CampaignValues:
+        """``sha256``: that of the controller the evaluation's own batch flew; a
+        later chunk in this process whose file is not that one is an error."""
         if self.engine is None:  # in this process: the rest of the campaign after that batch, chunk after chunk
             self.engine = InProcessEngine()
             rest = self.indices[self._here():]
-            self.engine.submit(self._job(self.controller),
+            self._sha256 = sha256
+            self.engine.submit(self._job(self._pinned),
                                self._tasks([rest[a:b] for a, b in chunk_bounds(len(rest), self.chunk_size)]))
         bar = Bar(progress, len(self.indices), done=0 if self.distributed else self._here())
         try:
@@ -531,7 +541,7 @@ class Campaign:
         finally:
             runner.close()
         self._sha256 = self.values.identity.get("sha256")
-        return ControllerPayload.of(self.controller)
+        return ControllerPayload.of(self._pinned)
 
     def _not_flown(self, lost) -> None:
         """Aircraft of chunks that never returned (interrupted, lost with their worker): counted, without values."""

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rcam_bench.errors import RcamBenchError, shown_text, whole
-from rcam_bench.plugins.loader import param_value
+from rcam_bench.plugins.loader import param_value, pinned
 
 MAX_POINTS = 10000
 SWEEP_FILES = frozenset({"sweep.json", "sweep.csv", "sweep.png"})
@@ -154,13 +154,14 @@ def sweep(controller: str, axes, *, scenarios=None, monte_carlo: int | None = No
                                            max(n_fixed if fixed else 0, len(chunks[0]) if chunks else 0))
         if problem:
             raise C.CampaignError(problem)
+    here = pinned(controller)  # what every task loads, before any of the controller's code runs
     # The first point's controller loads here: an unknown parameter or a broken file is one line, before any flight.
     runner = make_runner(controller, grid[0], isolate=isolate, step_timeout=limit, limits=limits, strict=strict)
     try:
         identity = runner.identity.to_dict()
     finally:
         runner.close()
-    payload = C.ControllerPayload.of(controller) if distributed else controller
+    payload = C.ControllerPayload.of(here) if distributed else here
     job = C.Job(payload, None, isolate, strict, limits, limit, plant, crit, n_mc, seed, C.fingerprint(),
                 identity.get("sha256"))
     tasks = []

@@ -500,3 +500,42 @@ def test_dask_s_own_errors_while_its_cluster_closes_stay_off_the_terminal(tmp_pa
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert done.returncode == 0 and done.stdout.strip() == "closed", done.stderr[-2000:]
     assert "Traceback" not in done.stderr and "ERROR" not in done.stderr, done.stderr[-2000:]
+
+
+ENDS_AT_ONCE = """
+import os
+import numpy as np
+
+class EndsAtOnce:
+    def reset(self, n, info):
+        self.n = n
+{before}
+    def step(self, t, m, r):
+        return np.full((5, self.n), np.nan)  # every aircraft ends at its first sample: the test is what loads
+"""
+
+
+def test_every_chunk_in_process_flies_the_file_the_run_was_given(tmp_path, monkeypatch):
+    """A controller in process that changes directory had its later chunks load another file of the same name, and
+    the results went into that directory's --out; one that changes its own file had its later chunks fly the change
+    unsaid."""
+    here, elsewhere = tmp_path / "here", tmp_path / "elsewhere"
+    here.mkdir()
+    elsewhere.mkdir()
+    (here / "ctl.py").write_text(ENDS_AT_ONCE.format(before=f"        os.chdir({str(elsewhere)!r})"))
+    (elsewhere / "ctl.py").write_text(ENDS_AT_ONCE.format(before="        raise RuntimeError('the other file')"))
+    proc = subprocess.run([sys.executable, "-m", "rcam_bench.cli", "evaluate", "ctl.py", "--scenario", "monte-carlo",
+                           "--monte-carlo", "3", "--chunk-size", "1", "--out", "out", "--no-report", "--no-rerun"],
+                          cwd=here, capture_output=True, text=True, timeout=300)
+    assert not (elsewhere / "out").exists(), proc.stderr
+    data = json.loads((here / "out" / "results.json").read_text())
+    assert data["summary"]["complete"] and data["errors"] == [] and data["execution"]["chunks"] == 3, proc.stderr
+    assert data["controller"]["source"] == str(here / "ctl.py") and proc.returncode == 1  # every aircraft ended
+
+    monkeypatch.chdir(here)
+    (here / "edits.py").write_text(ENDS_AT_ONCE.format(
+        before="        with open(__file__, 'a') as f:\n            f.write('# changed\\n')"))
+    res = evaluate("edits.py", scenarios=["monte-carlo"], monte_carlo=3, chunk_size=1)
+    assert len(res.errors) == 2 and all("the controller file changed during the run" in e["message"]
+                                        for e in res.errors), res.errors
+    assert res.exit_code == 2

@@ -336,7 +336,7 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
     identity, isolation, errors = flown["identity"], flown["isolation"], flown["errors"]
     values = None
     if campaign is not None:
-        values = campaign.finish(progress=progress)
+        values = campaign.finish(progress=progress, sha256=(identity or {}).get("sha256"))
         errors += values.errors
         timing["campaign_s"] = values.wall_time
         identity = identity or values.identity

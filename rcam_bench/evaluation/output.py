@@ -136,7 +136,9 @@ class OutputFolder:
                 raise OutputError(f"--out {str(self.path)!r} holds an earlier run and {len(foreign)} other "
                                   f"file{'s' if len(foreign) > 1 else ''} ({shown}); rcam-bench replaces its output "
                                   "folder whole: move them out, or give a new or empty folder")
-        parent = self.path.resolve().parent
+        # Resolved once, here: a controller in process that changes directory does not move the results.
+        self._target = self.path.resolve()
+        parent = self._target.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
             self.staging = _new_folder(parent, f".{self.path.name}.partial-")
@@ -145,7 +147,7 @@ class OutputFolder:
                               f"({parent}); choose a writable --out") from None
 
     def _swap_in(self, folder: Path) -> None:
-        target = self.path.resolve()
+        target = self._target
         if target.exists():
             if not _exchange(folder, target):
                 old = folder.with_name(folder.name + ".old")
@@ -158,7 +160,7 @@ class OutputFolder:
 
     def begin(self, placeholder: dict) -> None:
         """Replace any earlier run with a placeholder that says a run is in progress."""
-        holder = _new_folder(self.path.resolve().parent, f".{self.path.name}.start-")
+        holder = _new_folder(self._target.parent, f".{self.path.name}.start-")
         try:
             (holder / "results.json").write_text(json.dumps(placeholder, indent=2))
             (holder / "junit.xml").write_text(junit_xml(placeholder))

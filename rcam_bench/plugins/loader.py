@@ -229,6 +229,19 @@ def _split_spec(spec: str) -> tuple[str, str | None]:
     return (path_part, attr or None) if sep else (text, None)
 
 
+def pinned(spec):
+    """``spec`` with its file made absolute (other specs and controller
+    objects as they are). A run that loads its controller more than once
+    (a campaign's chunks, a sweep's points) loads the file it was given
+    first, even after a controller in process has changed directory."""
+    if not isinstance(spec, str):
+        return spec
+    part, attr = _split_spec(spec)
+    if not _is_file_spec(part):
+        return spec
+    return str(Path(part).absolute()) + (f":{attr}" if attr else "")
+
+
 def _is_file_spec(part: str) -> bool:
     return Path(part).suffix == ".py" or _model_suffix(part) is not None
 
