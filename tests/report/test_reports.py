@@ -9,6 +9,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import markupsafe
 import pytest
 from typer.testing import CliRunner
 
@@ -42,6 +43,8 @@ def test_report_structure_and_numbers(run):
     assert f'<span id="criteria-passed">{s["criteria_passed"]}</span>' in html
     assert f'<span id="criteria-total">{s["criteria_total"]}</span>' in html
     assert f'<span id="smallest-margin">{margin_text(s["smallest_margin"]["margin"])}</span>' in html
+    # The criteria named once ("criteria criteria file ..." had been the header's words).
+    assert f'Evaluation rcam-bench-v2, {markupsafe.escape(data["criteria"]["source"])}, rcam-bench' in html
     for cid, w in s["worst_by_criterion"].items():
         if w["value"] is not None:
             row = re.search(rf'data-criterion="{re.escape(cid)}">(.*?)</tr>', html, re.S).group(1)
