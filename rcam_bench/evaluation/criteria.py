@@ -44,6 +44,7 @@ Every rejection names the file, the line and the reason.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import fnmatch
 import hashlib
@@ -157,6 +158,7 @@ class CriteriaSet:
     source: str
     sha256: str
     evaluation: str
+    path: str | None = None  # the file as it was given (None: the default set, or text parsed as such)
 
     def members(self, population: Criterion) -> list[Criterion]:
         """The criteria each Monte-Carlo aircraft must meet for ``population``."""
@@ -205,7 +207,8 @@ def load_criteria(path: str | Path | None = None) -> CriteriaSet:
                                 f"{exc.start}); save it as UTF-8") from None
         except OSError as exc:
             raise CriteriaError(f"{where} cannot be read: {exc.strerror or exc}") from None
-    return parse_criteria(text, where)
+    crit = parse_criteria(text, where)
+    return crit if path is None else dataclasses.replace(crit, path=str(path))
 
 
 def _key_lines(text: str, index: int) -> tuple[int, dict[str, int]]:

@@ -141,7 +141,7 @@ class Results:
             "created_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "command_line": self.command_line,
             "controller": self.controller,
-            "criteria": {"source": self.criteria.source, "sha256": self.criteria.sha256,
+            "criteria": {"source": self.criteria.source, "path": self.criteria.path, "sha256": self.criteria.sha256,
                          "count": len(self.criteria.criteria),
                          "definitions": [c.to_dict() for c in self.criteria.criteria]},
             "scenarios": self.scenarios,

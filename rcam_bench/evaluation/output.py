@@ -7,7 +7,8 @@ results.json (schema "rcam-bench-results/2", for evaluation rcam-bench-v2):
 - ``controller``: spec, name, version, source, sha256, qualname, params,
   sample_time, doc, and ``claimed``: the fields the plugin stated about
   itself (under --isolate the source and sha256 are the scorer's own);
-- ``criteria``: source, sha256, count and the definitions as loaded;
+- ``criteria``: source, path (the file as given; null for the default set), sha256, count and the
+  definitions as loaded;
 - ``scenarios``: the scenarios flown; ``seeds``: turbulence and Monte-Carlo
   seeds;
 - ``flights``: per flight (path, manoeuvres, margins; flown together in
@@ -280,9 +281,12 @@ def refly_command(data: dict, index: int) -> str:
              "--monte-carlo-aircraft", str(index)]
     for k, v in (ctl.get("params") or {}).items():
         words += ["--param", f"{k}={json.dumps(v) if not isinstance(v, str) else v}"]
-    given = re.match(r"criteria file '(.*)'$", data["criteria"].get("source") or "")
-    if given:
-        words += ["--criteria", given.group(1)]
+    given = data["criteria"].get("path")
+    if given is None:  # results.json of rcam-bench before the criteria's path was recorded: its source's words
+        named = re.match(r"criteria file '(.*)'$", data["criteria"].get("source") or "")
+        given = named.group(1) if named else None
+    if given is not None:
+        words += ["--criteria", given]
     if (data.get("isolation") or {}).get("mode", "in-process") != "in-process":
         words += ["--isolate"]
     return " ".join(shlex.quote(w) for w in words)

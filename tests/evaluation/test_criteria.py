@@ -89,3 +89,25 @@ def test_syntax_error_and_duplicates():
         parse_criteria('schema = "rcam-bench-criteria/1"\n')
     with pytest.raises(CriteriaError, match="criteria file 'nope.toml' not found"):
         load_criteria("nope.toml")
+
+
+def test_the_refly_command_names_the_criteria_file_as_given(tmp_path):
+    """The re-fly command of a Monte-Carlo aircraft had read the criteria path back out of the source's words,
+    a repr shortened past 300 characters: a file whose name holds a quote, or a long path, was left out or cut."""
+    import shlex
+
+    from rcam_bench.evaluation.criteria import default_criteria_text
+    from rcam_bench.evaluation.output import refly_command
+
+    folder = tmp_path / ("d" * 150) / ("e" * 150)
+    folder.mkdir(parents=True)
+    path = folder / "it's mine.toml"
+    path.write_text(default_criteria_text()[0])
+    crit = load_criteria(path)
+    assert crit.path == str(path) and load_criteria().path is None
+    data = {"controller": {"spec": "ctl.py", "params": {}}, "seeds": {"monte_carlo_n": 300, "monte_carlo": 0},
+            "criteria": {"source": crit.source, "path": crit.path}}
+    words = shlex.split(refly_command(data, 7))
+    assert words[words.index("--criteria") + 1] == str(path)
+    data["criteria"] = {"source": load_criteria().source, "path": None}
+    assert "--criteria" not in shlex.split(refly_command(data, 7))
