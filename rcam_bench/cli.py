@@ -748,7 +748,7 @@ def compare(
         sm = r["summary"]["smallest_margin"]
         passed = (f"{r['summary']['criteria_passed']:>9}/{r['summary']['criteria_total']:<6}" if r["_complete"]
                   else f"{'-':>16}")
-        typer.echo(f"{k if r['_complete'] else '-':<5} {r['_label']:<{width}} {passed} "
+        typer.echo(f"{(k if why else r['_rank']) if r['_complete'] else '-':<5} {r['_label']:<{width}} {passed} "
                    f"{margin_text(None if sm is None else sm['margin']):>16}"
                    + ("" if r["_complete"] else f"  ({r['_status']})"))
     if why:

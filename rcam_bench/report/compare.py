@@ -3,8 +3,9 @@
 Runs are ranked only against runs of the same evaluation: the same
 evaluation version, criteria file (by sha256), scenarios and Monte-Carlo
 campaign. Runs that did not complete are listed, with the reason, below
-the ranking. Each run keeps one colour in every figure and is named by its
-folder and controller.
+the ranking. Runs that tie share a rank; one run given twice is refused.
+Each run keeps one colour in every figure and is named by its folder and
+controller.
 """
 
 from __future__ import annotations
@@ -27,13 +28,17 @@ SMALLEST = 10
 
 
 def load_results(items) -> list[dict]:
-    runs = []
+    runs, seen = [], {}
     for item in items:
         p = Path(item)
         fix = "give evaluation folders or results.json files"
         p = p / "results.json" if look_up(p, "run", fix)[0] else p
         if not look_up(p, "run", fix)[1]:
             raise RcamBenchError(f"no results.json at {shown_path(p)!r}: {fix}")
+        same = seen.setdefault(p.resolve(), item)
+        if same is not item:  # it had been ranked against itself, #1 and #2
+            raise RcamBenchError(f"{shown_path(same)!r} and {shown_path(item)!r} are the same run "
+                                 f"({shown_path(p.resolve())}); give each run once")
         try:
             data = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
@@ -158,7 +163,10 @@ def rank(runs: list[dict]) -> list[dict]:
         sm = s["smallest_margin"]["margin"] if s.get("smallest_margin") else -np.inf
         return (not r["_complete"], -s["criteria_passed"], -sm)
 
-    return sorted(runs, key=key)
+    ranked = sorted(runs, key=key)
+    for r in ranked:  # runs that tie share a rank (1, 1, 3): the order of the command line decides nothing
+        r["_rank"] = 1 + sum(key(o) < key(r) for o in ranked) if r["_complete"] else None
+    return ranked
 
 
 def _graded(r: dict) -> list[tuple[str, float]]:

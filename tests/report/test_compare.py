@@ -102,9 +102,9 @@ def test_three_runs_of_one_controller_have_their_own_names_colours_and_limits(ru
     # A limit column with its sense: the overshoot limit of the altitude step is an upper bound of 5 %.
     row = re.search(r"<td class=\"l\">step.altitude.overshoot</td><td[^>]*>([^<]+)</td>", html).group(1)
     assert row.strip() == "<= 5 %".replace("<", "&lt;")
-    # Ties between identical runs are broken by nothing but their order: one rank each, 1 to 3.
+    # Identical runs tie: they share rank 1 (the order of the command line decides nothing).
     ranks = [ln.split()[0] for ln in res.output.splitlines() if ln[:1].isdigit()]
-    assert ranks == ["1", "2", "3"]
+    assert ranks == ["1", "1", "1"]
 
 
 def test_ties_skip_pass_fail_only_criteria(runs):
@@ -154,3 +154,21 @@ def test_an_out_that_cannot_be_a_folder_is_one_line(runs, tmp_path):
         assert res.exit_code == 2 and (res.exception is None or isinstance(res.exception, SystemExit)), res.output
         assert says in res.output and "Traceback" not in res.output, res.output
     assert (tmp_path / "afile").read_text() == "not a folder"
+
+
+def test_one_run_given_twice_is_refused_and_runs_that_tie_share_their_rank(runs, tmp_path):
+    """The same folder given twice (as dir and dir/) had been ranked against itself, #1 and #2; two runs with
+    the same counts and margins got ranks 1 and 2 by the order of the command line."""
+    res = runner.invoke(app, ["compare", str(runs["template"]), str(runs["template"]) + "/", "--out",
+                              str(tmp_path / "a")])
+    assert res.exit_code == 2 and "are the same run" in res.output and "give each run once" in res.output
+    twin = tmp_path / "twin"
+    shutil.copytree(runs["template"], twin)
+    res = runner.invoke(app, ["compare", str(runs["template"]), str(runs["classical"]), str(twin), "--out",
+                              str(tmp_path / "b")])
+    assert res.exit_code == 0, res.output
+    ranks = [ln.split()[:3] for ln in res.output.splitlines() if ln[:1] in "123"]
+    assert ranks == [["1", "run", "(classical)"], ["2", "run", "(template-wings-level)"],
+                     ["2", "twin", "(template-wings-level)"]], res.output
+    html = (tmp_path / "b" / "compare.html").read_text()
+    assert [re.match(r"<td>(\d)</td>", row).group(1) for row in _rows(html, "leaderboard")[1:]] == ["1", "2", "2"]
