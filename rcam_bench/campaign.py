@@ -303,7 +303,7 @@ def _fly(job: Job, flights, path, params) -> dict:
             def new_runner():
                 return InProcessRunner.for_object(job.controller, step_timeout=job.step_timeout)
         with use(job.backend):
-            return fly_batch(flights, new_runner, path, False, job.backend, job.isolate, run_tick)
+            return fly_batch(flights, new_runner, path, False, job.backend, job.isolate, run_tick, first=False)
     finally:
         if folder is not None:
             shutil.rmtree(folder, ignore_errors=True)

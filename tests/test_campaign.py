@@ -539,3 +539,46 @@ def test_every_chunk_in_process_flies_the_file_the_run_was_given(tmp_path, monke
     assert len(res.errors) == 2 and all("the controller file changed during the run" in e["message"]
                                         for e in res.errors), res.errors
     assert res.exit_code == 2
+
+
+BUILT_ONCE = """
+import builtins
+import numpy as np
+
+class BuiltOnce:
+    def __init__(self, k=1.0):
+        builtins.{counter} = getattr(builtins, "{counter}", 0) + 1
+        if builtins.{counter} > 1 or k == 2:
+            raise RuntimeError("built again")
+
+    def reset(self, n, info):
+        self.n = n
+
+    def step(self, t, m, r):
+        return np.full((5, self.n), np.nan)  # every aircraft ends at its first sample: the test is what loads
+"""
+
+
+def test_a_controller_that_cannot_be_built_again_keeps_what_the_run_flew(tmp_path):
+    """A later chunk's or grid point's constructor that raised had ended the whole run with no records: the
+    nominal flight and the first chunk flown, or the sweep's other points, were lost."""
+    import builtins
+
+    from rcam_bench.sweep import sweep
+
+    spec = tmp_path / "built_once.py"
+    spec.write_text(BUILT_ONCE.format(counter="_rcam_test_built_once"))
+    try:
+        res = evaluate(str(spec), scenarios=["nominal", "monte-carlo"], monte_carlo=4, chunk_size=2)
+        assert res.exit_code == 2 and {r["scenario"] for r in res.records} == {"nominal", "monte-carlo"}
+        assert [(e["phase"], e["flight"]) for e in res.errors] == [("construct", "monte-carlo aircraft 2-3")]
+        assert "built again" in res.errors[0]["message"]
+        (tmp_path / "picky.py").write_text(BUILT_ONCE.format(counter="_rcam_test_picky").replace(
+            "builtins._rcam_test_picky > 1 or ", ""))
+        out = sweep(str(tmp_path / "picky.py"), [("k", [1.0, 2.0, 3.0])], scenarios=["nominal"])
+        assert [p["complete"] for p in out.points] == [True, False, True]
+        assert out.points[1]["errors"][0]["phase"] == "construct"
+    finally:
+        for name in ("_rcam_test_built_once", "_rcam_test_picky"):
+            if hasattr(builtins, name):
+                delattr(builtins, name)

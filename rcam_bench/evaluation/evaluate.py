@@ -389,13 +389,18 @@ def fixed_flights(wanted, path: ApproachPath, here=()) -> list[Flight]:
     return [Flight(name, specs) for name, specs in plans]
 
 
-def fly_batch(flights, new_runner, path, progress, backend, isolate: bool, run_tick) -> dict:
+def fly_batch(flights, new_runner, path, progress, backend, isolate: bool, run_tick, first: bool = True) -> dict:
     """Fly ``flights`` as one batch with the controller ``new_runner()`` loads,
     setting each flight's record and error. Returns the controller's identity,
     the isolation record, the errors (what stopped the batch, what the
     sandbox saw) and the load and flight times. The processes of a dask
     cluster started here are the scorer's own, never killed as the
-    controller's leftovers (:func:`rcam_bench.campaign.cluster_processes`)."""
+    controller's leftovers (:func:`rcam_bench.campaign.cluster_processes`).
+
+    ``first``: the run's first load of the controller, before any flight. A
+    controller that cannot load or be built then is bad input and raises;
+    in a later batch (a campaign's chunk, a sweep's point) it is that
+    batch's error, and what the run flew before is kept."""
     out = {"identity": None, "errors": [], "load_s": 0.0, "fly_s": 0.0,
            "isolation": {"mode": "in-process", "note": "the controller ran inside the scorer: for trusted code only"}}
     errors = out["errors"]
@@ -408,11 +413,12 @@ def fly_batch(flights, new_runner, path, progress, backend, isolate: bool, run_t
         t0 = time.perf_counter()
         try:
             runner = new_runner()
-        except ControllerError as exc:
-            if exc.phase in ("load", "construct"):
+        except (ControllerError, PluginLoadError) as exc:
+            phase = getattr(exc, "phase", "load")
+            if first and phase in ("load", "construct"):
                 raise  # the controller cannot start: bad input, said in one line before any flight
             for f in flights:
-                f.error = {"phase": exc.phase, "message": str(exc), "detail": exc.detail}
+                f.error = {"phase": phase, "message": str(exc), "detail": getattr(exc, "detail", "")}
             errors.append(dict(flights[0].error, flight=_batch_name(flights)))
     if runner is None:
         return out
