@@ -225,11 +225,17 @@ def trim(
     wind = np.broadcast_to(wind_e.reshape(3, -1), (3, n)).astype(float)
     if aircraft.n == 1 and n > 1:
         aircraft = aircraft.take(np.zeros(n, dtype=int))
-    for k, v in list(c.items()) + [("wind_e", wind)]:
+    # Each message names the first aircraft at fault and its value (a batch's whole array had been printed).
+    for k, v in c.items():
         if not np.all(np.isfinite(v)):
-            raise ParameterError(f"trim: {k} must be finite, received {v}")
+            bad = int(np.flatnonzero(~np.isfinite(v))[0])
+            raise ParameterError(f"trim: {k} of aircraft {bad} is {v[bad]}; it must be finite")
+    if not np.all(np.isfinite(wind)):
+        bad = int(np.flatnonzero(~np.isfinite(wind).all(axis=0))[0])
+        raise ParameterError(f"trim: wind_e of aircraft {bad} is {wind[:, bad].tolist()} m/s; it must be finite")
     if np.any(c["VA"] <= 0):
-        raise ParameterError(f"trim: VA must be a positive airspeed in m/s, received {c['VA']}")
+        bad = int(np.flatnonzero(c["VA"] <= 0)[0])
+        raise ParameterError(f"trim: VA of aircraft {bad} is {c['VA'][bad]:g} m/s; give a positive airspeed")
     # A track is an angle: one beyond +-180 deg is its equivalent inside (a track of 1e308 deg had trimmed with
     # sines and cosines of an argument with no digits left below 2 pi: a crab angle of 84 deg in calm air).
     c["track"] = np.where(np.abs(c["track"]) > np.pi, _wrap(c["track"]), c["track"])
@@ -241,7 +247,8 @@ def trim(
         raise ParameterError("trim: |gamma| must be below 90 deg")
     failed = c["failed_engine"].astype(int)
     if not np.all(np.isin(failed, (0, 1, 2))):
-        raise ParameterError(f"trim: failed_engine must be 0 (none), 1 or 2, received {failed}")
+        bad = int(np.flatnonzero(~np.isin(failed, (0, 1, 2)))[0])
+        raise ParameterError(f"trim: failed_engine of aircraft {bad} is {failed[bad]}; it must be 0 (none), 1 or 2")
     _check_thrust_on_any_path(c["VA"], failed, aircraft)
 
     th_fixed = None

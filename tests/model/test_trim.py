@@ -235,11 +235,16 @@ def test_out_of_range_parameters_are_rejected(kwargs, message):
 
 
 def test_bad_request_values():
-    with pytest.raises(ParameterError, match="VA must be a positive airspeed"):
+    with pytest.raises(ParameterError, match="VA of aircraft 0 is -70 m/s; give a positive airspeed"):
         trim(-70.0, 0.0)
-    with pytest.raises(ParameterError, match="gamma must be finite"):
-        trim(70.0, np.nan)
-    with pytest.raises(ParameterError, match="failed_engine must be 0 \\(none\\), 1 or 2"):
+    # A batch's message names its first aircraft at fault and that value, not the whole array.
+    with pytest.raises(ParameterError, match=r"trim: VA of aircraft 2 is 0 m/s; give a positive airspeed$"):
+        trim(np.array([70.0, 80.0, 0.0, -1.0]), 0.0)
+    with pytest.raises(ParameterError, match=r"gamma of aircraft 1 is nan; it must be finite$"):
+        trim(70.0, np.array([0.0, np.nan]))
+    with pytest.raises(ParameterError, match=r"wind_e of aircraft 0 is \[inf, 0.0, 0.0\] m/s; it must be finite$"):
+        trim(70.0, 0.0, wind_e=(np.inf, 0.0, 0.0))
+    with pytest.raises(ParameterError, match="failed_engine of aircraft 0 is 3; it must be 0 \\(none\\), 1 or 2"):
         trim(70.0, 0.0, failed_engine=3)
     with pytest.raises(ParameterError, match="lateral: expected one of"):
         trim(70.0, 0.0, lateral="zero_yaw")
