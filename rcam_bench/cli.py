@@ -287,12 +287,16 @@ def check(
 ):
     """Check a controller against the contract: fly it briefly, report every violation (exit 0 or 1)."""
     from rcam_bench.evaluation.check import check_controller
-    from rcam_bench.plugins.loader import parse_params
+    from rcam_bench.plugins.loader import parse_params, spec_problem
 
     if not 0.0 < duration <= CHECK_DURATION_MAX:  # False for nan too
         typer.echo(f"error: --duration {duration:g}: give a check flight of more than 0 and at most "
                    f"{CHECK_DURATION_MAX:g} s (the default is 10 s; `rcam-bench evaluate` flies the evaluation)",
                    err=True)
+        raise typer.Exit(2)
+    problem = spec_problem(controller)  # a spec that names nothing is bad input, not a contract violation
+    if problem:
+        typer.echo(f"error: {problem}", err=True)
         raise typer.Exit(2)
     report = check_controller(controller, parse_params(param), isolate=isolate, duration=duration)
     for line in report.lines():

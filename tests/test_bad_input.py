@@ -183,6 +183,13 @@ ROWS = [
      "--duration -1: give a check flight of more than 0 and at most 600 s"),
     ("check-system-exit", ["check", HOSTILE / "system_exit.py", "--param", "where=reset", "--duration", "1"], 1,
      None),
+    # A spec that names nothing to check is bad input (exit 2), not a contract violation (exit 1, three lines).
+    ("check-missing-file", ["check", "{tmp}/missing.py"], 2, "missing.py' not found"),
+    ("check-directory", ["check", "{tmp}/x.py"], 2, "is a directory, not a file"),
+    ("check-fifo", ["check", "{tmp}/fifo.py"], 2, "is not a regular file"),
+    ("check-unknown-name", ["check", "clasical"], 2, "controller 'clasical' is not a .py file, a module:Class or"),
+    ("check-unknown-module", ["check", "no_such_package.sub:Controller"], 2,
+     "cannot import controller module 'no_such_package.sub': no module named 'no_such_package'"),
     ("isolate-memory-huge", ["evaluate", TEMPLATE, *QUICK, "--isolate", "--isolate-memory", "1e300", "--out",
                              "{tmp}/o"], 2, "--isolate-memory 1e+300: give an address-space limit of 0.25 to "
      "1048576 GiB (1 PiB)"),  # it had been an OverflowError, a traceback

@@ -334,11 +334,16 @@ def _plugin_traceback(exc: BaseException) -> str:
     return "".join(traceback.format_list(frames)) + f"{type(exc).__name__}: {exc}"
 
 
-def _import_module(modname: str):
-    if not all(part.isidentifier() for part in modname.split(".")):  # '', '.rel', 'a..b', 'my-module'
-        raise PluginLoadError(
-            f"controller module {modname!r} is not a module name; give path/to/file.py, file.py:Class, "
+def _not_a_module_name(modname: str) -> str | None:
+    if all(part.isidentifier() for part in modname.split(".")):
+        return None
+    return (f"controller module {modname!r} is not a module name; give path/to/file.py, file.py:Class, "  # '', 'a..b'
             "package.module:Class or an entry point name")
+
+
+def _import_module(modname: str):
+    if _not_a_module_name(modname):
+        raise PluginLoadError(_not_a_module_name(modname))
     try:
         return importlib.import_module(modname)
     except ModuleNotFoundError as exc:
@@ -419,13 +424,38 @@ def _resolve(spec: str):
         module = sys.modules.get(getattr(obj, "__module__", ""), None)
         version = ep.dist.version if ep.dist is not None else None
         return obj, getattr(module, "__file__", None), version
+    raise PluginLoadError(_unknown_name(text, by_name))
+
+
+def _unknown_name(text: str, by_name: dict) -> str:
     close = difflib.get_close_matches(text, list(by_name), n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
     installed = f" (installed: {', '.join(sorted(by_name))})" if by_name else " (none installed)"
-    raise PluginLoadError(
-        f"controller {text!r} is not a .py file, a module:Class or an entry point of group "
-        f"{ENTRY_POINT_GROUP!r}{installed}{hint}"
-    )
+    return (f"controller {text!r} is not a .py file, a module:Class or an entry point of group "
+            f"{ENTRY_POINT_GROUP!r}{installed}{hint}")
+
+
+def spec_problem(spec: str) -> str | None:
+    """Why ``spec`` names nothing to load, found without importing any of
+    it: a file that is not there (or a directory, a device), a module that
+    cannot be found, a name that is no installed entry point. None when it
+    names something, which may still fail to load (a controller's own
+    faults: a syntax error, no controller class, a failing import inside)."""
+    part, attr = _split_spec(spec)
+    if _is_file_spec(part):
+        try:
+            _check_file(Path(part))
+        except PluginLoadError as exc:
+            return str(exc)
+        return None
+    if attr is not None:
+        if _not_a_module_name(part):
+            return _not_a_module_name(part)
+        top = part.split(".")[0]  # found without importing it (a package's parts import their parents)
+        return None if importlib.util.find_spec(top) is not None else \
+            f"cannot import controller module {part!r}: no module named {top!r}"
+    by_name = {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    return None if spec.strip() in by_name else _unknown_name(spec.strip(), by_name)
 
 
 def load_controller(spec: str, params: dict | None = None):
