@@ -120,6 +120,11 @@ def validate_increments(value, n: int, t: float) -> np.ndarray:
             "(convert with np.asarray(x, dtype=float))",
             "step", t,
         )
+    if type(value) is not np.ndarray and isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
+        # Converted, a masked value would fly as whatever lies under its mask.
+        raise InvalidControllerOutput(
+            f"step returned a masked array with {np.ma.count_masked(value)} masked value(s) at t = {t:.2f} s; "
+            f"expected {_expected(n)} (fill them: x.filled(0.0))", "step", t)
     # A fresh float64 array of the plugin's data, checked from here on: an
     # ndarray subclass may report any shape or dtype it likes. The dtype is
     # checked before the conversion, which would warn of a complex array's

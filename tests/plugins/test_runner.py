@@ -87,6 +87,7 @@ def test_load_failures_in_both_modes(hostile, isolate, stem, message):
     ("complex", r"step returned an array of dtype complex128 at t = 1.00 s; expected a floating-point dtype"),
     ("list", r"step returned a list at t = 1.00 s; expected a float array of shape \(5, 2\)"),
     ("none", r"step returned None at t = 1.00 s; expected a float array of shape \(5, 2\)"),
+    ("masked", r"step returned a masked array with 1 masked value\(s\) at t = 1.00 s; expected a float array"),
 ])
 def test_malformed_output_ends_the_run_with_a_specific_message(hostile, point, isolate, kind, message):
     with warnings.catch_warnings():

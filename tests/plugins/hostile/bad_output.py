@@ -31,4 +31,6 @@ class BadOutput:
             return good.tolist()
         if self.kind == "none":
             return None
+        if self.kind == "masked":  # one value masked: converted, it would fly as the 0 under its mask
+            return np.ma.masked_array(good, mask=np.eye(5, self.n, dtype=bool) & (np.arange(5) == 1)[:, None])
         raise AssertionError(self.kind)
