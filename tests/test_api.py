@@ -117,6 +117,28 @@ def test_arguments_of_the_wrong_kind_get_rcam_bench_s_own_message():
     assert {r["scenario"] for r in res.records} == {"altitude-step"}
 
 
+def test_an_object_cannot_be_isolated_and_a_time_limit_must_be_one():
+    """evaluate(obj, isolate=True) had flown the whole evaluation and then ended in an AttributeError of the
+    in-process runner; step_timeout=-1 in the interval timer's OSError, nan in a ValueError. Each is refused
+    before any flight, naming what to give."""
+    import importlib.util
+
+    import rcam_bench
+    from rcam_bench.errors import ParameterError, PluginLoadError
+
+    spec = importlib.util.spec_from_file_location("template_for_api", ROOT / "controllers" / "template.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    controller = next(v for v in vars(module).values() if isinstance(v, type) and hasattr(v, "step")
+                      and v.__module__ == module.__name__)()
+    for kw in (dict(isolate=True), dict(strict=True)):
+        with pytest.raises(PluginLoadError, match="an isolated controller is loaded from its spec"):
+            rcam_bench.evaluate(controller, scenarios=["nominal"], **kw)
+    for limit in (-1, 0, float("nan"), float("inf"), 1e300, True, "2"):
+        with pytest.raises(ParameterError, match=r"step_timeout: give a time limit of more than 0 and at most"):
+            rcam_bench.evaluate(controller, scenarios=["nominal"], step_timeout=limit)
+
+
 def test_rcam_bench_turns_numpys_huge_pages_off_unless_told_and_keeps_an_explicit_choice():
     # numpy reads NUMPY_MADVISE_HUGEPAGE once, at its import: rcam_bench sets it before importing numpy
     # (rcam_bench/__init__.py says why), and an explicit setting wins.

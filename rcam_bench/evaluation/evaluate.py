@@ -300,6 +300,10 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
         raise PluginLoadError(f"params: give the controller's constructor arguments as a dict, e.g. "
                               f"{{'k_phi': 1.0}}, received {str(params)[:80]!r}")
     isolate = isolate or strict
+    if isolate and not isinstance(controller, str):  # had flown the whole run, then failed on the in-process runner
+        raise PluginLoadError(f"isolate: an isolated controller is loaded from its spec (file.py, module:Class, an "
+                              f"entry point) in a process of its own; {type(controller).__name__!r} is an object of "
+                              "this process: give its spec, or isolate=False")
     protect_scorer()
     run_tick = now_ticks()
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)

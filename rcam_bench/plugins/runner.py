@@ -56,6 +56,7 @@ from rcam_bench.errors import (
     ControllerError,
     ControllerTimeout,
     InvalidControllerOutput,
+    ParameterError,
     PluginLoadError,
     SandboxUnavailable,
 )
@@ -292,10 +293,21 @@ class _Alarm:
 _ALARM = _Alarm()
 
 
+TIMEOUT_MAX = 1e8
+"""Longest time limit a runner takes. [s] (The interval timer refuses times past 1e9 s or so.)"""
+
+
 class _Budget:
     """The time limits of a runner and the controller time it has spent."""
 
     def __init__(self, step_timeout: float | None, run_timeout: float | None, reset_timeout: float | None):
+        for name, limit in (("step_timeout", step_timeout), ("run_timeout", run_timeout),
+                            ("reset_timeout", reset_timeout)):
+            # -1 had ended in the interval timer's error after the flight's setup, nan in a ValueError.
+            if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float, np.number))
+                                      or not 0.0 < limit <= TIMEOUT_MAX):
+                raise ParameterError(f"{name}: give a time limit of more than 0 and at most {TIMEOUT_MAX:g} s, "
+                                     f"received {limit!r}")
         self.step_timeout = step_timeout
         self.reset_timeout = reset_timeout
         self.run_timeout = run_timeout
