@@ -82,10 +82,37 @@ def parse_axes(pairs) -> list[tuple[str, list]]:
     if not any(len(v) > 1 for _, v in axes):
         raise SweepError("a sweep needs at least one --param with several values, e.g. --param gain=0.5:2.0:16 "
                          "or --param tau=0.1,0.2")
-    points = math.prod(len(v) for _, v in axes)
+    return checked_axes(axes)
+
+
+def checked_axes(axes) -> list[tuple[str, list]]:
+    """``axes`` as a list of (name, values) pairs, or SweepError: each a
+    parameter's name and a non-empty sequence of its values, no name twice,
+    at most MAX_POINTS points in all. (From Python, a string, a scalar value
+    or an empty axis had ended in Python's own TypeError or IndexError.)"""
+    example = "give (name, values) pairs, e.g. [('k_phi', [1.0, 2.0])]"
+    try:
+        pairs = [(name, values) for name, values in axes]
+    except (TypeError, ValueError):
+        raise SweepError(f"axes: {example}, received {shown_text(axes)}") from None
+    if isinstance(axes, (str, bytes)):
+        raise SweepError(f"axes: {example}, received {shown_text(axes)}")
+    out = []
+    for name, values in pairs:
+        if not isinstance(name, str) or not name.strip():
+            raise SweepError(f"axes: a parameter's name is a non-empty string, received {shown_text(name)}; {example}")
+        if isinstance(values, (str, bytes)) or not hasattr(values, "__len__") or len(values) == 0:
+            raise SweepError(f"axes: parameter {name!r} needs a non-empty list of values, received "
+                             f"{shown_text(values)}; {example}")
+        out.append((name, list(values)))
+    names = [n for n, _ in out]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise SweepError(f"axes: parameter {twice[0]!r} has more than one axis: give each parameter one")
+    points = math.prod(len(v) for _, v in out)
     if points > MAX_POINTS:
         raise SweepError(f"the grid has {points} points, more than {MAX_POINTS}: use fewer values per axis")
-    return axes
+    return out
 
 
 @dataclass
@@ -134,6 +161,7 @@ def sweep(controller: str, axes, *, scenarios=None, monte_carlo: int | None = No
     from rcam_bench.plugins.runner import STEP_TIMEOUT, make_runner
 
     start = time.perf_counter()
+    axes = checked_axes(axes)
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
     n_mc = S.MONTE_CARLO_N if monte_carlo is None else monte_carlo
     wanted = wanted_scenarios(crit, scenarios, n_mc, seed)

@@ -582,3 +582,22 @@ def test_a_controller_that_cannot_be_built_again_keeps_what_the_run_flew(tmp_pat
         for name in ("_rcam_test_built_once", "_rcam_test_picky"):
             if hasattr(builtins, name):
                 delattr(builtins, name)
+
+
+@pytest.mark.parametrize("axes, why", [
+    ([("k", [])], "parameter 'k' needs a non-empty list of values, received []"),
+    ([("k", 1.0)], "parameter 'k' needs a non-empty list of values, received 1.0"),
+    ([("k", "0.5")], "parameter 'k' needs a non-empty list of values, received '0.5'"),
+    ([("k", [1.0]), ("k", [2.0])], "parameter 'k' has more than one axis"),
+    ([("", [1.0])], "a parameter's name is a non-empty string, received ''"),
+    ("k=1,2", "axes: give (name, values) pairs"),
+    (None, "axes: give (name, values) pairs"),
+])
+def test_sweep_from_python_refuses_axes_that_are_no_grid(axes, why):
+    """An empty axis had ended in an IndexError after the first load, a string or a scalar in a TypeError or
+    ValueError of Python's, and a parameter given two axes had flown with the second's values only."""
+    from rcam_bench.sweep import SweepError, sweep
+
+    with pytest.raises(SweepError) as caught:
+        sweep(TEMPLATE, axes, scenarios=["nominal"])
+    assert why in str(caught.value)
