@@ -42,7 +42,7 @@ from rcam_bench.controller import (
     ControllerInfo,
     claimed_sample_time,
 )
-from rcam_bench.errors import ControllerError, StateError
+from rcam_bench.errors import ControllerError, StateError, whole
 from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch, record_array
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve
@@ -183,6 +183,24 @@ class FlightRecord:
     def time(self, i: int) -> np.ndarray:
         """Aircraft i's record times up to its end, shape (k_i,)."""
         return self.t[: self.end_index[i] + 1]
+
+
+def _per_aircraft(name: str, value, shape: tuple, what: str) -> np.ndarray:
+    """``value`` as floats broadcast to ``shape`` (the batch's), or StateError naming the shape it needs
+    (numpy's broadcasting error had surfaced as it was)."""
+    try:
+        a = np.asarray(value, dtype=float)
+        if len(shape) == 2 and a.ndim == 1:
+            # One value per row, the same for every aircraft. numpy would broadcast a row of n values over the
+            # rows instead: a (3,) wind at n = 3 had been every component of the wind per aircraft, unsaid.
+            if a.shape != shape[:1]:
+                raise ValueError
+            a = a[:, None]
+        return np.broadcast_to(a, shape)
+    except (ValueError, TypeError):
+        got = getattr(np.asarray(value, dtype=object), "shape", None)
+        every = f" (or ({shape[0]},) for every aircraft)" if len(shape) == 2 else ""
+        raise StateError(f"{name}: expected {what}, an array of shape {shape}{every}, received shape {got}") from None
 
 
 class ScheduleController:
@@ -359,9 +377,12 @@ class ClosedLoop:
             raise StateError(problem)
         ts = claimed_sample_time(sample_time)
         self.sample_time, self.ratio = ts, round(ts / dt)
+        if whole(record_every) is None or record_every < 1:  # 0 had been a ZeroDivisionError, 2.5 a TypeError
+            raise StateError(f"record_every: give a whole number of plant steps >= 1, received {record_every!r}")
+        record_every = whole(record_every)
         delay_steps = np.zeros(n, dtype=int)
         if delays is not None:
-            d = np.broadcast_to(np.asarray(delays, dtype=float), (n,))
+            d = _per_aircraft("delays", delays, (n,), "one input delay per aircraft [s]")
             k = np.round(d / dt)
             if np.any(d < 0) or np.any(d > 0.5 + 1e-12) or np.any(np.abs(k * dt - d) > 1e-9):
                 raise StateError(f"delays must lie in 0 to 0.5 s and be multiples of the plant step {dt:g} s, "
@@ -371,11 +392,15 @@ class ClosedLoop:
         self.held_wind = None
         if environment is None:
             self.held_wind = np.zeros((len(WINDS), n)) if wind is None else \
-                np.broadcast_to(np.asarray(wind, float), (6, n))
+                _per_aircraft("wind", wind, (6, n), "the wind and gust inputs, or an environment")
             check_finite("wind", self.held_wind, WINDS)
-        self.gain = None if gains is None else np.broadcast_to(np.asarray(gains, dtype=float), (len(INCREMENTS), n))
+        self.gain = None if gains is None else _per_aircraft("gains", gains, (len(INCREMENTS), n),
+                                                             "a factor on each increment")
         fail_t = np.full((2, n), np.inf) if engine_failure_time is None else \
-            np.broadcast_to(np.asarray(engine_failure_time, dtype=float), (2, n)).copy()
+            _per_aircraft("engine_failure_time", engine_failure_time, (2, n), "when engines 1 and 2 fail [s]").copy()
+        if np.isnan(fail_t).any():  # a NaN had meant "never" unsaid
+            raise StateError("engine_failure_time: give times in seconds, or inf for an engine that never fails; "
+                             "received NaN")
         self.steps = steps = int(np.ceil(t_limit.max() / dt - 1e-9))
         self.plant = PlantBatch(
             X0, self.trim_controls, trim.aircraft, dt, steps, _stop_steps(t_limit, dt), delay_steps, fail_t,
@@ -651,19 +676,29 @@ def simulate(state, controls, aircraft, t_final, dt=PLANT_DT, increments=None, w
     dt: RK4 step. [s]
     increments: None (hold trim), an array (5, n) held throughout, an array
         (steps, 5, n) with one per step, or a callable ``f(t) -> (5, n)``. [rad]
-    wind: None (calm), an array (6, n) held throughout, or an environment
+    wind: None (calm), an array (6, n) held throughout ((6,): the same for
+        every aircraft), or an environment
         (:class:`rcam_bench.environment.Environment`), sampled once per step.
-    engine_failure_time: None or (2, n): when engines 1 and 2 fail. [s]
+    engine_failure_time: None or (2, n) ((2,): the same for every
+        aircraft): when engines 1 and 2 fail, inf for never. [s]
     record_every: record every this many steps.
     backend: "numba", "numpy" or None for the default.
     """
     if not (dt > 0 and np.isfinite(dt)):
         raise StateError(f"dt must be a positive step in seconds, received {dt}")
+    if isinstance(t_final, bool) or not isinstance(t_final, (int, float, np.number)) or not (
+            t_final > 0 and np.isfinite(t_final)):  # nan had ended in round()'s ValueError
+        raise StateError(f"t_final must be a positive, finite time in seconds, received {t_final!r}")
     X = initial_plant_state(state, controls)
     n = X.shape[1]
     if aircraft.n not in (1, n):
         raise StateError(f"aircraft: expected parameters for {n} aircraft, received {aircraft.n}")
+    if t_final / dt >= 2.0**53:
+        raise StateError(f"t_final {t_final:g} s is {t_final / dt:.3g} steps of dt = {dt:g} s, more than a flight "
+                         "counts; give a longer dt or a shorter t_final")
     steps = round(t_final / dt)
+    if steps < 1:  # had been "t_final must be positive, received 0.0"
+        raise StateError(f"t_final {t_final:g} s is shorter than half a plant step (dt = {dt:g} s): nothing to fly")
     point = _bare_trim(np.asarray(state, float), np.asarray(controls, float), aircraft)
     schedule = ScheduleController(increments, dt, steps, n)
     return fly(point, schedule, steps * dt, dt=dt, wind=wind, engine_failure_time=engine_failure_time,

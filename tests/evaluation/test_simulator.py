@@ -229,3 +229,40 @@ def test_the_plant_refuses_steps_past_its_records(batch, backend):
         plant.advance(hold, 1)
     plant.advance(hold, 0)  # measuring the state still works
     assert plant.records == plant.k_max
+
+
+@pytest.mark.parametrize("kw, says", [
+    (dict(t_final=float("nan")), "t_final must be a positive, finite time in seconds, received nan"),
+    (dict(t_final="1"), "t_final must be a positive, finite time in seconds, received '1'"),
+    (dict(t_final=1.0, dt=10.0), "t_final 1 s is shorter than half a plant step (dt = 10 s)"),
+    (dict(t_final=1.0, dt=1e-300), "t_final 1 s is 1e+300 steps of dt = 1e-300 s"),
+    (dict(t_final=1.0, record_every=0), "record_every: give a whole number of plant steps >= 1, received 0"),
+    (dict(t_final=1.0, record_every=2.5), "record_every: give a whole number of plant steps >= 1, received 2.5"),
+    (dict(t_final=1.0, wind=np.zeros(3)), "wind: expected the wind and gust inputs, or an environment, an array "
+                                          "of shape (6, 3)"),
+    (dict(t_final=1.0, engine_failure_time=np.zeros(5)), "engine_failure_time: expected when engines 1 and 2 fail"),
+    (dict(t_final=1.0, engine_failure_time=np.full((2, 3), np.nan)), "or inf for an engine that never fails"),
+])
+def test_simulate_refuses_what_it_cannot_fly_in_one_line(batch, kw, says):
+    """NaN had ended in round()'s ValueError, record_every=0 in a ZeroDivisionError, a wind of the wrong shape
+    in numpy's broadcasting error, dt longer than the flight in 't_final must be positive, received 0.0'."""
+    from rcam_bench.evaluation.simulator import simulate
+
+    with pytest.raises(StateError) as caught:
+        simulate(batch.state, batch.controls, batch.aircraft, **kw)
+    assert says in str(caught.value)
+
+
+def test_a_wind_or_failure_time_of_one_column_is_every_aircraft_s(batch):
+    """(2,) engine-failure times are engines 1 and 2 for every aircraft (at n = 2 numpy had broadcast them per
+    aircraft); (6,) a wind for every aircraft (it had been refused by numpy unless n = 6)."""
+    from rcam_bench.evaluation.simulator import simulate
+
+    n = batch.n
+    one = simulate(batch.state, batch.controls, batch.aircraft, 2.0, engine_failure_time=np.array([1.0, np.inf]),
+                   wind=np.array([3.0, -2.0, 0.0, 0.0, 0.0, 0.0]))
+    every = simulate(batch.state, batch.controls, batch.aircraft, 2.0,
+                     engine_failure_time=np.array([[1.0] * n, [np.inf] * n]),
+                     wind=np.tile([[3.0], [-2.0], [0.0], [0.0], [0.0], [0.0]], n))
+    np.testing.assert_array_equal(one.states, every.states)
+    assert one.failed[-1, 0].all() and not one.failed[-1, 1].any()
