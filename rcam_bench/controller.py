@@ -53,8 +53,6 @@ time, mass, cg, delay) is told.
 
 from __future__ import annotations
 
-import math
-import numbers
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -63,6 +61,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from rcam_bench.errors import real
 from rcam_bench.model.signals import CONTROLS, MEASURED_OUTPUTS, index
 
 EVALUATION_VERSION = "rcam-bench-v2"
@@ -159,15 +158,10 @@ class Unnumbered:
 
 
 def claimed_sample_time(value):
-    """A controller's ``sample_time`` as the number it claims: a float for any
-    real number but a bool (numpy's scalars too; an int too large for a float
-    as inf), anything else as it is, for the message that refuses it."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        return value
-    try:
-        return float(value)
-    except OverflowError:
-        return math.inf
+    """A controller's ``sample_time`` as the number it claims (:func:`rcam_bench.errors.real`),
+    anything else as it is, for the message that refuses it."""
+    number = real(value)
+    return value if number is None else number
 
 
 @dataclass(frozen=True)

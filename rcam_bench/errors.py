@@ -105,6 +105,22 @@ def whole(value) -> int | None:
     return int(value)
 
 
+def real(value) -> float | None:
+    """``value`` as a float where it is a real number (an int, a float or a numpy scalar, not a bool; an int
+    too large for a float as inf), else None. What :func:`whole` is to counts, this is to times, limits and
+    penalties: each check then asks only its own range."""
+    import numbers
+
+    import numpy as np
+
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        return None
+    try:
+        return float(value)
+    except OverflowError:
+        return float("inf")
+
+
 def digits_text() -> str:
     """What a JSON or TOML parser's ValueError for a long integer means, for a message: Python reads
     integers of at most ``sys.get_int_max_str_digits()`` digits (the parser's own error advises

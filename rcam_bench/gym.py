@@ -44,13 +44,11 @@ partial ``reset_mask`` is refused).
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 
 from rcam_bench import GYM_ID, register_gym_env
 from rcam_bench.controller import INCREMENTS, MEASUREMENTS, REFERENCES, Channels, ControllerInfo
-from rcam_bench.errors import whole
+from rcam_bench.errors import real, whole
 from rcam_bench.evaluation import scenarios as S
 from rcam_bench.evaluation.criteria import UNITS, load_criteria
 from rcam_bench.evaluation.evaluate import Flight, flight_setup, sample_signals
@@ -144,8 +142,8 @@ class _Batch:
             self.specs = S.margin_specs()
         if t_final is not None and not t_final > 0:
             raise S.ScenarioError(f"t_final {t_final!r}: expected a positive time limit [s] (or None)")
-        if isinstance(safety_penalty, bool) or not isinstance(safety_penalty, numbers.Real) \
-                or not (np.isfinite(safety_penalty) and safety_penalty >= 0):
+        penalty = real(safety_penalty)
+        if penalty is None or not (np.isfinite(penalty) and penalty >= 0):
             raise ValueError(f"safety_penalty {safety_penalty!r}: expected a finite number >= 0 (the reward lost "
                              "per safety limit a sample breaks)")
         self.t_final, self.penalty, self.backend = t_final, float(safety_penalty), backend

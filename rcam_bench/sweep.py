@@ -73,12 +73,16 @@ def parse_axis(pair: str) -> tuple[str, list]:
     return name, [param_value(text.strip(), name)]
 
 
+def _given_twice(axes) -> str | None:
+    """The first parameter (alphabetically) with more than one axis, or None."""
+    names = [n for n, _ in axes]
+    return min((n for n in names if names.count(n) > 1), default=None)
+
+
 def parse_axes(pairs) -> list[tuple[str, list]]:
     axes = [parse_axis(p) for p in pairs or ()]
-    names = [n for n, _ in axes]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise SweepError(f"--param {twice[0]} is given more than once: give each parameter one axis")
+    if _given_twice(axes):
+        raise SweepError(f"--param {_given_twice(axes)} is given more than once: give each parameter one axis")
     if not any(len(v) > 1 for _, v in axes):
         raise SweepError("a sweep needs at least one --param with several values, e.g. --param gain=0.5:2.0:16 "
                          "or --param tau=0.1,0.2")
@@ -92,11 +96,11 @@ def checked_axes(axes) -> list[tuple[str, list]]:
     or an empty axis had ended in Python's own TypeError or IndexError.)"""
     example = "give (name, values) pairs, e.g. [('k_phi', [1.0, 2.0])]"
     try:
+        if isinstance(axes, (str, bytes)):
+            raise TypeError
         pairs = [(name, values) for name, values in axes]
     except (TypeError, ValueError):
         raise SweepError(f"axes: {example}, received {shown_text(axes)}") from None
-    if isinstance(axes, (str, bytes)):
-        raise SweepError(f"axes: {example}, received {shown_text(axes)}")
     out = []
     for name, values in pairs:
         if not isinstance(name, str) or not name.strip():
@@ -105,10 +109,8 @@ def checked_axes(axes) -> list[tuple[str, list]]:
             raise SweepError(f"axes: parameter {name!r} needs a non-empty list of values, received "
                              f"{shown_text(values)}; {example}")
         out.append((name, list(values)))
-    names = [n for n, _ in out]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise SweepError(f"axes: parameter {twice[0]!r} has more than one axis: give each parameter one")
+    if _given_twice(out):
+        raise SweepError(f"axes: parameter {_given_twice(out)!r} has more than one axis: give each parameter one")
     points = math.prod(len(v) for _, v in out)
     if points > MAX_POINTS:
         raise SweepError(f"the grid has {points} points, more than {MAX_POINTS}: use fewer values per axis")

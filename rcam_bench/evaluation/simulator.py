@@ -42,7 +42,7 @@ from rcam_bench.controller import (
     ControllerInfo,
     claimed_sample_time,
 )
-from rcam_bench.errors import ControllerError, StateError, whole
+from rcam_bench.errors import ControllerError, StateError, real, whole
 from rcam_bench.evaluation.advance import END_TEXT, STOPPED, PlantBatch, record_array
 from rcam_bench.model import parameters as P
 from rcam_bench.model.backend import resolve
@@ -686,8 +686,8 @@ def simulate(state, controls, aircraft, t_final, dt=PLANT_DT, increments=None, w
     """
     if not (dt > 0 and np.isfinite(dt)):
         raise StateError(f"dt must be a positive step in seconds, received {dt}")
-    if isinstance(t_final, bool) or not isinstance(t_final, (int, float, np.number)) or not (
-            t_final > 0 and np.isfinite(t_final)):  # nan had ended in round()'s ValueError
+    seconds = real(t_final)
+    if seconds is None or not (seconds > 0 and np.isfinite(seconds)):  # nan had ended in round()'s ValueError
         raise StateError(f"t_final must be a positive, finite time in seconds, received {t_final!r}")
     X = initial_plant_state(state, controls)
     n = X.shape[1]

@@ -59,6 +59,7 @@ from rcam_bench.errors import (
     ParameterError,
     PluginLoadError,
     SandboxUnavailable,
+    real,
 )
 from rcam_bench.plugins import landlock
 from rcam_bench.plugins._child import MAX_PACKET, OK, STEP
@@ -304,8 +305,8 @@ class _Budget:
         for name, limit in (("step_timeout", step_timeout), ("run_timeout", run_timeout),
                             ("reset_timeout", reset_timeout)):
             # -1 had ended in the interval timer's error after the flight's setup, nan in a ValueError.
-            if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float, np.number))
-                                      or not 0.0 < limit <= TIMEOUT_MAX):
+            seconds = None if limit is None else real(limit)
+            if limit is not None and (seconds is None or not 0.0 < seconds <= TIMEOUT_MAX):
                 raise ParameterError(f"{name}: give a time limit of more than 0 and at most {TIMEOUT_MAX:g} s, "
                                      f"received {limit!r}")
         self.step_timeout = step_timeout
