@@ -16,13 +16,19 @@ against: the plant's own RK4 step (`rcam_bench.model.plant.rk4`, the kernel
 allows: compiled, a loop over the steps per aircraft, in parallel over the
 aircraft; numpy, a loop over the steps over rows of the batch. No records,
 no environment, no delay line, no controller: what these equations cost on
-this machine this minute, and so how much `simulate` adds to them.
+this machine this minute, and so how much `simulate` adds to them. The
+compiled reference runs twice: on both cores, as `simulate` does, and on
+one thread, the kernel the issue measured at about 28 000 aircraft-s a
+second at every n from 1 to 1 024; its 30 000 is 1.07 of that kernel, so
+`simulate`'s ratio to the one-thread reference is the figure that carries
+from that machine's minute to this one's.
 Run: python benchmarks/plant_throughput.py
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import platform
 import sys
 import time
@@ -65,6 +71,23 @@ def bare_loop():
             put(X, a, xa)
 
     return bare
+
+
+@contextlib.contextmanager
+def one_thread():
+    """numba's parallel loops on one thread meanwhile: the kernel as the issue
+    measured its 28 000 aircraft-s a second, the same at every n from 1 on."""
+    import numba
+
+    from rcam_bench.model import backend
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+        backend._STATE.pop("threads", None)  # threads_for asks numba again
 
 
 def bare_rows(X, cmd, prm, steps, dt):
@@ -125,11 +148,15 @@ def main(argv=None):
             simulate(tr.state, tr.controls, tr.aircraft, 0.1, increments=held(n), backend=name)  # compiled once
             X, cmd, prm = plant_state(tr, n)
             steps = round(t_sim / 0.01)
+            serial = None
             if name == "numba":
                 from rcam_bench.model import backend
 
                 bare = bare_loop()
                 bare(X.copy(), cmd, prm, 1, 0.01)  # compiled once
+                with one_thread():
+                    serial = measure("reference: numba RK4, one thread", n, t_sim,
+                                     lambda: bare(X.copy(), cmd, prm, steps, 0.01))
                 backend.threads_for(n * steps)
             else:
                 bare = bare_rows
@@ -139,7 +166,10 @@ def main(argv=None):
                 got = measure(f"open loop {name}, {label}", n, t_sim, lambda: simulate(
                     tr.state, tr.controls, tr.aircraft, t_sim, dt=0.01, increments=held(n), record_every=every,
                     backend=name))
-                print(f"{'':<26} {n:>6} {got / reference:.2f} of the reference")
+                line = f"{'':<26} {n:>6} {got / reference:.2f} of the reference"
+                if serial is not None:
+                    line += f", {got / serial:.2f} of it on one thread (the issue's 30 000 of 28 000: 1.07)"
+                print(line)
     for n in args.closed_sizes:
         t_sim = args.sim_seconds or (20.0 if n <= 64 else 5.0)
         tr = trim(np.linspace(70.0, 90.0, n), 0.0, mass=np.linspace(100000.0, 150000.0, n))
