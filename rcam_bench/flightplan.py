@@ -35,7 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rcam_bench.model.backend import after, clamp, kernel, select
+from rcam_bench.model.backend import after, clamp, compiled, kernel, kernel_input, select
 
 KINDS = ("straight", "turn", "pitch-over")
 
@@ -201,6 +201,24 @@ def plan_curvature(table, s):
     return segment_curvature(table[:, k], s - table[1, k])
 
 
+@kernel
+def batch_curvature(table, first, bounds, own, s, out):
+    """:meth:`BatchPlan.curvature` aircraft by aircraft (what numba compiles)
+    into ``out`` (2, n): each aircraft's segment counted as
+    :meth:`BatchPlan._segments` counts it, then :func:`segment_curvature`.
+    The same numbers as numpy's, bit for bit, on every input: a lookup, one
+    subtraction and two comparisons, no function of the libraries' own."""
+    for a in range(s.shape[0]):
+        k = 0
+        for j in range(bounds.shape[1]):
+            if own[a, j] and not s[a] < bounds[a, j]:
+                k += 1
+        row = first[a] + k
+        h, v = segment_curvature(table[:, row], s[a] - table[1, row])
+        out[0, a] = h
+        out[1, a] = v
+
+
 class _Table:
     """Segments as columns of numbers, so that a batch at distances s along
     plans of several segments is evaluated in one pass: each distance takes
@@ -286,6 +304,7 @@ class BatchPlan:
 
     def __init__(self, plans):
         self.plans = tuple(plans)
+        self.backend = "numpy"
         self._groups: dict[int, tuple[FlightPlan, np.ndarray]] = {}
         for i, p in enumerate(self.plans):
             key = id(p)
@@ -332,11 +351,22 @@ class BatchPlan:
         out["segment"] = k
         return out
 
+    def use_backend(self, name: str) -> None:
+        """Look up :meth:`curvature` on backend ``name``: the flight gives a
+        controller in process its plan on the flight's backend. Both give
+        the same numbers, bit for bit (:func:`batch_curvature`); an isolated
+        controller's plan stays on numpy, whose process then loads no numba."""
+        self.backend = name
+
     def curvature(self, s) -> tuple[np.ndarray, np.ndarray]:
         """Each aircraft's ``(curvature_h, curvature_v)`` at its own distance
         (see :meth:`FlightPlan.curvature`), shape (n,) each. [1/m]"""
         s = self._per_aircraft(s)
         look = self._lookup
+        if self.backend == "numba":  # a controller asks at every sample: one call, not numpy's dozen
+            out = np.empty((2, len(self.plans)))
+            compiled("batch_curvature")(look.table.columns, look.first, look.bounds, look.own, kernel_input(s), out)
+            return out[0], out[1]
         if len(look.groups) == 1:
             return look.groups[0][0].curvature(s)
         return look.table.curvature(look.first + self._segments(s), s)

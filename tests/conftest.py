@@ -53,6 +53,9 @@ with backend.use("numba"):
     refs.reset(point)
     refs(0.0, point.outputs)
     batch_outputs(record_array(1, 17, 2), record_array(1, 6, 2), point.aircraft, "numba")  # a record's layout
+    plan = refs.flight_plan(2)
+    plan.use_backend("numba")
+    plan.curvature(np.zeros(2))  # a controller's look-ahead in process
     report_analyses()
 """,
 }

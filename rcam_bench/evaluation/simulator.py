@@ -444,9 +444,11 @@ class ClosedLoop:
         plan = self.refsrc.flight_plan(self.n) if hasattr(self.refsrc, "flight_plan") else None
         # The controller's own copies, as an isolated controller's are: what it writes into them cannot
         # change the flight or the references it is scored on.
+        if plan is not None:
+            plan = plan.replica()
+            plan.use_backend(self.plant.backend)
         info = ControllerInfo(n=self.n, sample_time=self.sample_time, trim_controls=self.trim_controls.copy(),
-                              evaluation_version=EVALUATION_VERSION,
-                              flight_plan=None if plan is None else plan.replica())
+                              evaluation_version=EVALUATION_VERSION, flight_plan=plan)
         self.wall0 = time.perf_counter()
         self._advance(np.zeros((1, len(INCREMENTS), self.n)), 0)
         return info

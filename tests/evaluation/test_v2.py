@@ -236,6 +236,49 @@ def test_curvature_alone_is_at_s_curvatures_on_every_segment_and_mixed_batches()
     assert np.all(bh[1::2][:-1] == 0.0) and np.all(bv[1::2][:-1] == 0.0)
 
 
+def test_the_compiled_curvature_is_at_s_bit_for_bit_and_a_flight_hands_it_to_a_controller_in_process():
+    """A controller in process looks ahead on the flight's backend; an isolated one on numpy: the
+    two must be the same numbers to the bit, or isolation would change a controller's commands."""
+    pytest.importorskip("numba")
+    from rcam_bench.evaluation.path import PathReferences
+    from rcam_bench.evaluation.simulator import fly
+    from rcam_bench.model.trim import trim
+
+    path = ApproachPath()
+    plan = path.plan
+    line = chain([{"id": "L1", "kind": "straight", "length": 3000.0}], start=(0.0, 0.0, 300.0), course=1.0)
+    rng = np.random.default_rng(4)
+    starts = [seg.s_start for seg in plan.segments] + [seg.s_end for seg in plan.segments]
+    s = np.concatenate((rng.uniform(-500.0, path.gate + 500.0, 300), starts, np.nextafter(starts, np.inf),
+                        np.nextafter(starts, -np.inf), [np.nan, np.inf, -np.inf, 0.0, -0.0, 3000.0]))
+    for plans in ([plan] * len(s), ([plan, line] * len(s))[:len(s)]):
+        batch = BatchPlan(plans)
+        with np.errstate(invalid="ignore"):  # at() of an infinite distance: the point's x and y are NaN
+            at = batch.at(s)
+        batch.use_backend("numba")
+        for given in (s, list(s)):
+            h, v = batch.curvature(given)
+            assert h.tobytes() == at["curvature_h"].tobytes() and v.tobytes() == at["curvature_v"].tobytes()
+    one = BatchPlan([plan] * 3)
+    one.use_backend("numba")
+    h, v = one.curvature(path.starts[1] + 10.0)  # a scalar: every aircraft at the same distance
+    assert np.all(h == -1.0 / path.turn_radius) and np.all(v == 0.0)
+
+    class Looks:
+        sample_time = 0.02
+
+        def reset(self, n, info):
+            self.plan = info.flight_plan
+
+        def step(self, t, m, r):
+            return np.zeros((5, len(m["VA"])))
+
+    for name in ("numpy", "numba"):
+        looks = Looks()
+        fly(trim(np.full(2, 80.0), 0.0), looks, 0.1, references=PathReferences(path), backend=name)
+        assert looks.plan.backend == name and looks.plan.plans[0] == plan
+
+
 @pytest.mark.slow
 def test_contract_only_controller_anticipates_the_turn_with_the_flight_plan():
     """Written from docs/evaluation.md and the contract alone; within 20 m in
