@@ -201,7 +201,9 @@ def load_criteria(path: str | Path | None = None) -> CriteriaSet:
             raise CriteriaError(f"criteria file {shown_path(p)!r} not found")
         where = f"criteria file {shown_path(p)!r}"
         try:
-            text = p.read_text(encoding="utf-8")
+            # "utf-8-sig": a file saved as "UTF-8 with BOM" (Windows editors) had been "not valid TOML:
+            # Invalid statement (at line 1, column 1)", a mark the user cannot see
+            text = p.read_text(encoding="utf-8-sig")
         except UnicodeDecodeError as exc:
             raise CriteriaError(f"{where} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
                                 f"{exc.start}); save it as UTF-8") from None

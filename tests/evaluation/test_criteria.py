@@ -50,6 +50,19 @@ def test_user_file_from_disk(tmp_path):
     assert crit.criteria[0].id == "a" and "mine.toml" in crit.source
 
 
+def test_a_file_saved_with_a_byte_order_mark_reads_as_without(tmp_path):
+    plain, marked = tmp_path / "plain.toml", tmp_path / "marked.toml"
+    plain.write_text(GOOD, encoding="utf-8")
+    marked.write_text(GOOD, encoding="utf-8-sig")  # as Windows editors save "UTF-8 with BOM"
+    assert marked.read_bytes().startswith(b"\xef\xbb\xbf")
+    a, b = load_criteria(plain), load_criteria(marked)
+    assert a.criteria == b.criteria and a.sha256 == b.sha256
+    # The mark only at the start: a line's numbers stay those an editor shows.
+    marked.write_text(GOOD.replace('metric = "max_abs"', 'metric = "maxabs"'), encoding="utf-8-sig")
+    with pytest.raises(CriteriaError, match=r"marked.toml', line 7 \(criterion 'a'\): unknown metric 'maxabs'"):
+        load_criteria(marked)
+
+
 @pytest.mark.parametrize("change, message", [
     (("metric = \"max_abs\"", "metric = \"maxabs\""), r"x.toml', line 7 \(criterion 'a'\): unknown metric 'maxabs'; did you mean 'max_abs'\?"),
     (("signal = \"e_lat\"", "signal = \"elat\""), r"unknown signal 'elat'; did you mean 'e_lat'\?"),
