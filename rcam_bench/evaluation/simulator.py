@@ -188,8 +188,8 @@ class FlightRecord:
 def _per_aircraft(name: str, value, shape: tuple, what: str) -> np.ndarray:
     """``value`` as floats broadcast to ``shape`` (the batch's), or StateError naming the shape it needs
     (numpy's broadcasting error had surfaced as it was)."""
+    a = P.real_array(name, value, None, StateError)
     try:
-        a = np.asarray(value, dtype=float)
         if len(shape) == 2 and a.ndim == 1:
             # One value per row, the same for every aircraft. numpy would broadcast a row of n values over the
             # rows instead: a (3,) wind at n = 3 had been every component of the wind per aircraft, unsaid.
@@ -218,7 +218,7 @@ class ScheduleController:
         self._n = n
         if increments is None:
             increments = np.zeros((len(CONTROLS), n))
-        inc = increments if callable(increments) else np.asarray(increments, dtype=float)
+        inc = increments if callable(increments) else P.real_array("increments", increments, None, StateError)
         if not callable(inc) and inc.shape not in ((5, n), (steps + 1, 5, n), (steps, 5, n)):
             raise StateError(
                 f"increments: expected shape (5, {n}) or ({steps}, 5, {n}) (one per step) or a callable, "
@@ -233,7 +233,7 @@ class ScheduleController:
 
     def _at(self, t):
         if callable(self._inc):
-            out = np.asarray(self._inc(t), dtype=float)
+            out = P.real_array(f"increments({t:g})", self._inc(t), None, StateError)
             if out.shape != (5, self._n):
                 raise StateError(f"increments({t:g}): expected shape (5, {self._n}), received {out.shape}")
             if not np.all(np.isfinite(out)):
@@ -362,6 +362,8 @@ class ClosedLoop:
     def __init__(self, trim: TrimResult, sample_time, t_final, *, state=None, dt: float = PLANT_DT, references=None,
                  wind=None, delays=None, engine_failure_time=None, gains=None, record_every: int = 1,
                  progress: bool = False, label: str = "flying", backend: str | None = None):
+        if not isinstance(trim, TrimResult):  # None had ended in "'NoneType' object has no attribute 'n'"
+            raise StateError(f"trim: expected a trim point (rcam_bench.trim(...)), received {type(trim).__name__}")
         n = self.n = trim.n
         self.trim, self.dt = trim, dt
         self.refsrc = references if references is not None else _NoReferences()
@@ -686,8 +688,12 @@ def simulate(state, controls, aircraft, t_final, dt=PLANT_DT, increments=None, w
     record_every: record every this many steps.
     backend: "numba", "numpy" or None for the default.
     """
-    if not (dt > 0 and np.isfinite(dt)):
-        raise StateError(f"dt must be a positive step in seconds, received {dt}")
+    step = real(dt)
+    if step is None or not (step > 0 and np.isfinite(step)):  # a text dt had ended in a TypeError
+        raise StateError(f"dt must be a positive step in seconds, received {dt!r}")
+    if not isinstance(aircraft, P.Aircraft):  # None had ended in "'NoneType' object has no attribute 'n'"
+        raise StateError(f"aircraft: expected an rcam_bench Aircraft (a trim point's .aircraft, or "
+                         f"Aircraft.from_chord(...)), received {type(aircraft).__name__}")
     seconds = real(t_final)
     if seconds is None or not (seconds > 0 and np.isfinite(seconds)):  # nan had ended in round()'s ValueError
         raise StateError(f"t_final must be a positive, finite time in seconds, received {t_final!r}")

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rcam_bench.errors import ParameterError
+from rcam_bench.errors import ParameterError, real, shown_text, whole
 from rcam_bench.model.equations import check_finite, dynamics
 from rcam_bench.model.signals import (
     INPUTS,
@@ -170,7 +170,18 @@ def linearize(trim: TrimResult, index: int = 0, method: str = "central", step: f
     """
     if method not in METHODS:
         raise ParameterError(f"method: expected one of {METHODS}, received {method!r}")
-    point = trim.take(index)
+    if not isinstance(trim, TrimResult):  # None had ended in "'NoneType' object has no attribute 'take'"
+        raise ParameterError(f"linearize: give a trim point (rcam_bench.trim(...)), received {type(trim).__name__}")
+    i = whole(index)
+    if i is None or not -trim.n <= i < trim.n:
+        raise ParameterError(f"linearize: index {shown_text(index)[:40]} is not one of the trim batch's aircraft, "
+                             f"0 to {trim.n - 1}")
+    h_given = None if step is None else real(step)
+    if step is not None and not (h_given is not None and 0.0 < h_given < np.inf):
+        # 0 had divided by zero into a model of NaN, NaN given one, inf warned
+        raise ParameterError(f"linearize: step {shown_text(step)[:40]} is not a perturbation; give a positive, "
+                             "finite number (or None for the method's own)")
+    point = trim.take(i)
     x0 = point.state[:, 0]
     u0 = np.concatenate((point.controls[:, 0], point.wind[:, 0]))
     check_finite("trim state", x0[:, None], STATES)

@@ -14,7 +14,7 @@ from dataclasses import field as dc_field
 
 import numpy as np
 
-from rcam_bench.errors import ParameterError, shown_number
+from rcam_bench.errors import ParameterError, shown_number, shown_text
 
 DEG = np.pi / 180.0
 
@@ -135,10 +135,38 @@ def inertia_per_mass_body() -> tuple[float, float, float, float]:
     return float(ix), float(iy_p), float(iz), float(ixz)
 
 
+def real_array(name: str, value, ndim: int | None = 1, error: type[Exception] = ParameterError) -> np.ndarray:
+    """``value`` as floats, of at most ``ndim`` dimensions (a scalar is 1 value; None: any, the caller
+    checks its shape): the check every array argument of the API shares. A complex, text, bool or ragged
+    value is refused in one line, as ``error``: complex had been cast with its imaginary part dropped (only
+    a warning), text parsed, None taken as NaN.
+    """
+    try:
+        raw = np.asarray(value)
+    except ValueError:  # ragged nested lists
+        raw = None
+    if raw is None or raw.dtype.kind not in "iuf" or (ndim is not None and raw.ndim > ndim):
+        if raw is None:
+            got = f"lists of different lengths, {shown_text(value)[:60]}"
+        elif raw.ndim == 0:
+            got = f"{shown_text(value)[:60]} ({raw.dtype})"
+        else:  # an array's own repr runs over several lines
+            got = f"an array of {raw.dtype}, shape {raw.shape}"
+        what = ("a real number or an array of real numbers, one per aircraft" if ndim == 1 else
+                "an array of real numbers" if ndim is None else f"real numbers, in at most {ndim} dimensions")
+        raise error(f"{name}: expected {what}; received {got}")
+    return raw.astype(float)
+
+
+def first_bad(name: str, arr: np.ndarray, unit: str = "") -> None:
+    """Refuse a non-finite value of ``arr`` (n,), naming the first aircraft at fault and its value."""
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.isfinite(arr))[0])
+        raise ParameterError(f"{name} of aircraft {bad} is {arr[bad]}{unit}; it must be finite")
+
+
 def _as_row(name: str, value, n: int | None) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
-    if arr.ndim != 1:
-        raise ParameterError(f"{name}: expected a scalar or a 1-D array over the batch, received shape {arr.shape}")
+    arr = np.atleast_1d(real_array(name, value))
     if n is not None and arr.size == 1:
         arr = np.full(n, arr[0])
     return arr
@@ -241,8 +269,7 @@ class Aircraft:
         size = max(a.size for a in (mass, xcg, ycg, zcg))
         mass, xcg, ycg, zcg = (np.broadcast_to(a, (size,)).copy() if a.size == 1 else a for a in (mass, xcg, ycg, zcg))
         for name, arr in (("mass", mass), ("xcg", xcg), ("ycg", ycg), ("zcg", zcg)):
-            if not np.all(np.isfinite(arr)):
-                raise ParameterError(f"{name} must be finite, received {arr}")
+            first_bad(name, arr)  # the whole batch's array had been printed
         if np.any(mass <= 0):
             bad = int(np.flatnonzero(mass <= 0)[0])
             raise ParameterError(f"mass of aircraft {bad} is {mass[bad]:g} kg: it must be positive (table 2.1: 100000 to 150000 kg)")

@@ -144,8 +144,8 @@ def plant_derivatives(X, cmd, wind, aircraft, failed=None):
 
 def initial_plant_state(state, controls):
     """Plant state (17, n) from aircraft states (12, n) and actuator positions (5, n)."""
-    state = np.asarray(state, dtype=float)
-    controls = np.asarray(controls, dtype=float)
+    state = P.real_array("initial state", state, None, StateError)
+    controls = P.real_array("initial controls", controls, None, StateError)
     check_finite("initial state", state, STATES)
     check_finite("initial controls", controls, CONTROLS)
     if state.shape[1] != controls.shape[1]:

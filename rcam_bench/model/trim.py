@@ -209,14 +209,18 @@ def trim(
         raise ParameterError(f"lateral: expected one of {LATERAL_CONDITIONS}, received {lateral!r}")
     if aircraft is None:
         aircraft = P.Aircraft.from_chord(mass, xcg, ycg, zcg)
-    wind_e = np.asarray(wind_e, dtype=float)
-    if wind_e.shape[0] != 3:
-        raise ParameterError(f"wind_e: expected 3 components (north, east, down), received shape {wind_e.shape}")
+    elif not isinstance(aircraft, P.Aircraft):
+        raise ParameterError(f"trim: aircraft must be an rcam_bench Aircraft (Aircraft.from_chord(mass, xcg, ...)) "
+                             f"or None, received {type(aircraft).__name__}")
+    wind_e = P.real_array("trim: wind_e", wind_e, ndim=2)
+    if wind_e.ndim == 0 or wind_e.shape[0] != 3:
+        raise ParameterError(f"trim: wind_e: expected 3 components (north, east, down), received shape "
+                             f"{wind_e.shape}")
     scalars = {
         "VA": VA, "gamma": gamma, "track": track, "turn_rate": turn_rate,
         "altitude": altitude, "x_e": x_e, "y_e": y_e, "failed_engine": failed_engine,
     }
-    arrays = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in scalars.items()}
+    arrays = {k: np.atleast_1d(P.real_array(f"trim: {k}", v)) for k, v in scalars.items()}
     sizes = {a.size for a in arrays.values()} | {aircraft.n, wind_e.reshape(3, -1).shape[1]}
     n = max(sizes)
     if not sizes <= {1, n}:
@@ -227,9 +231,7 @@ def trim(
         aircraft = aircraft.take(np.zeros(n, dtype=int))
     # Each message names the first aircraft at fault and its value (a batch's whole array had been printed).
     for k, v in c.items():
-        if not np.all(np.isfinite(v)):
-            bad = int(np.flatnonzero(~np.isfinite(v))[0])
-            raise ParameterError(f"trim: {k} of aircraft {bad} is {v[bad]}; it must be finite")
+        P.first_bad(f"trim: {k}", v)
     if not np.all(np.isfinite(wind)):
         bad = int(np.flatnonzero(~np.isfinite(wind).all(axis=0))[0])
         raise ParameterError(f"trim: wind_e of aircraft {bad} is {wind[:, bad].tolist()} m/s; it must be finite")
@@ -255,7 +257,12 @@ def trim(
     if throttle is not None:
         if np.any(wind != 0):
             raise ParameterError("trim with a given throttle is for calm air: pass wind_e=(0, 0, 0)")
-        th_fixed = np.broadcast_to(np.asarray(throttle, dtype=float), (n,)).copy()
+        th_fixed = np.atleast_1d(P.real_array("trim: throttle", throttle))
+        if th_fixed.size not in (1, n):
+            raise ParameterError(f"trim: throttle has {th_fixed.size} values for {n} aircraft; give one, or one per "
+                                 "aircraft")
+        th_fixed = np.broadcast_to(th_fixed, (n,)).copy()
+        P.first_bad("trim: throttle", th_fixed, " rad")  # NaN had ended in least_squares' "initial guess" error
         c["gamma"] = np.zeros(n)
     V, gamma_a, chi_a = _wind_triangle(c["VA"], c["gamma"], c["track"], wind)
     _check_lift(c["VA"], gamma_a, c["turn_rate"], aircraft)

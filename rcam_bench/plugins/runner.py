@@ -333,6 +333,11 @@ class InProcessRunner(_Budget):
     @classmethod
     def for_object(cls, controller, **kw) -> InProcessRunner:
         """A runner for a controller object built by the caller (no plugin file)."""
+        missing = [m for m in ("reset", "step") if not callable(getattr(controller, m, None))]
+        if missing:  # None had ended in "'NoneType' object has no attribute 'reset'", at the flight's reset
+            raise ParameterError(f"controller: expected an object with reset(n, info) and step(t, measurements, "
+                                 f"references) (see rcam_bench.controller); {type(controller).__name__} has no "
+                                 f"{' and no '.join(m + '()' for m in missing)}")
         version = getattr(controller, "version", None)
         ident = ControllerIdentity(
             spec="<object>", name=str(getattr(controller, "name", type(controller).__name__)),

@@ -242,6 +242,12 @@ def test_the_plant_refuses_steps_past_its_records(batch, backend):
                                           "of shape (6, 3)"),
     (dict(t_final=1.0, engine_failure_time=np.zeros(5)), "engine_failure_time: expected when engines 1 and 2 fail"),
     (dict(t_final=1.0, engine_failure_time=np.full((2, 3), np.nan)), "or inf for an engine that never fails"),
+    # Complex had flown with its imaginary part dropped (a warning only), text ended in numpy's or Python's errors.
+    (dict(t_final=1.0, dt="0.01"), "dt must be a positive step in seconds, received '0.01'"),
+    (dict(t_final=1.0, wind=np.zeros(6) + 1j), "wind: expected an array of real numbers; received an array of "
+                                               "complex128, shape (6,)"),
+    (dict(t_final=1.0, increments="zero"), "increments: expected an array of real numbers; received 'zero' (<U4)"),
+    (dict(t_final=1.0, engine_failure_time="later"), "engine_failure_time: expected an array of real numbers"),
 ])
 def test_simulate_refuses_what_it_cannot_fly_in_one_line(batch, kw, says):
     """NaN had ended in round()'s ValueError, record_every=0 in a ZeroDivisionError, a wind of the wrong shape
@@ -251,6 +257,33 @@ def test_simulate_refuses_what_it_cannot_fly_in_one_line(batch, kw, says):
     with pytest.raises(StateError) as caught:
         simulate(batch.state, batch.controls, batch.aircraft, **kw)
     assert says in str(caught.value)
+
+
+def test_simulate_and_fly_refuse_a_batch_or_controller_they_cannot_fly_in_one_line(batch):
+    from rcam_bench.errors import ParameterError
+    from rcam_bench.evaluation.simulator import fly, simulate
+
+    with pytest.raises(StateError, match=r"^initial state: expected an array of real numbers; received an array of "
+                                         r"complex128, shape \(12, 3\)$"):
+        simulate(batch.state + 0j, batch.controls, batch.aircraft, 1.0)
+    with pytest.raises(StateError, match=r"^initial controls: expected an array of real numbers; received None"):
+        simulate(batch.state, None, batch.aircraft, 1.0)
+    with pytest.raises(StateError, match=r"^aircraft: expected an rcam_bench Aircraft .*, received NoneType$"):
+        simulate(batch.state, batch.controls, None, 1.0)
+    with pytest.raises(StateError, match=r"^trim: expected a trim point \(rcam_bench.trim\(...\)\), received dict$"):
+        fly({"state": batch.state}, Gains(), 1.0)
+
+    class NoStep:
+        sample_time = 0.02
+
+        def reset(self, n, info):
+            pass
+
+    # Each had ended in an AttributeError: None's at the flight's reset, NoStep's at its first step.
+    for controller, lacks in ((None, r"NoneType has no reset\(\) and no step\(\)"), (NoStep(), r"NoStep has no step")):
+        with pytest.raises(ParameterError, match=r"^controller: expected an object with reset\(n, info\) and step"
+                                                 r"\(t, measurements, references\) .*; " + lacks):
+            fly(batch, controller, 1.0)
 
 
 def test_a_wind_or_failure_time_of_one_column_is_every_aircraft_s(batch):

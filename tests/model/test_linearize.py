@@ -6,6 +6,7 @@ import control
 import numpy as np
 import pytest
 
+from rcam_bench.errors import ParameterError
 from rcam_bench.model import parameters as P
 from rcam_bench.model.linearize import linearize
 from rcam_bench.model.signals import INPUTS, OUTPUTS, STATES
@@ -215,3 +216,19 @@ def test_linear_model_predicts_small_nonlinear_response(nominal):
     lin = control.forced_response(q_dt, t, np.full(t.size, step)).outputs
     q = res["q"][:, 0]
     assert np.abs(q - lin).max() < 0.03 * np.abs(lin).max()
+
+
+@pytest.mark.parametrize("args, kwargs, message", [
+    ((None,), {}, r"linearize: give a trim point \(rcam_bench.trim\(...\)\), received NoneType$"),
+    (("nominal",), {"index": 1}, r"linearize: index 1 is not one of the trim batch's aircraft, 0 to 0$"),
+    (("nominal",), {"index": 0.5}, r"linearize: index 0.5 is not one of"),
+    (("nominal",), {"step": 0.0}, r"linearize: step 0.0 is not a perturbation; give a positive, finite number"),
+    (("nominal",), {"step": float("nan")}, r"linearize: step nan is not a perturbation"),
+    (("nominal",), {"step": "small"}, r"linearize: step 'small' is not a perturbation"),
+])
+def test_what_linearize_cannot_take_is_one_line(nominal, args, kwargs, message):
+    # None had ended in an AttributeError, step 0 in a model of NaN (a warning), a NaN step in one silently.
+    args = tuple(nominal if a == "nominal" else a for a in args)
+    with pytest.raises(ParameterError, match=message):
+        linearize(*args, **kwargs)
+    assert np.isfinite(linearize(nominal, index=np.int64(0), step=1e-5).A).all()

@@ -248,3 +248,29 @@ def test_bad_request_values():
         trim(70.0, 0.0, failed_engine=3)
     with pytest.raises(ParameterError, match="lateral: expected one of"):
         trim(70.0, 0.0, lateral="zero_yaw")
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    # Complex had flown with its imaginary part dropped (a warning only), text been parsed, None taken as NaN.
+    ({"VA": np.array([70 + 1j, 80.0])}, r"trim: VA: expected a real number or an array of real numbers, one per "
+                                        r"aircraft; received an array of complex128, shape \(2,\)$"),
+    ({"VA": None}, r"trim: VA: .*; received None \(object\)$"),
+    ({"VA": "70"}, r"trim: VA: .*; received '70' \(<U2\)$"),
+    ({"VA": np.full((2, 2), 70.0)}, r"trim: VA: .*; received an array of float64, shape \(2, 2\)$"),
+    ({"VA": [70.0, [80.0, 1.0]]}, r"trim: VA: .*; received lists of different lengths"),
+    ({"failed_engine": True}, r"trim: failed_engine: .*; received True \(bool\)$"),
+    ({"mass": 120e3 + 1j}, r"^mass: expected a real number .*; received \(120000\+1j\) \(complex128\)$"),
+    ({"mass": np.array([120e3, np.nan])}, r"^mass of aircraft 1 is nan; it must be finite$"),
+    ({"wind_e": (1j, 0.0, 0.0)}, r"trim: wind_e: expected real numbers, in at most 2 dimensions"),
+    ({"wind_e": 3.0}, r"trim: wind_e: expected 3 components \(north, east, down\), received shape \(\)$"),
+    ({"throttle": float("nan")}, r"trim: throttle of aircraft 0 is nan rad; it must be finite$"),
+    ({"throttle": [0.1, 0.2, 0.3]}, r"trim: throttle has 3 values for 1 aircraft"),
+    ({"aircraft": "heavy"}, r"trim: aircraft must be an rcam_bench Aircraft .* received str$"),
+])
+def test_a_value_the_model_cannot_take_is_one_line_naming_it(kwargs, message):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ParameterError, match=message):
+            trim(**{"VA": 70.0, **kwargs})
