@@ -26,8 +26,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rcam_bench.errors import RcamBenchError, shown_text, whole
-from rcam_bench.plugins.loader import param_value, pinned
+from rcam_bench.errors import PluginLoadError, RcamBenchError, shown_text, whole
+from rcam_bench.plugins.loader import param_value, pinned, spec_of
 
 MAX_POINTS = 10000
 SWEEP_FILES = frozenset({"sweep.json", "sweep.csv", "sweep.png"})
@@ -163,6 +163,11 @@ def sweep(controller: str, axes, *, scenarios=None, monte_carlo: int | None = No
     from rcam_bench.plugins.runner import STEP_TIMEOUT, make_runner
 
     start = time.perf_counter()
+    controller = spec_of(controller)
+    if not isinstance(controller, str):  # an object had ended in an AttributeError of pinned()
+        raise PluginLoadError(f"sweep: give the controller's spec (file.py, file.py:Class, module:Class, an entry "
+                              f"point): each point builds it with its own parameters; received "
+                              f"{type(controller).__name__}")
     axes = checked_axes(axes)
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
     n_mc = S.MONTE_CARLO_N if monte_carlo is None else monte_carlo

@@ -108,13 +108,23 @@ def test_arguments_of_the_wrong_kind_get_rcam_bench_s_own_message():
                             (dict(scenarios=["nominal", None]), ScenarioError, "received \"['nominal', None]\""),
                             (dict(criteria=123), CriteriaError, "criteria: give a criteria file's path"),
                             (dict(params="k_phi=2"), PluginLoadError, "params: give the controller's constructor "
-                                                                      "arguments as a dict")):
+                                                                      "arguments as a dict"),
+                            # "no" had been taken as True
+                            (dict(isolate="no"), PluginLoadError, "isolate: give True or False, received 'no'"),
+                            (dict(strict=None), PluginLoadError, "strict: give True or False, received 'None'")):
         with pytest.raises(error) as caught:
             rcam_bench.evaluate(template, **kw)
         assert says in str(caught.value), str(caught.value)
     # any iterable of names still names scenarios: a set, a generator
     res = rcam_bench.evaluate(template, scenarios=(s for s in ["altitude-step"]))
     assert {r["scenario"] for r in res.records} == {"altitude-step"}
+    # A path names the file as its text does (a Path had been taken for a controller object without step()).
+    by_path = rcam_bench.evaluate(Path(template), scenarios=["altitude-step"])
+    assert by_path.records == res.records and by_path.controller["source"] == template
+    from rcam_bench.sweep import sweep
+
+    with pytest.raises(PluginLoadError, match=r"^sweep: give the controller's spec .*; received WingsLevel$"):
+        sweep(rcam_bench.plugins.loader.load_controller(template)[0], [("k_phi", [1.0])], scenarios=["altitude-step"])
 
 
 def test_an_object_cannot_be_isolated_and_a_time_limit_must_be_one():

@@ -34,6 +34,7 @@ from rcam_bench.model.backend import resolve, use
 from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
 from rcam_bench.model.signals import X, Y
 from rcam_bench.model.trim import TrimResult, stall_speed, trim
+from rcam_bench.plugins.loader import spec_of
 from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
 from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 
@@ -296,6 +297,10 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
               step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers=None, scheduler=None,
               chunk_size=None) -> Results:
     start = time.perf_counter()
+    controller = spec_of(controller)
+    for name, flag in (("isolate", isolate), ("strict", strict)):
+        if flag not in (True, False):  # isolate="no" had been taken as True
+            raise PluginLoadError(f"{name}: give True or False, received {str(flag)[:80]!r}")
     if params is not None and not isinstance(params, Mapping):  # params="k_phi=2" had been a ValueError of dict()
         raise PluginLoadError(f"params: give the controller's constructor arguments as a dict, e.g. "
                               f"{{'k_phi': 1.0}}, received {str(params)[:80]!r}")

@@ -26,6 +26,7 @@ import inspect
 import json
 import math
 import numbers
+import os
 import sys
 import traceback
 from dataclasses import dataclass, field
@@ -227,6 +228,12 @@ def _split_spec(spec: str) -> tuple[str, str | None]:
     text = spec.strip()
     path_part, sep, attr = text.rpartition(":") if ":" in text else (text, "", "")
     return (path_part, attr or None) if sep else (text, None)
+
+
+def spec_of(controller):
+    """A controller given as a path (``pathlib.Path``, any ``os.PathLike``) as the spec text it names;
+    anything else as it is. evaluate(Path("mine.py")) had been taken for a controller object."""
+    return os.fspath(controller) if isinstance(controller, os.PathLike) else controller
 
 
 def pinned(spec):
