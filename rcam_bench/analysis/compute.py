@@ -11,6 +11,7 @@ import numpy as np
 import scipy.optimize
 
 from rcam_bench.environment.windshear import f_factor, still_air_pass
+from rcam_bench.errors import TrimInfeasibleError
 from rcam_bench.evaluation.path import ApproachPath
 from rcam_bench.evaluation.scenarios import SHEAR, glide_segment, shear_on_glide_path
 from rcam_bench.model import parameters as P
@@ -70,8 +71,14 @@ def modes_table(va):
     cases += [(f"zcg 0.21 c, {va:g} m/s", dict(VA=va, zcg=0.21))]
     out = []
     for label, kw in cases:
-        model = linearize(trim(kw.pop("VA"), 0.0, **kw))
-        out.append({"case": label, "modes": [m.to_dict() for m in model.modes()]})
+        try:
+            point = trim(kw.pop("VA"), 0.0, **kw)
+        except TrimInfeasibleError as exc:
+            # The heaviest aircraft stalls at an airspeed the requested one still flies (150 t at 55 m/s): that
+            # case has no modes, and says why; the analysis of the aircraft asked for goes on.
+            out.append({"case": label, "modes": [], "no_equilibrium": str(exc).removeprefix("aircraft 0: ")})
+            continue
+        out.append({"case": label, "modes": [m.to_dict() for m in linearize(point).modes()]})
     return out
 
 

@@ -172,7 +172,8 @@ def pole_map(d):
         ax.grid(True, alpha=0.3)
     from matplotlib.lines import Line2D
 
-    case_handles = [Line2D([], [], color=c, marker="o", ls="none", mec="k", mew=0.4, label=case["case"])
+    case_handles = [Line2D([], [], color=c, marker="o" if case["modes"] else "", ls="none", mec="k", mew=0.4,
+                           label=case["case"] + ("" if case["modes"] else ": no equilibrium"))
                     for c, case in zip(colors, cases)]
     mode_handles = [Line2D([], [], color="0.5", marker=mk, ls="none", mec="k", mew=0.4, label=name)
                     for name, mk in _MODE_MARKERS.items()]

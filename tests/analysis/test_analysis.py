@@ -91,6 +91,26 @@ def test_vmc_is_where_full_rudder_balances_full_single_engine_thrust(analysis):
     assert vmc == pytest.approx(np.sqrt(2 * P.Y_ENGINE[1] * T / (P.RHO * k)), rel=1e-4)
 
 
+def test_an_airspeed_the_heaviest_aircraft_cannot_hold_leaves_its_modes_out_and_says_why():
+    """At 55 m/s the 120 t aircraft flies and the 150 t one is below its stall speed: `analyze --va 55` had
+    ended in that case's TrimInfeasibleError, exit 2, with nothing of the aircraft asked for."""
+    from rcam_bench.analysis import compute as C
+    from rcam_bench.analysis import plots
+
+    # Independently: the stall speed of level flight, lift m g at the highest lift coefficient the trim reports.
+    cl_max = 2.75
+    stall = {m: np.sqrt(2 * m * P.G / (P.RHO * P.S_WING * cl_max)) for m in (120e3, 150e3)}
+    assert stall[120e3] < 55.0 < stall[150e3] == pytest.approx(58.0, abs=0.05)
+    cases = {c["case"]: c for c in C.modes_table(55.0)}
+    heavy = cases["mass 150 t, 55 m/s"]
+    assert heavy["modes"] == [] and heavy["no_equilibrium"].startswith("lift limit: VA 55.0 m/s needs CL")
+    assert f"the stall speed for 150000 kg at this load factor is {stall[150e3]:.1f} m/s" in heavy["no_equilibrium"]
+    flown = [c for name, c in cases.items() if name != "mass 150 t, 55 m/s"]
+    assert len(flown) == 11 and all("no_equilibrium" not in c for c in flown)
+    assert all({"short period", "dutch roll", "roll"} <= {m["name"] for m in c["modes"]} for c in flown)
+    assert plots.png_base64(plots.pole_map({"modes": list(cases.values())}))  # drawn with the case left out
+
+
 def test_modes_at_70_match_table_4_1(analysis, table_4_1):
     nominal = analysis.sections["modes"][0]
     assert nominal["case"] == "nominal 70 m/s"
