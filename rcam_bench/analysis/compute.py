@@ -164,14 +164,16 @@ def turning(mass, va, speeds=None):
         kl = np.sqrt(np.clip(n_lift**2 - 1, 0, None))
         radius_lift = np.where(kl > 0, speeds**2 / (P.G * kl), np.nan)
     rate_one = 3.0 * P.DEG
-    turn = trim(va, 0.0, mass=mass, turn_rate=rate_one)
-    d = turn.to_dict()
+    try:
+        d = trim(va, 0.0, mass=mass, turn_rate=rate_one).to_dict()
+        turn = {"VA": va, "turn_rate": rate_one, "controls": d["controls"], "phi": d["state"]["phi"],
+                "beta": d["outputs"]["beta"], "nz": d["outputs"]["nz"]}
+    except TrimInfeasibleError as exc:  # just above the stall speed a turn's load factor is beyond CLmax
+        turn = {"VA": va, "turn_rate": rate_one, "no_equilibrium": str(exc).removeprefix("aircraft 0: ")}
     return {
         "mass": mass, "VA": speeds.tolist(), "min_radius": _tolist(radius), "max_turn_rate": _tolist(rate),
         "radius_nz_limited": _tolist(radius_nz), "radius_lift_limited": _tolist(radius_lift),
-        "crossing_speed": float(stall_speed(mass, NZ_TURN)),
-        "rate_one_turn": {"VA": va, "turn_rate": rate_one, "controls": d["controls"], "phi": d["state"]["phi"],
-                          "beta": d["outputs"]["beta"], "nz": d["outputs"]["nz"]},
+        "crossing_speed": float(stall_speed(mass, NZ_TURN)), "rate_one_turn": turn,
     }
 
 

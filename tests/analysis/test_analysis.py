@@ -109,6 +109,14 @@ def test_an_airspeed_the_heaviest_aircraft_cannot_hold_leaves_its_modes_out_and_
     assert len(flown) == 11 and all("no_equilibrium" not in c for c in flown)
     assert all({"short period", "dutch roll", "roll"} <= {m["name"] for m in c["modes"]} for c in flown)
     assert plots.png_base64(plots.pole_map({"modes": list(cases.values())}))  # drawn with the case left out
+    # Just above the level stall speed a rate-one turn's load factor, sqrt(1 + (V w / g)^2), asks for more
+    # than CLmax: the turning section keeps its curves and says why the turn has no equilibrium.
+    va, w = 59.0, np.radians(3.0)
+    turn_stall = stall[150e3] * np.sqrt(np.hypot(1.0, va * w / P.G))
+    assert stall[150e3] < va < turn_stall == pytest.approx(59.4, abs=0.05)
+    turning = C.turning(150e3, va)
+    assert turning["rate_one_turn"]["no_equilibrium"].endswith(f"at this load factor is {turn_stall:.1f} m/s")
+    assert len(turning["min_radius"]) == len(turning["VA"]) and "phi" in C.turning(150e3, 62.0)["rate_one_turn"]
 
 
 def test_modes_at_70_match_table_4_1(analysis, table_4_1):
