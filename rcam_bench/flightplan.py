@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rcam_bench.errors import ParameterError
 from rcam_bench.model.backend import after, clamp, compiled, kernel, kernel_input, select
 
 KINDS = ("straight", "turn", "pitch-over")
@@ -355,7 +356,18 @@ class BatchPlan:
         """Look up :meth:`curvature` on backend ``name``: the flight gives a
         controller in process its plan on the flight's backend. Both give
         the same numbers, bit for bit (:func:`batch_curvature`); an isolated
-        controller's plan stays on numpy, whose process then loads no numba."""
+        controller's plan stays on numpy, whose process then loads no numba.
+
+        The compiled lookup is compiled (or read from the cache) here, before
+        the controller's reset: in its first step, a compilation on an empty
+        cache (a second or more) counted against the step's time limit. Where
+        numba cannot compile it, the plan stays on numpy, the same numbers."""
+        if name == "numba":
+            try:
+                self.backend = name
+                self.curvature(np.zeros(len(self.plans)))
+            except ParameterError:
+                name = "numpy"
         self.backend = name
 
     def curvature(self, s) -> tuple[np.ndarray, np.ndarray]:

@@ -279,6 +279,31 @@ def test_the_compiled_curvature_is_at_s_bit_for_bit_and_a_flight_hands_it_to_a_c
         assert looks.plan.backend == name and looks.plan.plans[0] == plan
 
 
+def test_the_compiled_look_ahead_is_ready_before_the_controller_runs_or_stays_on_numpy(monkeypatch):
+    """Compiled in a controller's first step, on an empty cache, it had counted against that step's 2 s."""
+    pytest.importorskip("numba")
+    from rcam_bench import flightplan
+    from rcam_bench.errors import ParameterError
+
+    calls = []
+    real = flightplan.compiled
+    monkeypatch.setattr(flightplan, "compiled", lambda name: calls.append(name) or real(name))
+    plan = ApproachPath().plan
+    batch = BatchPlan([plan, plan])
+    batch.use_backend("numba")
+    assert calls == ["batch_curvature"] and batch.backend == "numba"
+
+    def broken(name):
+        raise ParameterError("the numba backend is unavailable: (a test); use --backend numpy")
+
+    monkeypatch.setattr(flightplan, "compiled", broken)
+    other = BatchPlan([plan, plan])
+    other.use_backend("numba")  # numba cannot compile it: the same numbers on numpy
+    assert other.backend == "numpy"
+    s = np.array([100.0, ApproachPath().starts[1] + 5.0])
+    assert other.curvature(s)[0].tobytes() == plan.curvature(s)[0].tobytes()
+
+
 @pytest.mark.slow
 def test_contract_only_controller_anticipates_the_turn_with_the_flight_plan():
     """Written from docs/evaluation.md and the contract alone; within 20 m in
