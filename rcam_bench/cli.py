@@ -499,6 +499,21 @@ def evaluate(
     if isolate_memory > ISOLATE_MEMORY_MAX:  # 1e300 GiB had overflowed the limit's integer, a traceback
         problem = (f"--isolate-memory {isolate_memory:g}: give an address-space limit of 0.25 to "
                    f"{ISOLATE_MEMORY_MAX:.0f} GiB (1 PiB)")
+    n_mc = MONTE_CARLO_N if monte_carlo is None else monte_carlo
+    crit = None
+    if not problem:
+        # What needs no plant before the backend is chosen (numba's import, half a second of a refused run):
+        # the criteria file, the scenarios it and --scenario name, a controller file that is not there.
+        from rcam_bench.evaluation.criteria import load_criteria
+        from rcam_bench.evaluation.evaluate import wanted_scenarios
+        from rcam_bench.plugins.loader import file_problem
+
+        try:
+            crit = load_criteria(criteria)
+            wanted_scenarios(crit, scenario or None, n_mc, seed, monte_carlo_aircraft)
+        except RcamBenchError as exc:
+            problem = str(exc)
+        problem = problem or file_problem(controller)
     if not problem:
         from rcam_bench.errors import ParameterError
         from rcam_bench.model.backend import resolve
@@ -513,7 +528,6 @@ def evaluate(
     if started is not None and started < workers and not quiet:
         typer.echo(f"--workers {workers}: the campaign has {started} chunk{'s' * (started != 1)}, so "
                    f"{started} worker process{'es start' if started != 1 else ' starts'}", err=True)
-    n_mc = MONTE_CARLO_N if monte_carlo is None else monte_carlo
     try:
         out_dir = out_folder(out, stem)
         folder = OutputFolder(out_dir)
@@ -549,7 +563,7 @@ def evaluate(
             try:
                 results = run_evaluation(controller, scenarios=scenario or None, monte_carlo=n_mc, seed=seed,
                                          monte_carlo_aircraft=monte_carlo_aircraft,
-                                         criteria=criteria, params=parse_params(param), isolate=isolated,
+                                         criteria=crit, params=parse_params(param), isolate=isolated,
                                          progress=not quiet, command_line=command_line, limits=limits,
                                          strict=isolate_strict, backend=backend, workers=workers,
                                          scheduler=scheduler, chunk_size=chunk_size)

@@ -548,3 +548,22 @@ def test_a_campaign_too_large_to_hold_is_refused_by_the_api_and_the_gym_before_a
                  lambda: G.ApproachEnv(scenario="monte-carlo", monte_carlo=10**9)):
         with pytest.raises(ScenarioError, match=r"--monte-carlo 1000000000: the campaign would keep about 8.2 TB"):
             make()
+
+
+@pytest.mark.parametrize("args, says", [
+    (["/nowhere/mine.py"], "controller file '/nowhere/mine.py' not found"),
+    ([TEMPLATE, "--scenario", "nominall"], "unknown scenario 'nominall'; did you mean 'nominal'?"),
+    ([TEMPLATE, "--criteria", "/nowhere/mine.toml"], "criteria file '/nowhere/mine.toml' not found"),
+], ids=["no-file", "no-scenario", "no-criteria"])
+def test_what_needs_no_plant_is_refused_before_numba_is_imported(tmp_path, args, says):
+    """numba's import was half of such a refusal's second (1.1-1.2 s in all): these are checked before the
+    backend is chosen, and said in one line with nothing written, as the other refusals up front."""
+    code = ("import sys\nfrom rcam_bench.cli import main\nsys.argv = ['rcam-bench', 'evaluate', *sys.argv[1:]]\n"
+            "try:\n    main()\nexcept SystemExit as exc:\n"
+            "    print(exc.code, 'numba' in sys.modules, file=sys.stderr)\n")
+    run = subprocess.run([sys.executable, "-c", code, *args, "--out", str(tmp_path / "o")], capture_output=True,
+                         text=True, timeout=120, cwd=tmp_path)
+    lines = run.stderr.strip().splitlines()
+    assert lines[-1] == "2 False", run.stderr[-2000:]
+    assert len(lines) == 2 and lines[0].startswith("error: ") and says in lines[0], run.stderr[-2000:]
+    assert list(tmp_path.iterdir()) == []

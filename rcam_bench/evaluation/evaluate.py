@@ -34,7 +34,7 @@ from rcam_bench.model.backend import resolve, use
 from rcam_bench.model.plant import POSITION_MAX, POSITION_MIN, RATE_LIMITS
 from rcam_bench.model.signals import X, Y
 from rcam_bench.model.trim import TrimResult, stall_speed, trim
-from rcam_bench.plugins.loader import spec_of
+from rcam_bench.plugins.loader import file_problem, spec_of
 from rcam_bench.plugins.runner import STEP_TIMEOUT, InProcessRunner, make_runner
 from rcam_bench.plugins.sandbox import kill_descendants, now_ticks, protect_scorer
 
@@ -287,16 +287,9 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
     plugin that cannot be loaded at all raises
     :class:`~rcam_bench.errors.PluginLoadError`.
     """
-    with use(resolve(backend)) as plant_backend:  # trims and flights alike
-        return _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
-                         step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers, scheduler,
-                         chunk_size)
-
-
-def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolate, progress, command_line,
-              step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers=None, scheduler=None,
-              chunk_size=None) -> Results:
     start = time.perf_counter()
+    # What needs no plant is checked before the backend resolves (numba's import, half of a refused run's
+    # second): a missing file, a criteria file or a scenario that is wrong is refused as soon as it can be.
     controller = spec_of(controller)
     for name, flag in (("isolate", isolate), ("strict", strict)):
         if flag not in (True, False):  # isolate="no" had been taken as True
@@ -309,11 +302,23 @@ def _evaluate(controller, scenarios, monte_carlo, seed, criteria, params, isolat
         raise PluginLoadError(f"isolate: an isolated controller is loaded from its spec (file.py, module:Class, an "
                               f"entry point) in a process of its own; {type(controller).__name__!r} is an object of "
                               "this process: give its spec, or isolate=False")
-    protect_scorer()
-    run_tick = now_ticks()
     crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
     wanted = wanted_scenarios(crit, scenarios, monte_carlo, seed, monte_carlo_aircraft)
-    monte_carlo, seed = whole(monte_carlo), whole(seed)  # checked: plain ints from here on
+    problem = file_problem(controller) if isinstance(controller, str) else None
+    if problem:  # the loader's own check of the file, ahead of it
+        raise PluginLoadError(problem)
+    with use(resolve(backend)) as plant_backend:  # trims and flights alike
+        return _evaluate(controller, wanted, whole(monte_carlo), whole(seed), crit, params, isolate, progress,
+                         command_line, step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers,
+                         scheduler, chunk_size, start)
+
+
+def _evaluate(controller, wanted, monte_carlo, seed, crit, params, isolate, progress, command_line,
+              step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers, scheduler, chunk_size,
+              start) -> Results:
+    """:func:`evaluate` once its inputs are checked (``monte_carlo`` and ``seed`` plain ints)."""
+    protect_scorer()
+    run_tick = now_ticks()
     limit = STEP_TIMEOUT if step_timeout is None else step_timeout
 
     def new_runner():

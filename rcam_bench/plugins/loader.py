@@ -465,6 +465,12 @@ def spec_problem(spec: str) -> str | None:
     return None if spec.strip() in by_name else _unknown_name(spec.strip(), by_name)
 
 
+def file_problem(spec: str) -> str | None:
+    """:func:`spec_problem` of a file spec (a .py, .fmu or .onnx file); None for a module or an entry
+    point, which the load itself checks."""
+    return spec_problem(spec) if _is_file_spec(_split_spec(spec)[0]) else None
+
+
 def load_controller(spec: str, params: dict | None = None):
     """Import and build a controller.
 
