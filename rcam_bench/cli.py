@@ -504,16 +504,12 @@ def evaluate(
     if not problem:
         # What needs no plant before the backend is chosen (numba's import, half a second of a refused run):
         # the criteria file, the scenarios it and --scenario name, a controller file that is not there.
-        from rcam_bench.evaluation.criteria import load_criteria
-        from rcam_bench.evaluation.evaluate import wanted_scenarios
-        from rcam_bench.plugins.loader import file_problem
+        from rcam_bench.evaluation.evaluate import checked_inputs
 
         try:
-            crit = load_criteria(criteria)
-            wanted_scenarios(crit, scenario or None, n_mc, seed, monte_carlo_aircraft)
+            crit, _ = checked_inputs(controller, criteria, scenario or None, n_mc, seed, monte_carlo_aircraft)
         except RcamBenchError as exc:
             problem = str(exc)
-        problem = problem or file_problem(controller)
     if not problem:
         from rcam_bench.errors import ParameterError
         from rcam_bench.model.backend import resolve

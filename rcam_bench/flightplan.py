@@ -362,13 +362,12 @@ class BatchPlan:
         the controller's reset: in its first step, a compilation on an empty
         cache (a second or more) counted against the step's time limit. Where
         numba cannot compile it, the plan stays on numpy, the same numbers."""
+        self.backend = name
         if name == "numba":
             try:
-                self.backend = name
                 self.curvature(np.zeros(len(self.plans)))
             except ParameterError:
-                name = "numpy"
-        self.backend = name
+                self.backend = "numpy"
 
     def curvature(self, s) -> tuple[np.ndarray, np.ndarray]:
         """Each aircraft's ``(curvature_h, curvature_v)`` at its own distance

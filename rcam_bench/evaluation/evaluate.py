@@ -302,11 +302,7 @@ def evaluate(controller, *, scenarios=None, monte_carlo: int = S.MONTE_CARLO_N, 
         raise PluginLoadError(f"isolate: an isolated controller is loaded from its spec (file.py, module:Class, an "
                               f"entry point) in a process of its own; {type(controller).__name__!r} is an object of "
                               "this process: give its spec, or isolate=False")
-    crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
-    wanted = wanted_scenarios(crit, scenarios, monte_carlo, seed, monte_carlo_aircraft)
-    problem = file_problem(controller) if isinstance(controller, str) else None
-    if problem:  # the loader's own check of the file, ahead of it
-        raise PluginLoadError(problem)
+    crit, wanted = checked_inputs(controller, criteria, scenarios, monte_carlo, seed, monte_carlo_aircraft)
     with use(resolve(backend)) as plant_backend:  # trims and flights alike
         return _evaluate(controller, wanted, whole(monte_carlo), whole(seed), crit, params, isolate, progress,
                          command_line, step_timeout, limits, strict, monte_carlo_aircraft, plant_backend, workers,
@@ -366,6 +362,19 @@ def _evaluate(controller, wanted, monte_carlo, seed, crit, params, isolate, prog
                    errors=errors, seeds=seeds, command_line=command_line or " ".join(sys.argv),
                    wall_time=time.perf_counter() - start, path=path, isolation=isolation, monte_carlo=mc,
                    backend=plant_backend, timing=timing, execution={} if values is None else values.execution)
+
+
+def checked_inputs(controller, criteria, scenarios, monte_carlo, seed, monte_carlo_aircraft=None
+                   ) -> tuple[CriteriaSet, list[Scenario]]:
+    """The criteria set and the scenarios a run flies, and a controller file that is there: what is checked
+    before the backend is chosen (numba's import, half of a refused run's second). Raises the error of the
+    first that is wrong (CriteriaError, ScenarioError, PluginLoadError)."""
+    crit = criteria if isinstance(criteria, CriteriaSet) else load_criteria(criteria)
+    wanted = wanted_scenarios(crit, scenarios, monte_carlo, seed, monte_carlo_aircraft)
+    problem = file_problem(controller) if isinstance(controller, str) else None
+    if problem:  # the loader's own check of the file, ahead of it
+        raise PluginLoadError(problem)
+    return crit, wanted
 
 
 def wanted_scenarios(crit: CriteriaSet, scenarios, monte_carlo, seed, monte_carlo_aircraft=None) -> list[Scenario]:

@@ -155,7 +155,7 @@ def real_array(name: str, value, ndim: int | None = 1, error: type[Exception] = 
         what = ("a real number or an array of real numbers, one per aircraft" if ndim == 1 else
                 "an array of real numbers" if ndim is None else f"real numbers, in at most {ndim} dimensions")
         raise error(f"{name}: expected {what}; received {got}")
-    return raw.astype(float)
+    return raw.astype(float, copy=False)  # a float array as it is, as np.asarray(value, float) had
 
 
 def first_bad(name: str, arr: np.ndarray, unit: str = "") -> None:
